@@ -1,0 +1,32 @@
+# Two entry points for a fresh machine:  `make repro` (pipeline)  and  `make test` (tests).
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+# Single-threaded BLAS/OpenMP: reproducible numbers across joblib workers, no oversubscription.
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+# Let Python cache bytecode in the venv (an unset cache recompiles torch and mlflow every run).
+unexport PYTHONDONTWRITEBYTECODE
+
+.PHONY: env repro test lint bench clean-env
+
+$(BIN)/.installed: pyproject.toml requirements.lock
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -c requirements.lock -e '.[dev]'
+	touch $@
+
+env: $(BIN)/.installed
+
+repro: env
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
+
+test: env
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest
+
+lint: env
+	$(BIN)/ruff check src pipeline tests bench
+
+clean-env:
+	rm -rf $(VENV)

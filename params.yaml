@@ -1,0 +1,83 @@
+# multinav parameters: the embedded default profile (whole pipeline in minutes on 2 cores).
+# Profiles with the paper's numbers live in profiles/; see the README.
+# Every block is validated by src/multinav/config.py: unknown keys and bad values are errors.
+
+world:            # vehicle dynamics and footprint, shared by every stage
+  dt: 0.2
+  velocity_decay: 0.99
+  pedal_gain: 1.0
+  wheelbase: 2.0
+  pedal_max: 1.0
+  steer_max: 0.8
+  vehicle_length: 2.5
+  vehicle_width: 1.0
+
+sample:
+  seed: 0
+  collision_mode: true
+  train:          # paper: the 11 combinations of Table IV (20,961 trajectories)
+    - {vehicles: 1, obstacles: 0, scenarios: 4}
+    - {vehicles: 1, obstacles: 1, scenarios: 4}
+    - {vehicles: 1, obstacles: 2, scenarios: 4}
+    - {vehicles: 1, obstacles: 3, scenarios: 4}
+    - {vehicles: 1, obstacles: 4, scenarios: 4}
+    - {vehicles: 2, obstacles: 0, scenarios: 4}
+    - {vehicles: 2, obstacles: 1, scenarios: 4}
+    - {vehicles: 2, obstacles: 2, scenarios: 4}
+    - {vehicles: 2, obstacles: 3, scenarios: 4}
+    - {vehicles: 2, obstacles: 4, scenarios: 4}
+    - {vehicles: 3, obstacles: 0, scenarios: 4}
+  test:           # paper: 25 combinations x 4000 scenarios
+    - {vehicles: 1, obstacles: 0, scenarios: 20}
+    - {vehicles: 1, obstacles: 1, scenarios: 20}
+    - {vehicles: 1, obstacles: 2, scenarios: 20}
+    - {vehicles: 1, obstacles: 3, scenarios: 20}
+    - {vehicles: 1, obstacles: 4, scenarios: 20}
+    - {vehicles: 2, obstacles: 0, scenarios: 20}
+    - {vehicles: 2, obstacles: 1, scenarios: 20}
+    - {vehicles: 2, obstacles: 2, scenarios: 20}
+    - {vehicles: 2, obstacles: 3, scenarios: 20}
+    - {vehicles: 2, obstacles: 4, scenarios: 20}
+    - {vehicles: 3, obstacles: 0, scenarios: 20}
+    - {vehicles: 3, obstacles: 1, scenarios: 20}
+    - {vehicles: 3, obstacles: 2, scenarios: 20}
+    - {vehicles: 3, obstacles: 3, scenarios: 20}
+    - {vehicles: 3, obstacles: 4, scenarios: 20}
+    - {vehicles: 4, obstacles: 0, scenarios: 20}
+    - {vehicles: 4, obstacles: 1, scenarios: 20}
+    - {vehicles: 4, obstacles: 2, scenarios: 20}
+    - {vehicles: 4, obstacles: 3, scenarios: 20}
+    - {vehicles: 5, obstacles: 0, scenarios: 20}
+    - {vehicles: 5, obstacles: 1, scenarios: 20}
+    - {vehicles: 5, obstacles: 2, scenarios: 20}
+    - {vehicles: 6, obstacles: 0, scenarios: 20}
+    - {vehicles: 6, obstacles: 1, scenarios: 20}
+    - {vehicles: 6, obstacles: 2, scenarios: 20}
+
+expert:
+  horizon: 20
+  solver: ipopt
+  smoothness_form: linear
+  pair_counting: ordered
+  tol: 1.0e-5
+  maxiter: 100
+  weights:
+    distance: 1.0
+    heading: 0.5
+    obstacle: 200.0
+    obstacle_margin: 3.0
+    vehicle: 200.0
+    vehicle_margin: 5.0
+    smoothness: 0.1
+
+label:
+  seed: 0
+  steps: 60       # paper: 120
+  n_jobs: -1
+  backend: joblib
+  trajectories_per_shard: 16
+  noise:
+    enabled: true
+    sigma: [0.25, 0.25, 0.17453292519943295, 0.25]
+    noise_free_steps: 10
+    base_offsets: [1.0, 1.001]

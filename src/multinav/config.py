@@ -1,0 +1,265 @@
+"""Typed schema of ``params.yaml``: one block per stage plus the shared ``world`` block.
+
+Every block forbids unknown keys, so a misspelt key is an error, not a silently ignored setting.
+:func:`load_params` turns any validation failure into one :class:`ConfigError` whose message names
+each offending key by its dotted path (``expert.horizon: ...``), before any stage does work.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+PositiveInt = Annotated[int, Field(gt=0)]
+NonNegInt = Annotated[int, Field(ge=0)]
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegFloat = Annotated[float, Field(ge=0)]
+
+
+class ConfigError(ValueError):
+    """Invalid parameters; the message names every offending key path."""
+
+
+class Block(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+def _ordered(lo: float, hi: float, name: str) -> None:
+    if not lo < hi:
+        raise ValueError(f"{name}: lower bound {lo} must be below upper bound {hi}")
+
+
+class Range(Block):
+    """A closed interval ``[low, high]`` with ``low < high``."""
+
+    low: float
+    high: float
+
+    @model_validator(mode="after")
+    def _check(self) -> Range:
+        _ordered(self.low, self.high, "range")
+        return self
+
+
+# ----------------------------------------------------------------------------------------- world
+class WorldParams(Block):
+    """Vehicle dynamics and footprint (ORIGINAL_IMPLEMENTATION.md section 2)."""
+
+    dt: PositiveFloat = 0.2
+    """Simulation step in seconds."""
+    velocity_decay: Annotated[float, Field(gt=0, le=1)] = 0.99
+    """Per-step speed factor beta in v' = beta v + a dt."""
+    pedal_gain: PositiveFloat = 1.0
+    wheelbase: PositiveFloat = 2.0
+    pedal_max: PositiveFloat = 1.0
+    """Pedal bound: a in [-pedal_max, pedal_max]."""
+    steer_max: Annotated[float, Field(gt=0, lt=math.pi / 2)] = 0.8
+    """Steering bound in radians: delta in [-steer_max, steer_max]."""
+    vehicle_length: PositiveFloat = 2.5
+    vehicle_width: PositiveFloat = 1.0
+
+    def bicycle(self):
+        from multinav.world.dynamics import BicycleModel
+
+        return BicycleModel(
+            dt=self.dt,
+            velocity_decay=self.velocity_decay,
+            pedal_gain=self.pedal_gain,
+            wheelbase=self.wheelbase,
+            pedal_max=self.pedal_max,
+            steer_max=self.steer_max,
+        )
+
+    def footprint(self):
+        from multinav.world.geometry import Footprint
+
+        return Footprint(length=self.vehicle_length, width=self.vehicle_width)
+
+
+# ---------------------------------------------------------------------------------------- sample
+class Combination(Block):
+    """A (vehicles, obstacles) combination and how many scenarios to draw for it."""
+
+    vehicles: PositiveInt
+    obstacles: NonNegInt
+    scenarios: PositiveInt
+
+    @property
+    def key(self) -> str:
+        return f"v{self.vehicles}_o{self.obstacles}"
+
+
+class LayoutParams(Block):
+    """Geometry of the scenario samplers (ORIGINAL_IMPLEMENTATION.md section 4)."""
+
+    start_half_width: PositiveFloat = 15.0
+    """Collision sampler: starts ~ U([-w, w]^2)."""
+    target_reach: PositiveFloat = 20.0
+    """Collision sampler: targets lie up to this far past the centre of the starts."""
+    target_lateral_sigma: NonNegFloat = 3.0
+    scene_shift: NonNegFloat = 10.0
+    """The whole scene is shifted by U([-s, s]^2)."""
+    normal_half_width: PositiveFloat = 25.0
+    """Independent sampler: starts and targets ~ U([-w, w]^2)."""
+    min_separation: PositiveFloat = 5.0
+    """Minimum pairwise distance between starts and between targets (m)."""
+    obstacle_clearance: PositiveFloat = 5.0
+    """Minimum gap between an obstacle's edge and every start and target centre (m)."""
+    obstacle_radius: Range = Range(low=1.0, high=3.0)
+    obstacle_lateral: PositiveFloat = 7.0
+    """Obstacles lie up to this far beside the straight start-target route."""
+    obstacle_longitudinal_margin: NonNegFloat = 7.0
+    """... and from this far before the start to this far past the target."""
+    widen_every: PositiveInt = 100
+    """Rejection rounds per metre of widening (the original widens by floor(3 f / 100))."""
+    widen_step: NonNegFloat = 3.0
+
+
+class SampleParams(Block):
+    """The ``sample`` stage: training and test scenario layouts."""
+
+    seed: NonNegInt = 0
+    collision_mode: bool = True
+    """Multi-vehicle scenes use the collision-prone sampler (paper default)."""
+    train: list[Combination]
+    """The training mix (the paper's 11 combinations of section 3.9)."""
+    test: list[Combination]
+    """The test grid (the paper's 25 combinations, up to 6 vehicles)."""
+    layout: LayoutParams = LayoutParams()
+
+    @model_validator(mode="after")
+    def _unique(self) -> SampleParams:
+        for split in ("train", "test"):
+            keys = [c.key for c in getattr(self, split)]
+            dup = sorted({k for k in keys if keys.count(k) > 1})
+            if dup:
+                raise ValueError(f"{split}: combination listed twice: {', '.join(dup)}")
+        return self
+
+
+# ---------------------------------------------------------------------------------------- expert
+Solver = Literal["slsqp", "legacy", "ipopt", "best"]
+
+
+class CostWeights(Block):
+    """MPC cost weights and margins (ORIGINAL_IMPLEMENTATION.md section 3.5, training config)."""
+
+    distance: NonNegFloat = 1.0
+    heading: NonNegFloat = 0.5
+    obstacle: NonNegFloat = 200.0
+    obstacle_margin: PositiveFloat = 3.0
+    vehicle: NonNegFloat = 200.0
+    vehicle_margin: PositiveFloat = 5.0
+    smoothness: NonNegFloat = 0.1
+
+
+class ExpertParams(Block):
+    """The receding-horizon MPC expert."""
+
+    horizon: PositiveInt = 20
+    solver: Solver = "ipopt"
+    weights: CostWeights = CostWeights()
+    smoothness_form: Literal["linear", "squared"] = "linear"
+    """``linear``: the original's signed sum of first differences; ``squared``: sum of squares."""
+    pair_counting: Literal["ordered", "unordered"] = "ordered"
+    """``ordered`` counts each vehicle pair twice, as the original does."""
+    tol: PositiveFloat = 1e-5
+    maxiter: PositiveInt = 100
+    control_lower: tuple[float, float] | None = None
+    """Override of the control box; default is the world's [-pedal_max, -steer_max]."""
+    control_upper: tuple[float, float] | None = None
+
+    @model_validator(mode="after")
+    def _bounds(self) -> ExpertParams:
+        if (self.control_lower is None) != (self.control_upper is None):
+            raise ValueError("control_lower and control_upper must be given together")
+        if self.control_lower is not None:
+            for lo, hi, name in zip(self.control_lower, self.control_upper, ("pedal", "steering")):
+                _ordered(lo, hi, f"{name} bounds")
+        return self
+
+
+# ----------------------------------------------------------------------------------------- label
+class NoiseParams(Block):
+    """Gaussian state noise of the expert rollouts (ORIGINAL_IMPLEMENTATION.md section 3.7)."""
+
+    enabled: bool = True
+    sigma: tuple[float, float, float, float] = (0.25, 0.25, math.pi / 18, 0.25)
+    """Standard deviations for [x, y, psi, v]."""
+    noise_free_steps: NonNegInt = 10
+    base_offsets: tuple[float, float] = (1.0, 1.001)
+
+
+class LabelParams(Block):
+    """The ``label`` stage: closed-loop expert rollouts over the training scenarios."""
+
+    seed: NonNegInt = 0
+    steps: PositiveInt = 120
+    """Steps per trajectory (paper 120)."""
+    noise: NoiseParams = NoiseParams()
+    stop_window: PositiveInt = 10
+    stop_tolerance: PositiveFloat = 0.05
+    position_tolerance: PositiveFloat = 1.0
+    angle_tolerance: PositiveFloat = 0.2
+    n_jobs: int = -1
+    """joblib workers; -1 means every core."""
+    backend: Literal["joblib", "dask"] = "joblib"
+    scheduler_address: str | None = None
+    """Dask scheduler address, required when ``backend`` is ``dask``."""
+    trajectories_per_shard: PositiveInt = 64
+
+    @model_validator(mode="after")
+    def _backend(self) -> LabelParams:
+        if self.backend == "dask" and not self.scheduler_address:
+            raise ValueError("backend 'dask' needs scheduler_address")
+        if self.n_jobs == 0 or self.n_jobs < -1:
+            raise ValueError("n_jobs must be a positive count or -1 (all cores)")
+        return self
+
+
+# ------------------------------------------------------------------------------------------ root
+class Params(Block):
+    """The whole of ``params.yaml``."""
+
+    world: WorldParams = WorldParams()
+    sample: SampleParams
+    expert: ExpertParams = ExpertParams()
+    label: LabelParams = LabelParams()
+
+
+def _format(err: ValidationError, source: str) -> str:
+    lines = [f"{source}: invalid parameters"]
+    for e in err.errors():
+        path = ".".join(str(p) for p in e["loc"]) or "<root>"
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (misspelt?)"
+        lines.append(f"  {path}: {msg}")
+    return "\n".join(lines)
+
+
+def parse_params(raw: dict[str, Any], source: str = "params") -> Params:
+    """Validate a parsed ``params.yaml`` mapping; raises :class:`ConfigError`."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: expected a mapping of blocks, got {type(raw).__name__}")
+    try:
+        # JSON mode: YAML lists may fill tuple fields, while strict typing still rejects
+        # "20" for an int or 1 for a bool.
+        return Params.model_validate_json(json.dumps(raw))
+    except ValidationError as err:
+        raise ConfigError(_format(err, source)) from None
+
+
+def load_params(path: str | Path = "params.yaml") -> Params:
+    """Read and validate ``params.yaml``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such parameter file")
+    with path.open() as f:
+        raw = yaml.safe_load(f)
+    return parse_params(raw, str(path))

@@ -1,0 +1,1 @@
+"""On-disk datasets (Parquet) and their schemas."""

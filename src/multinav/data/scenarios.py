@@ -1,0 +1,131 @@
+"""Scenario tables: one Parquet row per scenario.
+
+Schema (``SCENARIO_SCHEMA``):
+
+============  ==========================  =================================================
+column        type                        meaning
+============  ==========================  =================================================
+id            string                      ``{split}-v{N}_o{M}-{index:06d}``, unique per file
+split         string                      ``train`` or ``test``
+n_vehicles    int32                       N
+n_obstacles   int32                       M
+starts        list<list<float64>[4]>      N rows ``[x, y, psi, v]`` (v = 0)
+targets       list<list<float64>[3]>      N rows ``[x*, y*, psi*]``
+obstacles     list<list<float64>[3]>      M rows ``[x, y, r]``
+seed          uint64                      ``numpy.random.default_rng(seed)`` redraws this row
+============  ==========================  =================================================
+
+Each scenario has a generator of its own, seeded from ``(root seed, split, N, M, index)``, so a
+larger profile's scenarios extend a smaller one's: the first 500 test scenarios of a combination
+are the same at 500 and at 4000 per combination. Train and test use different split codes in the
+seed, hence disjoint seed streams.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from multinav.config import Combination, LayoutParams
+from multinav.world.scenarios import Placement, Scenario, sample_scenario
+
+SPLIT_CODES = {"train": 0, "test": 1}
+
+SCENARIO_SCHEMA = pa.schema(
+    [
+        ("id", pa.string()),
+        ("split", pa.string()),
+        ("n_vehicles", pa.int32()),
+        ("n_obstacles", pa.int32()),
+        ("starts", pa.list_(pa.list_(pa.float64(), 4))),
+        ("targets", pa.list_(pa.list_(pa.float64(), 3))),
+        ("obstacles", pa.list_(pa.list_(pa.float64(), 3))),
+        ("seed", pa.uint64()),
+    ]
+)
+
+
+def scenario_seed(root_seed: int, split: str, n_vehicles: int, n_obstacles: int, index: int) -> int:
+    """The 64-bit seed of one scenario; distinct splits give distinct seed streams."""
+    seq = np.random.SeedSequence([root_seed, SPLIT_CODES[split], n_vehicles, n_obstacles, index])
+    return int(seq.generate_state(1, np.uint64)[0])
+
+
+def draw_split(
+    split: str,
+    combinations: Iterable[Combination],
+    root_seed: int,
+    layout: LayoutParams,
+    collision_mode: bool = True,
+) -> Iterator[tuple[str, int, Scenario]]:
+    """Yield ``(id, seed, scenario)`` for every scenario of ``split``, combination by combination."""
+    placement: Placement = "test" if split == "test" else "train"
+    for combo in combinations:
+        for index in range(combo.scenarios):
+            seed = scenario_seed(root_seed, split, combo.vehicles, combo.obstacles, index)
+            scenario = sample_scenario(
+                np.random.default_rng(seed),
+                combo.vehicles,
+                combo.obstacles,
+                layout,
+                collision_mode=collision_mode,
+                placement=placement,
+            )
+            yield f"{split}-{combo.key}-{index:06d}", seed, scenario
+
+
+def scenarios_to_table(split: str, rows: Iterable[tuple[str, int, Scenario]]) -> pa.Table:
+    ids, seeds, scenarios = [], [], []
+    for scenario_id, seed, scenario in rows:
+        ids.append(scenario_id)
+        seeds.append(seed)
+        scenarios.append(scenario)
+    return pa.table(
+        {
+            "id": ids,
+            "split": [split] * len(ids),
+            "n_vehicles": [s.n_vehicles for s in scenarios],
+            "n_obstacles": [s.n_obstacles for s in scenarios],
+            "starts": [s.starts.tolist() for s in scenarios],
+            "targets": [s.targets.tolist() for s in scenarios],
+            "obstacles": [s.obstacles.tolist() for s in scenarios],
+            "seed": seeds,
+        },
+        schema=SCENARIO_SCHEMA,
+    )
+
+
+def write_scenarios(table: pa.Table, path: str | Path) -> None:
+    """Write atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    pq.write_table(table, tmp, compression="zstd")
+    tmp.replace(path)
+
+
+def read_scenarios(path: str | Path) -> list[tuple[str, int, Scenario]]:
+    """Read a scenario table back as ``(id, seed, Scenario)`` in file order."""
+    table = pq.read_table(path)
+    if not table.schema.equals(SCENARIO_SCHEMA, check_metadata=False):
+        raise ValueError(f"{path}: not a scenario table (schema differs from SCENARIO_SCHEMA)")
+    cols = table.to_pydict()
+    out = []
+    for i, scenario_id in enumerate(cols["id"]):
+        obstacles = np.asarray(cols["obstacles"][i], dtype=float).reshape(-1, 3)
+        out.append(
+            (
+                scenario_id,
+                cols["seed"][i],
+                Scenario(
+                    starts=np.asarray(cols["starts"][i], dtype=float).reshape(-1, 4),
+                    targets=np.asarray(cols["targets"][i], dtype=float).reshape(-1, 3),
+                    obstacles=obstacles,
+                ),
+            )
+        )
+    return out

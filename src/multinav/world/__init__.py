@@ -1,0 +1,1 @@
+"""The world: vehicle dynamics, collision geometry and scenario samplers."""
