@@ -1,0 +1,97 @@
+"""Each class of bad input gives its own clear error naming the key path."""
+
+import copy
+
+import pytest
+import yaml
+
+from multinav.config import ConfigError, load_params, parse_params
+
+
+@pytest.fixture
+def raw(repo_root):
+    with open(repo_root / "params.yaml") as f:
+        return yaml.safe_load(f)
+
+
+def _error(raw) -> str:
+    with pytest.raises(ConfigError) as info:
+        parse_params(raw, "params.yaml")
+    return str(info.value)
+
+
+def test_repository_params_are_valid(repo_root):
+    params = load_params(repo_root / "params.yaml")
+    assert params.world.dt == 0.2
+    assert len(params.sample.train) == 11 and len(params.sample.test) == 25
+
+
+def test_unknown_top_level_block(raw):
+    raw["smaple"] = {}
+    assert "smaple: unknown key" in _error(raw)
+
+
+def test_misspelt_nested_key(raw):
+    raw["expert"]["weights"]["obstacel"] = 3.0
+    assert "expert.weights.obstacel: unknown key" in _error(raw)
+
+
+def test_wrong_type(raw):
+    raw["expert"]["horizon"] = "twenty"
+    assert "expert.horizon:" in _error(raw)
+
+
+def test_no_silent_coercion(raw):
+    bad = copy.deepcopy(raw)
+    bad["sample"]["collision_mode"] = 1
+    assert "sample.collision_mode:" in _error(bad)
+    bad = copy.deepcopy(raw)
+    bad["label"]["steps"] = 12.5
+    assert "label.steps:" in _error(bad)
+
+
+def test_negative_count(raw):
+    raw["sample"]["train"][0]["scenarios"] = -3
+    assert "sample.train.0.scenarios: Input should be greater than 0" in _error(raw)
+
+
+def test_zero_horizon(raw):
+    raw["expert"]["horizon"] = 0
+    assert "expert.horizon: Input should be greater than 0" in _error(raw)
+
+
+def test_inverted_bounds(raw):
+    raw["sample"]["layout"] = {"obstacle_radius": {"low": 3.0, "high": 1.0}}
+    expected = "sample.layout.obstacle_radius: range: lower bound 3.0 must be below upper bound 1.0"
+    assert expected in _error(raw)
+    bad = copy.deepcopy(raw)
+    del bad["sample"]["layout"]
+    bad["expert"]["control_lower"] = [1.0, -0.8]
+    bad["expert"]["control_upper"] = [-1.0, 0.8]
+    assert "expert: pedal bounds: lower bound 1.0 must be below upper bound -1.0" in _error(bad)
+
+
+def test_unknown_name(raw):
+    raw["expert"]["solver"] = "newton"
+    msg = _error(raw)
+    assert "expert.solver:" in msg and "'slsqp'" in msg and "'ipopt'" in msg
+
+
+def test_duplicate_combination(raw):
+    raw["sample"]["test"].append(dict(raw["sample"]["test"][0]))
+    assert "sample: test: combination listed twice: v1_o0" in _error(raw)
+
+
+def test_several_errors_reported_together(raw):
+    raw["expert"]["horizon"] = -1
+    raw["label"]["stepz"] = 3
+    msg = _error(raw)
+    assert "expert.horizon" in msg and "label.stepz: unknown key" in msg
+
+
+def test_missing_file_and_non_mapping(tmp_path):
+    with pytest.raises(ConfigError, match="no such parameter file"):
+        load_params(tmp_path / "nope.yaml")
+    (tmp_path / "p.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="expected a mapping"):
+        load_params(tmp_path / "p.yaml")

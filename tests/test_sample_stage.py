@@ -1,0 +1,107 @@
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from multinav.config import Combination, LayoutParams
+from multinav.data.scenarios import (
+    SCENARIO_SCHEMA,
+    draw_split,
+    read_scenarios,
+    scenario_seed,
+    scenarios_to_table,
+    write_scenarios,
+)
+from multinav.world.scenarios import sample_scenario
+
+COMBOS = [Combination(vehicles=v, obstacles=o, scenarios=30) for v, o in [(1, 0), (2, 3), (4, 1)]]
+
+
+def _write(tmp_path, name, split="test", combos=COMBOS):
+    table = scenarios_to_table(split, draw_split(split, combos, 0, LayoutParams()))
+    write_scenarios(table, tmp_path / name)
+    return tmp_path / name
+
+
+def test_same_seed_gives_byte_identical_parquet(tmp_path):
+    a, b = _write(tmp_path, "a.parquet"), _write(tmp_path, "b.parquet")
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_round_trip_and_schema(tmp_path):
+    path = _write(tmp_path, "t.parquet")
+    assert pq.read_schema(path).equals(SCENARIO_SCHEMA, check_metadata=False)
+    rows = read_scenarios(path)
+    assert len(rows) == 90 and len({r[0] for r in rows}) == 90
+    scenario_id, seed, scenario = rows[45]
+    assert scenario_id == "test-v2_o3-000015"
+    redrawn = sample_scenario(np.random.default_rng(seed), 2, 3, LayoutParams(), placement="test")
+    np.testing.assert_array_equal(redrawn.starts, scenario.starts)
+    np.testing.assert_array_equal(redrawn.obstacles, scenario.obstacles)
+
+
+def test_larger_counts_extend_smaller_ones(tmp_path):
+    small = read_scenarios(_write(tmp_path, "s.parquet"))
+    big = [Combination(vehicles=c.vehicles, obstacles=c.obstacles, scenarios=60) for c in COMBOS]
+    large = {r[0]: r for r in read_scenarios(_write(tmp_path, "l.parquet", combos=big))}
+    for scenario_id, _, scenario in small:
+        np.testing.assert_array_equal(large[scenario_id][2].targets, scenario.targets)
+
+
+def test_train_and_test_streams_are_disjoint(tmp_path):
+    train = read_scenarios(_write(tmp_path, "tr.parquet", split="train"))
+    test = read_scenarios(_write(tmp_path, "te.parquet", split="test"))
+    assert not {r[1] for r in train} & {r[1] for r in test}
+    train_starts = {r[2].starts.tobytes() for r in train}
+    assert not any(r[2].starts.tobytes() in train_starts for r in test)
+    assert scenario_seed(0, "train", 2, 3, 5) != scenario_seed(0, "test", 2, 3, 5)
+
+
+def test_reader_rejects_other_tables(tmp_path):
+    import pyarrow as pa
+
+    pq.write_table(pa.table({"x": [1]}), tmp_path / "x.parquet")
+    with pytest.raises(ValueError, match="not a scenario table"):
+        read_scenarios(tmp_path / "x.parquet")
+
+
+def _run_stage(repo_root, params, out, cwd=None):
+    env = {**os.environ, "PYTHONPATH": str(repo_root / "src")}
+    return subprocess.run(
+        [sys.executable, str(repo_root / "pipeline/sample.py"), "--params", str(params), "--out", str(out)],
+        capture_output=True, text=True, env=env, cwd=cwd,
+    )
+
+
+def test_stage_rejects_bad_params_before_writing(repo_root, tmp_path):
+    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    raw["sample"]["test"][0]["obstacles"] = -1
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
+    result = _run_stage(repo_root, tmp_path / "params.yaml", tmp_path / "out")
+    assert result.returncode != 0
+    assert "sample.test.0.obstacles: Input should be greater than or equal to 0" in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_dvc_repro_sample_on_a_fresh_clone(repo_root, tmp_path):
+    if not (repo_root / ".git").exists():
+        pytest.skip("not a git checkout")
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(repo_root), str(clone)], check=True)
+    bin_dir = os.path.dirname(sys.executable)
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}"}
+    dvc = shutil.which("dvc", path=env["PATH"])
+    result = subprocess.run([dvc, "repro", "sample"], cwd=clone, env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr + result.stdout
+    train = read_scenarios(clone / "data/scenarios/train.parquet")
+    test = read_scenarios(clone / "data/scenarios/test.parquet")
+    params = yaml.safe_load((clone / "params.yaml").read_text())["sample"]
+    assert len(train) == sum(c["scenarios"] for c in params["train"])
+    assert len(test) == sum(c["scenarios"] for c in params["test"])
+    assert (clone / "dvc.lock").exists()
