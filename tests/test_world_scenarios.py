@@ -94,3 +94,14 @@ def test_same_generator_state_same_scenario():
 def test_bad_counts():
     with pytest.raises(ValueError, match="n_vehicles"):
         sample_scenario(np.random.default_rng(0), 0, 1, LAYOUT)
+
+
+def test_repair_step_leaves_paper_scale_layouts_unchanged():
+    # With at most 6 vehicles whole-layout rejection succeeds long before the repair step, so the
+    # original's pure rejection (repair_after=None) draws exactly the same scenes.
+    pure = LayoutParams(repair_after=None)
+    for seed in range(300):
+        a = sample_scenario(np.random.default_rng(seed), 6, 2, LAYOUT, placement="test")
+        b = sample_scenario(np.random.default_rng(seed), 6, 2, pure, placement="test")
+        np.testing.assert_array_equal(a.starts, b.starts)
+        np.testing.assert_array_equal(a.targets, b.targets)

@@ -18,9 +18,9 @@ if their edge is more than ``obstacle_clearance`` from every start and every tar
 Rejection follows the original: a whole layout is redrawn until its minimum pairwise distance
 reaches ``min_separation``, and the sampling box widens by ``widen_step`` metres every
 ``widen_every`` failed rounds. Whole-layout rejection is exact but hopeless for crowded scenes (20
-vehicles in a 30 m square almost never come out separated), so after ``widen_every`` failed rounds
-only the vehicles that violate the separation are redrawn. For the paper's counts (at most 6
-vehicles) the repair step is practically never reached.
+vehicles in a 30 m square almost never come out separated), so after ``repair_after`` failed
+rounds only the vehicles that violate the separation are redrawn. For the paper's counts (at most
+6 vehicles) the repair step is practically never reached.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def _separated_points(
         if n < 2 or dist.min() >= layout.min_separation:
             return points
         widen = _widening(rounds, layout)
-        if rounds < layout.widen_every:
+        if layout.repair_after is None or rounds < layout.repair_after:
             points = draw(rng, n, widen)
         else:
             close = np.triu(dist < layout.min_separation, 1)
@@ -117,7 +117,7 @@ def sample_collision_vehicles(
         dist = pairwise_distances(targets_xy)
         if dist.min() >= layout.min_separation:
             break
-        if rounds + 1 < layout.widen_every:
+        if layout.repair_after is None or rounds + 1 < layout.repair_after:
             redraw = np.arange(n)
         else:
             redraw = np.unique(np.nonzero(np.triu(dist < layout.min_separation, 1))[1])
