@@ -118,6 +118,9 @@ class LayoutParams(Block):
     widen_every: PositiveInt = 100
     """Rejection rounds per metre of widening (the original widens by floor(3 f / 100))."""
     widen_step: NonNegFloat = 3.0
+    repair_after: PositiveInt | None = 100
+    """Failed whole-layout rounds after which only the vehicles that violate the separation are
+    redrawn (so crowded scenes can be drawn); null keeps the original's pure rejection."""
 
 
 class SampleParams(Block):
