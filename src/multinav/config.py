@@ -225,6 +225,31 @@ class LabelParams(Block):
         return self
 
 
+# ----------------------------------------------------------------------------------------- train
+class TrainParams(Block):
+    """Imitation training of one architecture (ORIGINAL_IMPLEMENTATION.md section 6)."""
+
+    seed: NonNegInt = 0
+    max_epochs: PositiveInt = 500
+    batch_size: PositiveInt = 4096
+    """Samples (problems, not nodes) per optimiser step."""
+    lr: PositiveFloat = 0.01
+    weight_decay: NonNegFloat = 1e-6
+    lr_factor: Annotated[float, Field(gt=0, lt=1)] = 0.2
+    lr_patience: NonNegInt = 15
+    """Epochs without validation improvement before the learning rate drops (paper 15, code 10)."""
+    min_lr: NonNegFloat = 1e-8
+    early_stop: PositiveInt = 50
+    """Epochs without validation improvement before training stops (paper 50, code 15)."""
+    obstacle_weight: NonNegFloat = 0.1
+    """Weight of the squared obstacle-node outputs in the loss."""
+    val_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.2
+    """Share of *trajectories* held out for validation (4:1 split)."""
+    split: Literal["trajectory", "step"] = "trajectory"
+    """``step`` reproduces the original's leaky split of single time steps."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+
+
 # ------------------------------------------------------------------------------------------ root
 class Params(Block):
     """The whole of ``params.yaml``."""
@@ -233,6 +258,7 @@ class Params(Block):
     sample: SampleParams
     expert: ExpertParams = ExpertParams()
     label: LabelParams = LabelParams()
+    train: TrainParams = TrainParams()
 
 
 def _format(err: ValidationError, source: str) -> str:
