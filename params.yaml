@@ -81,3 +81,10 @@ label:
     sigma: [0.25, 0.25, 0.17453292519943295, 0.25]
     noise_free_steps: 10
     base_offsets: [1.0, 1.001]
+
+model:            # graph controllers; `original` (the released checkpoint) keeps its own shape
+  hidden: 80      # node width d (blocks widen to 2d)
+  blocks: 2       # residual blocks of two graph layers (paper: L = 4 layers)
+  latent: null    # U-Attention latent width K; null = layer output width (the checkpoint)
+  norm: batch     # batch (faithful) | layer | none
+  radius: null    # distance gate in m; null = the paper's dense graph

@@ -250,6 +250,28 @@ class TrainParams(Block):
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
 
+# ----------------------------------------------------------------------------------------- model
+class ModelParams(Block):
+    """Graph controller architectures (ORIGINAL_IMPLEMENTATION.md section 5).
+
+    ``original`` (the released checkpoint) ignores these and keeps the checkpoint's own shape.
+    """
+
+    hidden: PositiveInt = 80
+    """Node width d of the backbone; each residual block widens to 2 d inside."""
+    blocks: PositiveInt = 2
+    """Residual blocks of two graph layers each (paper: 2, i.e. L = 4 graph layers)."""
+    latent: Annotated[int, Field(ge=2)] | None = None
+    """U-Attention latent width K; ``null`` means K = the layer's output width (the released
+    checkpoint); the original code asked for 512 and silently got the output width."""
+    norm: Literal["batch", "layer", "none"] = "batch"
+    """Normalisation everywhere (``batch`` is faithful; ``layer``/``none`` avoid BatchNorm over
+    edges and on the 2-dim output)."""
+    radius: PositiveFloat | None = None
+    """Distance gate in metres: keep an edge j -> i only if ||p_j - p_i|| - r_j <= radius.
+    ``null`` is the paper's dense graph."""
+
+
 # ------------------------------------------------------------------------------------------ root
 class Params(Block):
     """The whole of ``params.yaml``."""
@@ -259,6 +281,7 @@ class Params(Block):
     expert: ExpertParams = ExpertParams()
     label: LabelParams = LabelParams()
     train: TrainParams = TrainParams()
+    model: ModelParams = ModelParams()
 
 
 def _format(err: ValidationError, source: str) -> str:
