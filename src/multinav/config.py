@@ -272,6 +272,42 @@ class ModelParams(Block):
     ``null`` is the paper's dense graph."""
 
 
+# -------------------------------------------------------------------------------------- evaluate
+CombinationKey = Annotated[str, Field(pattern=r"^v[1-9][0-9]*_o[0-9]+$")]
+
+
+class EvaluateParams(Block):
+    """The ``evaluate`` stage: closed-loop rollouts on the test scenarios and their metrics."""
+
+    seed: NonNegInt = 0
+    """Seeds torch and numpy before the rollouts (the rollouts themselves are deterministic)."""
+    max_steps: PositiveInt = 200
+    stop_window: Annotated[int, Field(ge=2)] = 10
+    """An episode ends once every vehicle was still over this many states."""
+    stop_tolerance: PositiveFloat = 0.05
+    """Still: path length below this and summed heading change below twice this over the window."""
+    position_tolerance: PositiveFloat = 1.25
+    angle_tolerance: PositiveFloat = 0.2
+    batch_size: PositiveInt = 2048
+    """Scenes stepped together (one policy call per step for all of them)."""
+    combinations: list[CombinationKey] | None = None
+    """Which test combinations (``v{N}_o{M}``) to evaluate; default: every one in the test file."""
+    scenarios_per_combination: PositiveInt | None = None
+    """Take the first K scenarios of each combination; default: all of them."""
+    step_efficiency: bool = True
+    """Also run each policy with vehicle-vehicle edges removed (doubles the cost)."""
+
+    def stop_rule(self):
+        from multinav.evaluation.closed_loop import StopRule
+
+        return StopRule(window=self.stop_window, tolerance=self.stop_tolerance)
+
+    def tolerances(self):
+        from multinav.evaluation.metrics import Tolerances
+
+        return Tolerances(position=self.position_tolerance, angle=self.angle_tolerance)
+
+
 # ------------------------------------------------------------------------------------------ root
 class Params(Block):
     """The whole of ``params.yaml``."""
@@ -282,6 +318,7 @@ class Params(Block):
     label: LabelParams = LabelParams()
     train: TrainParams = TrainParams()
     model: ModelParams = ModelParams()
+    evaluate: EvaluateParams = EvaluateParams()
 
 
 def _format(err: ValidationError, source: str) -> str:
