@@ -1,0 +1,143 @@
+"""Evaluate a policy on a scenario table, combination by combination.
+
+Scenarios are ordered by (vehicles, obstacles) and cut into batches of ``batch_size`` scenes; a
+batch may straddle two combinations (mixed counts in one batch are fine for the simulator). After
+each batch, every combination's share of it is trimmed to its real slots and scored, so the
+collision checks never see a padded slot. A combination is yielded, with its episode table and
+summary, as soon as its last scenario is done; memory stays bounded by one combination.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from multinav.config import EvaluateParams
+from multinav.evaluation.closed_loop import Policy, Rollouts, rollout
+from multinav.evaluation.episodes import episodes_table
+from multinav.evaluation.metrics import EpisodeMetrics, episode_metrics, summarize
+from multinav.world.batch import SceneBatch
+from multinav.world.dynamics import BicycleModel
+from multinav.world.geometry import Footprint
+from multinav.world.scenarios import Scenario
+
+ScenarioRow = tuple[str, int, Scenario]
+
+
+def combination_key(scenario: Scenario) -> str:
+    return f"v{scenario.n_vehicles}_o{scenario.n_obstacles}"
+
+
+def _key_order(key: str) -> tuple[int, int]:
+    v, o = key[1:].split("_o")
+    return int(v), int(o)
+
+
+def select_scenarios(
+    rows: Sequence[ScenarioRow],
+    combinations: Sequence[str] | None = None,
+    per_combination: int | None = None,
+) -> dict[str, list[ScenarioRow]]:
+    """The scenarios to evaluate, grouped by combination key in (vehicles, obstacles) order.
+
+    Keeps file order within a combination and takes its first ``per_combination``. Asking for a
+    combination the table lacks, or for more scenarios than it holds, is an error.
+    """
+    groups: dict[str, list[ScenarioRow]] = defaultdict(list)
+    for row in rows:
+        groups[combination_key(row[2])].append(row)
+    wanted = list(combinations) if combinations is not None else sorted(groups, key=_key_order)
+    missing = [k for k in wanted if k not in groups]
+    if missing:
+        raise ValueError(f"no test scenarios for combination(s) {', '.join(missing)}")
+    if per_combination is not None:
+        short = [f"{k} ({len(groups[k])})" for k in wanted if len(groups[k]) < per_combination]
+        if short:
+            raise ValueError(
+                f"{per_combination} scenarios per combination requested, but only "
+                f"{', '.join(short)} are in the table"
+            )
+    return {k: groups[k][:per_combination] for k in sorted(wanted, key=_key_order)}
+
+
+@dataclass(frozen=True)
+class CombinationResult:
+    key: str
+    summary: dict
+    episodes: pa.Table
+
+
+def _restrict(r: Rollouts, rows: np.ndarray, n: int, m: int) -> Rollouts:
+    """Episodes ``rows`` of ``r``, trimmed to their n vehicle and m obstacle slots."""
+    s = r.scenes
+    scenes = SceneBatch(
+        s.states[rows, :n],
+        s.targets[rows, :n],
+        s.vehicle_mask[rows, :n],
+        s.obstacles[rows, :m],
+        s.obstacle_mask[rows, :m],
+    )
+    return Rollouts(r.states[rows, :, :n], r.controls[rows, :, :n], r.steps[rows], r.stopped[rows], scenes)
+
+
+def evaluate_policy(
+    policy: Policy,
+    rows: Sequence[ScenarioRow],
+    cfg: EvaluateParams,
+    model: BicycleModel,
+    footprint: Footprint,
+    independent_policy: Policy | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Iterator[CombinationResult]:
+    """Run ``policy`` (and ``independent_policy``, the same controller with vehicle-vehicle edges
+    removed, for step efficiency) on the selected scenarios; yield one result per combination.
+
+    ``progress(k)`` is called after every batch with the number of episodes it finished.
+    """
+    groups = select_scenarios(rows, cfg.combinations, cfg.scenarios_per_combination)
+    flat = [(key, row) for key, grp in groups.items() for row in grp]
+    remaining = {key: len(grp) for key, grp in groups.items()}
+    parts: dict[str, list] = defaultdict(list)
+    stop, tol = cfg.stop_rule(), cfg.tolerances()
+
+    def score(r: Rollouts) -> EpisodeMetrics:
+        return episode_metrics(r, footprint, tol, stop)
+
+    for lo in range(0, len(flat), cfg.batch_size):
+        chunk = flat[lo : lo + cfg.batch_size]
+        batch = SceneBatch.from_scenarios([row[2] for _, row in chunk])
+        joint = rollout(policy, batch, model, cfg.max_steps, stop)
+        indep = (
+            rollout(independent_policy, batch, model, cfg.max_steps, stop)
+            if independent_policy is not None
+            else None
+        )
+        keys = np.array([key for key, _ in chunk])
+        for key in dict.fromkeys(keys):
+            idx = np.flatnonzero(keys == key)
+            n, m = _key_order(key)
+            j = _restrict(joint, idx, n, m)
+            jm = score(j)
+            ind = None
+            if indep is not None:
+                i = _restrict(indep, idx, n, m)
+                ind = (i, score(i))
+            ids = [chunk[k][1][0] for k in idx]
+            parts[key].append((jm, ind[1] if ind else None, episodes_table(ids, j, jm, ind)))
+            remaining[key] -= len(idx)
+            if remaining[key] == 0:
+                done = parts.pop(key)
+                joint_m = EpisodeMetrics.concatenate([p[0] for p in done])
+                ind_m = (
+                    EpisodeMetrics.concatenate([p[1] for p in done])
+                    if independent_policy is not None
+                    else None
+                )
+                table = pa.concat_tables([p[2] for p in done])
+                yield CombinationResult(key, summarize(joint_m, ind_m), table)
+        if progress is not None:
+            progress(len(chunk))
