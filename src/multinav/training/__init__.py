@@ -1,0 +1,1 @@
+"""Imitation training: datasets from expert labels, the training loop, checkpoints, MLflow."""

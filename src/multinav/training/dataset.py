@@ -1,0 +1,114 @@
+"""Imitation samples: one per (trajectory, step), padded to the largest counts of the set.
+
+A sample is the scene the expert saw (states, targets, obstacles) and the first control of its
+H-step solution. Samples of every (vehicles, obstacles) combination share one padded array set, so
+a minibatch mixes combinations freely; ``vehicle_mask`` and ``obstacle_mask`` mark real slots, and
+every consumer ignores padding.
+
+Obstacle nodes carry a heading feature that is random in training (ORIGINAL_IMPLEMENTATION.md
+sections 5.1 and 6: the obstacle is a vehicle already at its target, at an arbitrary heading); it is
+drawn once per obstacle per sample from the dataset's generator and kept in ``obstacle_heading``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from multinav.world.batch import SceneBatch
+
+
+@dataclass(frozen=True)
+class ImitationSet:
+    """S samples: ``states`` (S, N, 4), ``targets`` (S, N, 3), ``obstacles`` (S, M, 3),
+    ``controls`` (S, N, 2) the expert's first control, ``trajectory`` (S,) a trajectory index,
+    ``obstacle_heading`` (S, M) the random heading feature of each obstacle node."""
+
+    states: np.ndarray
+    targets: np.ndarray
+    vehicle_mask: np.ndarray
+    obstacles: np.ndarray
+    obstacle_mask: np.ndarray
+    controls: np.ndarray
+    trajectory: np.ndarray
+    obstacle_heading: np.ndarray
+
+    def __post_init__(self) -> None:
+        s = len(self.states)
+        for f in fields(self):
+            if len(getattr(self, f.name)) != s:
+                raise ValueError(f"ImitationSet.{f.name}: {len(getattr(self, f.name))} rows, expected {s}")
+        real = self.vehicle_mask[..., None]
+        for name in ("states", "targets", "controls"):
+            values = getattr(self, name)
+            if not np.isfinite(np.where(real, values, 0.0)).all():
+                raise ValueError(f"ImitationSet.{name}: non-finite values on real vehicle slots")
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    def subset(self, index: np.ndarray) -> ImitationSet:
+        return ImitationSet(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    def scenes(self, index: np.ndarray | slice = slice(None)) -> SceneBatch:
+        return SceneBatch(
+            self.states[index],
+            self.targets[index],
+            self.vehicle_mask[index],
+            self.obstacles[index],
+            self.obstacle_mask[index],
+        )
+
+    @property
+    def n_trajectories(self) -> int:
+        return len(np.unique(self.trajectory))
+
+    def split(self, val_fraction: float, seed: int, by: str = "trajectory") -> tuple[ImitationSet, ImitationSet]:
+        """Train and validation subsets.
+
+        ``by="trajectory"`` holds out whole trajectories (no trajectory in both subsets), so
+        near-identical neighbouring steps cannot leak into validation; ``by="step"`` is the
+        original's split of single steps, kept to reproduce its numbers.
+        """
+        rng = np.random.default_rng([seed, 0x5917])
+        if by == "trajectory":
+            ids = np.unique(self.trajectory)
+            n_val = max(1, round(val_fraction * len(ids)))
+            if n_val >= len(ids):
+                raise ValueError(f"cannot hold out {n_val} of {len(ids)} trajectories")
+            val_ids = rng.choice(ids, n_val, replace=False)
+            is_val = np.isin(self.trajectory, val_ids)
+        elif by == "step":
+            is_val = np.zeros(len(self), bool)
+            is_val[rng.choice(len(self), max(1, round(val_fraction * len(self))), replace=False)] = True
+        else:
+            raise ValueError(f"unknown split {by!r}; expected 'trajectory' or 'step'")
+        return self.subset(np.nonzero(~is_val)[0]), self.subset(np.nonzero(is_val)[0])
+
+    @classmethod
+    def concatenate(cls, parts: list[ImitationSet]) -> ImitationSet:
+        """Join sets with different padding into one, padded to the largest counts."""
+        n = max(p.states.shape[1] for p in parts)
+        m = max(p.obstacles.shape[1] for p in parts)
+
+        def pad(a: np.ndarray, width: int) -> np.ndarray:
+            out = np.zeros((a.shape[0], width, *a.shape[2:]), a.dtype)
+            out[:, : a.shape[1]] = a
+            return out
+
+        return cls(
+            states=np.concatenate([pad(p.states, n) for p in parts]),
+            targets=np.concatenate([pad(p.targets, n) for p in parts]),
+            vehicle_mask=np.concatenate([pad(p.vehicle_mask, n) for p in parts]),
+            obstacles=np.concatenate([pad(p.obstacles, m) for p in parts]),
+            obstacle_mask=np.concatenate([pad(p.obstacle_mask, m) for p in parts]),
+            controls=np.concatenate([pad(p.controls, n) for p in parts]),
+            trajectory=np.concatenate([p.trajectory for p in parts]),
+            obstacle_heading=np.concatenate([pad(p.obstacle_heading, m) for p in parts]),
+        )
+
+
+def random_obstacle_headings(rng: np.random.Generator, obstacle_mask: np.ndarray) -> np.ndarray:
+    """Uniform headings in [-pi, pi) on real obstacle slots, 0 on padding."""
+    return np.where(obstacle_mask, rng.uniform(-np.pi, np.pi, obstacle_mask.shape), 0.0)

@@ -1,0 +1,201 @@
+"""The imitation training loop (ORIGINAL_IMPLEMENTATION.md section 6).
+
+Loss over a minibatch, with y the expert's first control and y_hat the network output:
+
+    L = mean_{vehicle nodes} sum_c (y_hat_c - y_c)^2  +  w_obs * mean_{obstacle nodes} sum_c y_hat_c^2
+
+(w_obs = 0.1; the obstacle term is dropped for a batch without obstacles). Adam (lr 0.01, weight
+decay 1e-6), ReduceLROnPlateau on the validation loss (factor 0.2, patience 15, floor 1e-8), early
+stop after 50 epochs without improvement, at most 500 epochs.
+
+Reproducibility: the weights are initialised under ``torch.manual_seed(seed)`` and the sample
+order of epoch e is ``default_rng([seed, e]).permutation``, so a run resumed from its last
+checkpoint continues exactly as an uninterrupted run would, and the same seed gives the same
+weights on CPU.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from multinav.config import TrainParams
+from multinav.models.graph import graph_from_batch
+from multinav.training.checkpoint import load_checkpoint, save_checkpoint
+from multinav.training.dataset import ImitationSet
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("train.device is 'cuda' but no CUDA device is available")
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    return torch.device(name)
+
+
+def imitation_loss(
+    model: torch.nn.Module, data: ImitationSet, index: np.ndarray, obstacle_weight: float, device: torch.device
+) -> tuple[torch.Tensor, int]:
+    """The loss of the module docstring on samples ``index``, and its number of vehicle nodes."""
+    omask = data.obstacle_mask[index]
+    graph = graph_from_batch(data.scenes(index), obstacle_heading=data.obstacle_heading[index][omask])
+    graph = graph.to(device)
+    out = model(graph.x, graph.edge_index)
+    labels = torch.as_tensor(data.controls[index][data.vehicle_mask[index]], dtype=out.dtype, device=device)
+    loss = ((out[graph.is_vehicle] - labels) ** 2).sum(-1).mean()
+    obstacle_out = out[~graph.is_vehicle]
+    if obstacle_out.numel():
+        loss = loss + obstacle_weight * (obstacle_out**2).sum(-1).mean()
+    return loss, labels.shape[0]
+
+
+@torch.no_grad()
+def evaluate_loss(
+    model: torch.nn.Module, data: ImitationSet, cfg: TrainParams, device: torch.device
+) -> float:
+    """Validation loss: the per-batch losses averaged with weights = vehicle nodes per batch."""
+    model.eval()
+    total, weight = 0.0, 0
+    for start in range(0, len(data), cfg.batch_size):
+        index = np.arange(start, min(start + cfg.batch_size, len(data)))
+        loss, n = imitation_loss(model, data, index, cfg.obstacle_weight, device)
+        total, weight = total + loss.item() * n, weight + n
+    return total / max(weight, 1)
+
+
+@dataclass
+class TrainState:
+    """What a checkpoint carries besides the weights and optimiser."""
+
+    epoch: int = 0
+    best_val_loss: float = math.inf
+    best_epoch: int = 0
+    epochs_since_best: int = 0
+    finished: bool = False
+    history: dict[str, list[float]] = field(default_factory=lambda: {"train_loss": [], "val_loss": [], "lr": []})
+    mlflow_run_id: str = ""
+
+
+EpochHook = Callable[[TrainState], None]
+
+
+def train_model(
+    model: torch.nn.Module,
+    train_set: ImitationSet,
+    val_set: ImitationSet,
+    cfg: TrainParams,
+    out_dir: str | Path,
+    *,
+    arch: str,
+    model_config: dict[str, Any],
+    data_hash: str,
+    on_epoch: EpochHook | None = None,
+    on_start: EpochHook | None = None,
+    log: Callable[[str], None] = print,
+) -> TrainState:
+    """Train ``model`` (freshly initialised under ``cfg.seed``) and write best.pt and last.pt.
+
+    If ``out_dir/last.pt`` belongs to the same architecture, model config, train config and data,
+    training resumes from it; a checkpoint of another run is set aside with a message, a corrupt
+    one is an error. ``on_start`` runs once (after any resume) and ``on_epoch`` after every epoch,
+    e.g. for MLflow logging.
+    """
+    out_dir = Path(out_dir)
+    device = pick_device(cfg.device)
+    model.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
+    )
+    state = TrainState()
+    train_config = cfg.model_dump(mode="json")
+    identity = {"arch": arch, "model_config": model_config, "train_config": train_config, "data_hash": data_hash}
+
+    last = out_dir / "last.pt"
+    if last.exists():
+        ckpt = load_checkpoint(last, arch=arch)
+        stale = [k for k, v in identity.items() if ckpt.get(k) != v]
+        if stale:
+            log(f"{last}: different {', '.join(stale)}; starting afresh")
+        else:
+            model.load_state_dict(ckpt["model_state"])
+            optimizer.load_state_dict(ckpt["optimizer_state"])
+            scheduler.load_state_dict(ckpt["scheduler_state"])
+            state = TrainState(
+                epoch=ckpt["epoch"],
+                best_val_loss=ckpt["best_val_loss"],
+                best_epoch=ckpt["best_epoch"],
+                epochs_since_best=ckpt["epochs_since_best"],
+                finished=ckpt["finished"],
+                history={k: list(v) for k, v in ckpt["history"].items()},
+                mlflow_run_id=ckpt.get("mlflow_run_id", ""),
+            )
+            log(f"resuming {arch} from {last} at epoch {state.epoch}")
+    if on_start:
+        on_start(state)
+
+    def payload(val_loss: float) -> dict[str, Any]:
+        return {
+            **identity,
+            "epoch": state.epoch,
+            "model_state": model.state_dict(),
+            "optimizer_state": optimizer.state_dict(),
+            "scheduler_state": scheduler.state_dict(),
+            "val_loss": val_loss,
+            "best_val_loss": state.best_val_loss,
+            "best_epoch": state.best_epoch,
+            "epochs_since_best": state.epochs_since_best,
+            "history": state.history,
+            "finished": state.finished,
+            "mlflow_run_id": state.mlflow_run_id,
+        }
+
+    while not state.finished:
+        tic = time.perf_counter()
+        model.train()
+        order = np.random.default_rng([cfg.seed, state.epoch]).permutation(len(train_set))
+        total, weight = 0.0, 0
+        for start in range(0, len(order), cfg.batch_size):
+            index = np.sort(order[start : start + cfg.batch_size])
+            if len(index) < 2:  # BatchNorm cannot normalise a single sample
+                continue
+            loss, n = imitation_loss(model, train_set, index, cfg.obstacle_weight, device)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total, weight = total + loss.item() * n, weight + n
+        train_loss = total / max(weight, 1)
+        val_loss = evaluate_loss(model, val_set, cfg, device)
+        if not math.isfinite(val_loss) or not math.isfinite(train_loss):
+            raise FloatingPointError(f"{arch}: loss became {train_loss} / {val_loss} at epoch {state.epoch + 1}")
+        lr = optimizer.param_groups[0]["lr"]
+        scheduler.step(val_loss)
+
+        state.epoch += 1
+        state.history["train_loss"].append(train_loss)
+        state.history["val_loss"].append(val_loss)
+        state.history["lr"].append(lr)
+        improved = val_loss < state.best_val_loss
+        if improved:
+            state.best_val_loss, state.best_epoch, state.epochs_since_best = val_loss, state.epoch, 0
+        else:
+            state.epochs_since_best += 1
+        state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
+        if improved:
+            save_checkpoint(payload(val_loss), out_dir / "best.pt")
+        save_checkpoint(payload(val_loss), last)
+        log(
+            f"{arch} epoch {state.epoch:4d}/{cfg.max_epochs}  train {train_loss:.5f}  val {val_loss:.5f}  "
+            f"lr {lr:.1e}  best {state.best_val_loss:.5f} @ {state.best_epoch}  "
+            f"{time.perf_counter() - tic:.1f} s"
+        )
+        if on_epoch:
+            on_epoch(state)
+    return state

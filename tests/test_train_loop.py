@@ -1,0 +1,181 @@
+"""Training loop: the loss falls, a tiny set is fitted, resume continues exactly, checkpoints
+are checked, the split is by trajectory."""
+
+import numpy as np
+import pytest
+import torch
+
+from multinav.config import LayoutParams, ModelParams, TrainParams
+from multinav.models.registry import TRAINABLE, build_model
+from multinav.training.checkpoint import CheckpointError, load_checkpoint
+from multinav.training.dataset import ImitationSet, random_obstacle_headings
+from multinav.training.loop import evaluate_loss, train_model
+from multinav.world.scenarios import sample_scenario
+
+SMALL = ModelParams(hidden=16)
+
+
+def goal_seeking_labels(states, targets):
+    """A smooth, learnable stand-in for the expert: pedal along the target bearing, steer toward it."""
+    delta = targets[..., :2] - states[..., :2]
+    bearing = np.arctan2(delta[..., 1], delta[..., 0]) - states[..., 2]
+    bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
+    distance = np.linalg.norm(delta, axis=-1)
+    pedal = np.tanh(0.2 * distance) * np.cos(bearing)
+    steer = 0.8 * np.tanh(2 * bearing)
+    return np.stack([pedal, steer], -1)
+
+
+def synthetic_set(n_trajectories=24, steps=8, seed=0) -> ImitationSet:
+    rng = np.random.default_rng(seed)
+    parts = []
+    for t in range(n_trajectories):
+        nv, no = 1 + t % 3, t % 3
+        scn = sample_scenario(rng, nv, no, LayoutParams())
+        states = scn.starts[None] + rng.normal(0, [3, 3, 0.5, 1], (steps, nv, 4))
+        targets = np.broadcast_to(scn.targets, (steps, nv, 3)).copy()
+        obstacles = np.broadcast_to(scn.obstacles, (steps, no, 3)).copy()
+        omask = np.ones((steps, no), bool)
+        parts.append(
+            ImitationSet(
+                states=states,
+                targets=targets,
+                vehicle_mask=np.ones((steps, nv), bool),
+                obstacles=obstacles,
+                obstacle_mask=omask,
+                controls=goal_seeking_labels(states, targets),
+                trajectory=np.full(steps, t),
+                obstacle_heading=random_obstacle_headings(rng, omask),
+            )
+        )
+    return ImitationSet.concatenate(parts)
+
+
+def cfg(**kw) -> TrainParams:
+    base = dict(max_epochs=6, batch_size=32, lr=0.01, lr_patience=15, early_stop=50, seed=0)
+    return TrainParams(**{**base, **kw})
+
+
+def _train(arch, tmp_path, data, **kw):
+    torch.manual_seed(0)
+    model = build_model(arch, SMALL)
+    train, val = data.split(0.25, seed=0)
+    return model, train_model(
+        model, train, val, cfg(**kw), tmp_path, arch=arch, model_config=SMALL.model_dump(),
+        data_hash="synthetic", log=lambda _: None,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("arch", TRAINABLE)
+def test_every_architecture_learns(arch, tmp_path):
+    data = synthetic_set()
+    _, state = _train(arch, tmp_path, data)
+    losses = state.history["train_loss"]
+    assert len(losses) == 6
+    assert losses[-1] < 0.7 * losses[0], losses
+    assert (tmp_path / "best.pt").exists() and (tmp_path / "last.pt").exists()
+
+
+def test_overfits_a_handful_of_samples(tmp_path):
+    data = synthetic_set(n_trajectories=4, steps=2, seed=3)
+    torch.manual_seed(0)
+    model = build_model("agnn", ModelParams(hidden=32, norm="none"))
+    config = cfg(max_epochs=400, batch_size=8, lr=3e-3, weight_decay=0.0, obstacle_weight=0.0)
+    train_model(model, data, data, config, tmp_path, arch="agnn", model_config={}, data_hash="x",
+                log=lambda _: None)  # fmt: skip
+    model.eval()
+    assert evaluate_loss(model, data, config, torch.device("cpu")) < 1e-3
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_resume_continues_exactly(tmp_path):
+    data = synthetic_set(seed=1)
+    train, val = data.split(0.25, seed=0)
+    _, full = _train("agnn", tmp_path / "full", data, max_epochs=4)
+
+    def stop_after_two(state):
+        if state.epoch == 2:
+            raise Interrupt
+
+    torch.manual_seed(0)
+    with pytest.raises(Interrupt):
+        train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=4), tmp_path / "cut", arch="agnn",
+                    model_config=SMALL.model_dump(), data_hash="synthetic", on_epoch=stop_after_two,
+                    log=lambda _: None)  # fmt: skip
+    assert load_checkpoint(tmp_path / "cut" / "last.pt")["epoch"] == 2
+
+    logs = []
+    torch.manual_seed(123)  # a resumed run must not depend on the fresh initialisation
+    resumed = train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=4), tmp_path / "cut",
+                          arch="agnn", model_config=SMALL.model_dump(), data_hash="synthetic",
+                          log=logs.append)  # fmt: skip
+    assert "resuming agnn" in logs[0] and "at epoch 2" in logs[0]
+    np.testing.assert_allclose(resumed.history["train_loss"], full.history["train_loss"], rtol=1e-6)
+    np.testing.assert_allclose(resumed.history["val_loss"], full.history["val_loss"], rtol=1e-6)
+    a = load_checkpoint(tmp_path / "full" / "last.pt")["model_state"]
+    b = load_checkpoint(tmp_path / "cut" / "last.pt")["model_state"]
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
+
+
+def test_same_seed_same_weights(tmp_path):
+    data = synthetic_set(seed=2)
+    _train("gain", tmp_path / "a", data, max_epochs=2)
+    _train("gain", tmp_path / "b", data, max_epochs=2)
+    a = load_checkpoint(tmp_path / "a" / "best.pt")["model_state"]
+    b = load_checkpoint(tmp_path / "b" / "best.pt")["model_state"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_finished_run_is_not_retrained(tmp_path):
+    data = synthetic_set(seed=4)
+    _train("mlp", tmp_path, data, max_epochs=2)
+    logs = []
+    model = build_model("mlp", SMALL)
+    train, val = data.split(0.25, seed=0)
+    state = train_model(model, train, val, cfg(max_epochs=2), tmp_path, arch="mlp",
+                        model_config=SMALL.model_dump(), data_hash="synthetic", log=logs.append)  # fmt: skip
+    assert state.finished and state.epoch == 2
+    assert not any("epoch" in line and "train" in line for line in logs[1:])
+
+
+def test_stale_checkpoint_restarts_and_foreign_or_corrupt_ones_fail(tmp_path):
+    data = synthetic_set(seed=5)
+    _train("mlp", tmp_path, data, max_epochs=1)
+    logs = []
+    model = build_model("mlp", SMALL)
+    train, val = data.split(0.25, seed=0)
+    train_model(model, train, val, cfg(max_epochs=1), tmp_path, arch="mlp", model_config=SMALL.model_dump(),
+                data_hash="other labels", log=logs.append)  # fmt: skip
+    assert "different data_hash; starting afresh" in logs[0]
+    with pytest.raises(CheckpointError, match="architecture 'mlp', expected 'agnn'"):
+        train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=1), tmp_path, arch="agnn",
+                    model_config={}, data_hash="x", log=lambda _: None)  # fmt: skip
+    (tmp_path / "last.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(tmp_path / "last.pt")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not a multinav checkpoint"):
+        load_checkpoint(tmp_path / "foreign.pt")
+
+
+def test_split_is_by_trajectory():
+    data = synthetic_set(n_trajectories=40, steps=5)
+    train, val = data.split(0.2, seed=0)
+    assert not set(train.trajectory) & set(val.trajectory)
+    assert len(train) + len(val) == len(data)
+    assert val.n_trajectories == 8
+    # The original's step split leaks: most held-out steps have a sibling in training.
+    train_s, val_s = data.split(0.2, seed=0, by="step")
+    assert set(train_s.trajectory) & set(val_s.trajectory)
+
+
+def test_non_finite_labels_are_refused():
+    data = synthetic_set(n_trajectories=2, steps=2)
+    controls = data.controls.copy()
+    controls[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="controls: non-finite"):
+        ImitationSet(**{**data.__dict__, "controls": controls})
