@@ -64,7 +64,9 @@ class ImitationSet:
     def n_trajectories(self) -> int:
         return len(np.unique(self.trajectory))
 
-    def split(self, val_fraction: float, seed: int, by: str = "trajectory") -> tuple[ImitationSet, ImitationSet]:
+    def split(
+        self, val_fraction: float, seed: int, by: str = "trajectory"
+    ) -> tuple[ImitationSet, ImitationSet]:
         """Train and validation subsets.
 
         ``by="trajectory"`` holds out whole trajectories (no trajectory in both subsets), so

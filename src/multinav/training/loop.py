@@ -41,7 +41,11 @@ def pick_device(name: str) -> torch.device:
 
 
 def imitation_loss(
-    model: torch.nn.Module, data: ImitationSet, index: np.ndarray, obstacle_weight: float, device: torch.device
+    model: torch.nn.Module,
+    data: ImitationSet,
+    index: np.ndarray,
+    obstacle_weight: float,
+    device: torch.device,
 ) -> tuple[torch.Tensor, int]:
     """The loss of the module docstring on samples ``index``, and its number of vehicle nodes."""
     omask = data.obstacle_mask[index]
@@ -79,7 +83,9 @@ class TrainState:
     best_epoch: int = 0
     epochs_since_best: int = 0
     finished: bool = False
-    history: dict[str, list[float]] = field(default_factory=lambda: {"train_loss": [], "val_loss": [], "lr": []})
+    history: dict[str, list[float]] = field(
+        default_factory=lambda: {"train_loss": [], "val_loss": [], "lr": []}
+    )
     mlflow_run_id: str = ""
 
 
@@ -116,7 +122,12 @@ def train_model(
     )
     state = TrainState()
     train_config = cfg.model_dump(mode="json")
-    identity = {"arch": arch, "model_config": model_config, "train_config": train_config, "data_hash": data_hash}
+    identity = {
+        "arch": arch,
+        "model_config": model_config,
+        "train_config": train_config,
+        "data_hash": data_hash,
+    }
 
     last = out_dir / "last.pt"
     if last.exists():
@@ -174,7 +185,9 @@ def train_model(
         train_loss = total / max(weight, 1)
         val_loss = evaluate_loss(model, val_set, cfg, device)
         if not math.isfinite(val_loss) or not math.isfinite(train_loss):
-            raise FloatingPointError(f"{arch}: loss became {train_loss} / {val_loss} at epoch {state.epoch + 1}")
+            raise FloatingPointError(
+                f"{arch}: loss became {train_loss} / {val_loss} at epoch {state.epoch + 1}"
+            )
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step(val_loss)
 
