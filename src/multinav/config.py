@@ -272,6 +272,29 @@ class ModelParams(Block):
     ``null`` is the paper's dense graph."""
 
 
+TRAINABLE_ARCHITECTURES = (
+    "agnn",
+    "gain",
+    "transformer",
+    "edgeconv",
+    "mlp",
+    "agnn_no_concat",
+    "agnn_no_unet",
+)
+"""Every architecture the ``train`` stage trains (the models registry holds their builders)."""
+ArchName = Literal[TRAINABLE_ARCHITECTURES]
+
+
+class ModelOverrides(Block):
+    """Settings of one architecture that differ from the shared ``model`` block."""
+
+    hidden: PositiveInt | None = None
+    blocks: PositiveInt | None = None
+    latent: Annotated[int, Field(ge=2)] | None = None
+    norm: Literal["batch", "layer", "none"] | None = None
+    radius: PositiveFloat | None = None
+
+
 # -------------------------------------------------------------------------------------- evaluate
 CombinationKey = Annotated[str, Field(pattern=r"^v[1-9][0-9]*_o[0-9]+$")]
 
@@ -318,7 +341,16 @@ class Params(Block):
     label: LabelParams = LabelParams()
     train: TrainParams = TrainParams()
     model: ModelParams = ModelParams()
+    architectures: dict[ArchName, ModelOverrides] = {}
+    """Per-architecture overrides of ``model``; ``train@{arch}`` depends only on its own entry."""
     evaluate: EvaluateParams = EvaluateParams()
+
+    def model_for(self, arch: str) -> ModelParams:
+        """The model settings of ``arch``: the shared block with its overrides applied."""
+        overrides = self.architectures.get(arch)  # type: ignore[call-overload]
+        if overrides is None:
+            return self.model
+        return self.model.model_copy(update=overrides.model_dump(exclude_unset=True))
 
 
 def _format(err: ValidationError, source: str) -> str:
