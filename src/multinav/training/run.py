@@ -1,0 +1,134 @@
+"""One training run of one architecture, end to end: data, model, loop, MLflow.
+
+Used by the ``train@{arch}`` stage (pipeline/train.py). MLflow gets one run per training (a resumed
+training continues its run) with the flattened ``train`` and ``model`` params, per-epoch
+``losses/train``, ``losses/val`` and ``lr``, the best checkpoint and the loss curve as artifacts,
+and tags with the git commit and the hashes of the label data.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+
+from multinav.config import Params
+from multinav.training import tracking
+from multinav.training.checkpoint import load_checkpoint
+from multinav.training.dataset import ImitationSet
+from multinav.training.loop import TrainState, train_model
+from multinav.training.plots import plot_loss_curve
+
+EXPERIMENT = "multinav-train"
+
+
+def files_hash(paths: list[Path]) -> str:
+    """sha256 over the names and bytes of ``paths`` in sorted order."""
+    digest = hashlib.sha256()
+    for path in sorted(paths):
+        digest.update(path.name.encode())
+        with path.open("rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    return digest.hexdigest()
+
+
+def run_training(
+    arch: str,
+    params: Params,
+    data: ImitationSet,
+    data_hash: str,
+    out_dir: str | Path,
+    *,
+    labels_path: str = "data/labels",
+    log=print,
+) -> TrainState:
+    """Split ``data`` by trajectory, train ``arch`` and track it; writes best.pt, last.pt,
+    loss_curve.png and history.json into ``out_dir``."""
+    import mlflow
+
+    from multinav.models.registry import build_model
+
+    cfg, model_cfg = params.train, params.model_for(arch)
+    out_dir = Path(out_dir)
+    train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
+    log(
+        f"{arch}: {len(train_set)} training samples from {train_set.n_trajectories} trajectories, "
+        f"{len(val_set)} validation samples from {val_set.n_trajectories}"
+    )
+    torch.manual_seed(cfg.seed)
+    bounds = (params.world.pedal_max, params.world.steer_max)
+    model = build_model(arch, model_cfg, bounds=bounds)
+
+    mlflow.set_tracking_uri(tracking.tracking_uri())
+    mlflow.set_experiment(EXPERIMENT)
+
+    def on_start(state: TrainState) -> None:
+        if state.mlflow_run_id:
+            mlflow.start_run(run_id=state.mlflow_run_id)
+            return
+        run = mlflow.start_run(run_name=arch)
+        state.mlflow_run_id = run.info.run_id
+        tracking.log_params(
+            mlflow,
+            {
+                "arch": arch,
+                "train": cfg.model_dump(mode="json"),
+                "model": model_cfg.model_dump(mode="json"),
+                "data": {
+                    "samples_train": len(train_set),
+                    "samples_val": len(val_set),
+                    "trajectories_train": train_set.n_trajectories,
+                    "trajectories_val": val_set.n_trajectories,
+                },
+            },
+        )
+        mlflow.set_tags(
+            {
+                "arch": arch,
+                "git_commit": tracking.git_commit(),
+                "labels_sha256": data_hash,
+                "labels_dvc_md5": tracking.dvc_out_hash(labels_path),
+                "parameters": str(model.num_parameters()),
+            }
+        )
+
+    def on_epoch(state: TrainState) -> None:
+        epoch = state.epoch
+        mlflow.log_metrics(
+            {
+                "losses/train": state.history["train_loss"][-1],
+                "losses/val": state.history["val_loss"][-1],
+                "lr": state.history["lr"][-1],
+            },
+            step=epoch,
+        )
+
+    try:
+        state = train_model(
+            model,
+            train_set,
+            val_set,
+            cfg,
+            out_dir,
+            arch=arch,
+            model_config=model_cfg.model_dump(mode="json"),
+            data_hash=data_hash,
+            on_start=on_start,
+            on_epoch=on_epoch,
+            log=log,
+        )
+        best = load_checkpoint(out_dir / "best.pt", arch=arch)
+        (out_dir / "history.json").write_text(
+            json.dumps({**state.history, "best_epoch": best["best_epoch"], "best_val_loss": best["val_loss"]})
+        )
+        curve = plot_loss_curve(state.history, f"{arch}: imitation loss", out_dir / "loss_curve.png")
+        mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
+        mlflow.log_artifact(str(curve))
+        mlflow.log_artifact(str(out_dir / "best.pt"), artifact_path="checkpoint")
+    finally:
+        if mlflow.active_run():
+            mlflow.end_run()
+    return state
