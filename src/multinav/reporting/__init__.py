@@ -1,0 +1,1 @@
+"""The report: our results beside the paper's tables, and the figures."""

@@ -1,0 +1,153 @@
+"""Markdown tables: our metrics beside the paper's, row by row.
+
+Each cell reads ``ours / paper``; a dash marks a value that does not exist (no collision is
+possible with one vehicle and no obstacle) or was not measured. In every row the best of *our*
+models is in bold. Rows the paper's training mix never contained carry an asterisk.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from multinav.reporting.paper import DISPLAY, combination_order, is_unseen, paper_results
+
+Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]  # arch -> combination -> metric -> value
+
+
+def _fmt(value: float | None, metric: str) -> str:
+    if value is None:
+        return "–"
+    if metric == "collision_rate":
+        return f"{value:.2e}"
+    return f"{value:.3f}"
+
+
+def _row_label(key: str) -> str:
+    v, o = (int(p[1:]) for p in key.split("_"))
+    star = "*" if is_unseen(key) else ""
+    return f"{v}{star} | {o}{star}"
+
+
+def _best(values: Sequence[float | None], higher_is_better: bool) -> float | None:
+    present = [v for v in values if v is not None]
+    if not present:
+        return None
+    return max(present) if higher_is_better else min(present)
+
+
+def comparison_table(
+    ours: Metrics,
+    paper: Mapping[str, Mapping[str, Mapping[str, float | None]]],
+    models: Sequence[str],
+    metric: str,
+    *,
+    higher_is_better: bool,
+) -> str:
+    """One metric for ``models``: ``ours / paper`` per combination (paper keyed combo -> model)."""
+    keys = combination_order(set(paper) | {k for arch in models for k in ours.get(arch, {})})
+    head = "| vehicles | obstacles | " + " | ".join(DISPLAY.get(m, m) for m in models) + " |"
+    lines = [head, "|---|---|" + "---|" * len(models)]
+    for key in keys:
+        mine = [ours.get(m, {}).get(key, {}).get(metric) for m in models]
+        best = _best(mine, higher_is_better)
+        cells = []
+        for model, value in zip(models, mine):
+            text = _fmt(value, metric)
+            if value is not None and value == best and sum(v is not None for v in mine) > 1:
+                text = f"**{text}**"
+            reference = paper.get(key, {}).get(model, {}).get(metric)
+            cells.append(f"{text} / {_fmt(reference, metric)}")
+        lines.append(f"| {_row_label(key)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def table1(ours: Metrics) -> str:
+    paper = paper_results()["table1"]
+    models = ("agnn", "gain", "transformer", "edgeconv", "mlp")
+    return (
+        "### Success-to-goal rate (higher is better)\n\n"
+        + comparison_table(ours, paper, models, "success_to_goal", higher_is_better=True)
+        + "\n\n### Collision rate, collisions per metre travelled (lower is better)\n\n"
+        + comparison_table(ours, paper, models, "collision_rate", higher_is_better=False)
+    )
+
+
+def ablation_table(ours: Metrics) -> str:
+    paper = paper_results()["ablation"]
+    variants = ("agnn", "agnn_no_concat", "agnn_no_unet", "transformer")
+    return (
+        "### Success-to-goal rate\n\n"
+        + comparison_table(ours, paper, variants, "success_to_goal", higher_is_better=True)
+        + "\n\n### Collision rate\n\n"
+        + comparison_table(ours, paper, variants, "collision_rate", higher_is_better=False)
+    )
+
+
+def step_efficiency_table(ours: Metrics, arch: str = "agnn") -> str:
+    """Step efficiency, the share of episodes in which every vehicle succeeds, trajectory efficiency."""
+    paper = paper_results()["table1"]
+    mine = ours.get(arch, {})
+    lines = [
+        "| vehicles | obstacles | step efficiency (ours / paper) | episodes used | all vehicles succeed | "
+        "trajectory efficiency |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key in combination_order(set(paper) | set(mine)):
+        m = mine.get(key, {})
+        ref = paper.get(key, {}).get(arch, {}).get("step_efficiency")
+        used = m.get("step_efficiency_episodes")
+        lines.append(
+            f"| {_row_label(key)} | {_fmt(m.get('step_efficiency'), 'x')} / {_fmt(ref, 'x')} | "
+            f"{'–' if used is None else used} | {_fmt(m.get('all_success_share'), 'x')} | "
+            f"{_fmt(m.get('trajectory_efficiency'), 'x')} |"
+        )
+    return "\n".join(lines)
+
+
+def fidelity_table(original: Mapping[str, Mapping[str, float | None]]) -> str:
+    """The released checkpoint in our evaluator, beside the authors' code and the paper."""
+    ref = paper_results()["original_code_on_checkpoint"]["rows"]
+    paper = paper_results()["table1"]
+    lines = [
+        "| vehicles | obstacles | success: ours | authors' code (300) | paper | Δ vs authors' code | "
+        "collision rate: ours | authors' code | paper | all vehicles succeed | episodes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key in combination_order(set(paper) | set(original)):
+        m = original.get(key, {})
+        r = ref.get(key, {})
+        p = paper.get(key, {}).get("agnn", {})
+        ours_s, ref_s = m.get("success_to_goal"), r.get("success_to_goal")
+        delta = "–" if ours_s is None or ref_s is None else f"{ours_s - ref_s:+.3f}"
+        lines.append(
+            f"| {_row_label(key)} | {_fmt(ours_s, 'x')} | {_fmt(ref_s, 'x')} | "
+            f"{_fmt(p.get('success_to_goal'), 'x')} | {delta} | {_fmt(m.get('collision_rate'), 'collision_rate')} | "
+            f"{_fmt(r.get('collision_rate'), 'collision_rate')} | {_fmt(p.get('collision_rate'), 'collision_rate')} | "
+            f"{_fmt(m.get('all_success_share'), 'x')} | {m.get('episodes', '–')} |"
+        )
+    return "\n".join(lines)
+
+
+def runtime_table(runtime: Mapping[str, Mapping[str, float | None]], models: Sequence[str]) -> str:
+    """Milliseconds per control step: the MPC expert and each model, ours beside the paper's."""
+    paper = paper_results()["runtime_seconds_per_step"]
+    head = "| vehicles | obstacles | MPC expert (ours / paper) | " + " | ".join(
+        f"{DISPLAY.get(m, m)}" + (" (ours / paper CPU)" if m == "agnn" else "") for m in models
+    )
+    lines = [head + " |", "|---|---|---|" + "---|" * len(models)]
+
+    def ms(value: float | None) -> str:
+        return "–" if value is None else f"{value:.2f}"
+
+    for key in combination_order(set(paper) | set(runtime)):
+        mine, ref = runtime.get(key, {}), paper.get(key, {})
+        mpc_ref = None if ref.get("mpc_s") is None else 1000 * ref["mpc_s"]
+        cells = [f"{ms(mine.get('expert'))} / {ms(mpc_ref)}"]
+        for model in models:
+            cell = ms(mine.get(model))
+            if model == "agnn":
+                cpu = None if ref.get("agnn_cpu_s") is None else 1000 * ref["agnn_cpu_s"]
+                cell += f" / {ms(cpu)}"
+            cells.append(cell)
+        lines.append(f"| {_row_label(key)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
