@@ -119,10 +119,10 @@ def fidelity_table(original: Mapping[str, Mapping[str, float | None]]) -> str:
         p = paper.get(key, {}).get("agnn", {})
         ours_s, ref_s = m.get("success_to_goal"), r.get("success_to_goal")
         delta = "–" if ours_s is None or ref_s is None else f"{ours_s - ref_s:+.3f}"
+        rates = [_fmt(d.get("collision_rate"), "collision_rate") for d in (m, r, p)]
         lines.append(
             f"| {_row_label(key)} | {_fmt(ours_s, 'x')} | {_fmt(ref_s, 'x')} | "
-            f"{_fmt(p.get('success_to_goal'), 'x')} | {delta} | {_fmt(m.get('collision_rate'), 'collision_rate')} | "
-            f"{_fmt(r.get('collision_rate'), 'collision_rate')} | {_fmt(p.get('collision_rate'), 'collision_rate')} | "
+            f"{_fmt(p.get('success_to_goal'), 'x')} | {delta} | {' | '.join(rates)} | "
             f"{_fmt(m.get('all_success_share'), 'x')} | {m.get('episodes', '–')} |"
         )
     return "\n".join(lines)
