@@ -1,0 +1,31 @@
+"""Stage `train@{arch}`: imitation training of one architecture on the expert labels.
+
+Writes data/models/{arch}/best.pt, last.pt, loss_curve.png and history.json, and logs one MLflow
+run. An interrupted run resumes from last.pt (the output is declared `persist: true`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from multinav.config import TRAINABLE_ARCHITECTURES, load_params
+from multinav.training.labels import load_imitation_set
+from multinav.training.run import run_training
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--arch", required=True, choices=TRAINABLE_ARCHITECTURES)
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--labels", type=Path, default=Path("data/labels"))
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+
+    params = load_params(args.params)
+    data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
+    run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels))
+
+
+if __name__ == "__main__":
+    main()
