@@ -8,7 +8,7 @@ from synthetic_labels import synthetic_set
 
 from multinav.config import ModelParams, TrainParams
 from multinav.models.registry import TRAINABLE, build_model
-from multinav.training.checkpoint import CheckpointError, load_checkpoint
+from multinav.training.checkpoint import CheckpointError, load_training_checkpoint
 from multinav.training.dataset import ImitationSet
 from multinav.training.loop import evaluate_loss, train_model
 
@@ -25,7 +25,7 @@ def _train(arch, tmp_path, data, **kw):
     model = build_model(arch, SMALL)
     train, val = data.split(0.25, seed=0)
     return model, train_model(
-        model, train, val, cfg(**kw), tmp_path, arch=arch, model_config=SMALL.model_dump(),
+        model, train, val, cfg(**kw), tmp_path, arch=arch, model_params=SMALL,
         data_hash="synthetic", log=lambda _: None,
     )  # fmt: skip
 
@@ -45,7 +45,7 @@ def test_overfits_a_handful_of_samples(tmp_path):
     torch.manual_seed(0)
     model = build_model("agnn", ModelParams(hidden=32, norm="none"))
     config = cfg(max_epochs=400, batch_size=8, lr=3e-3, weight_decay=0.0, obstacle_weight=0.0)
-    train_model(model, data, data, config, tmp_path, arch="agnn", model_config={}, data_hash="x",
+    train_model(model, data, data, config, tmp_path, arch="agnn", model_params=SMALL, data_hash="x",
                 log=lambda _: None)  # fmt: skip
     model.eval()
     assert evaluate_loss(model, data, config, torch.device("cpu")) < 1e-3
@@ -67,20 +67,20 @@ def test_resume_continues_exactly(tmp_path):
     torch.manual_seed(0)
     with pytest.raises(Interrupt):
         train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=4), tmp_path / "cut", arch="agnn",
-                    model_config=SMALL.model_dump(), data_hash="synthetic", on_epoch=stop_after_two,
+                    model_params=SMALL, data_hash="synthetic", on_epoch=stop_after_two,
                     log=lambda _: None)  # fmt: skip
-    assert load_checkpoint(tmp_path / "cut" / "last.pt")["epoch"] == 2
+    assert load_training_checkpoint(tmp_path / "cut" / "last.pt")[1]["extra"]["epoch"] == 2
 
     logs = []
     torch.manual_seed(123)  # a resumed run must not depend on the fresh initialisation
     resumed = train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=4), tmp_path / "cut",
-                          arch="agnn", model_config=SMALL.model_dump(), data_hash="synthetic",
+                          arch="agnn", model_params=SMALL, data_hash="synthetic",
                           log=logs.append)  # fmt: skip
     assert "resuming agnn" in logs[0] and "at epoch 2" in logs[0]
     np.testing.assert_allclose(resumed.history["train_loss"], full.history["train_loss"], rtol=1e-6)
     np.testing.assert_allclose(resumed.history["val_loss"], full.history["val_loss"], rtol=1e-6)
-    a = load_checkpoint(tmp_path / "full" / "last.pt")["model_state"]
-    b = load_checkpoint(tmp_path / "cut" / "last.pt")["model_state"]
+    a = load_training_checkpoint(tmp_path / "full" / "last.pt")[0].state_dict()
+    b = load_training_checkpoint(tmp_path / "cut" / "last.pt")[0].state_dict()
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
 
@@ -89,8 +89,8 @@ def test_same_seed_same_weights(tmp_path):
     data = synthetic_set(seed=2)
     _train("gain", tmp_path / "a", data, max_epochs=2)
     _train("gain", tmp_path / "b", data, max_epochs=2)
-    a = load_checkpoint(tmp_path / "a" / "best.pt")["model_state"]
-    b = load_checkpoint(tmp_path / "b" / "best.pt")["model_state"]
+    a = load_training_checkpoint(tmp_path / "a" / "best.pt")[0].state_dict()
+    b = load_training_checkpoint(tmp_path / "b" / "best.pt")[0].state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -101,7 +101,7 @@ def test_finished_run_is_not_retrained(tmp_path):
     model = build_model("mlp", SMALL)
     train, val = data.split(0.25, seed=0)
     state = train_model(model, train, val, cfg(max_epochs=2), tmp_path, arch="mlp",
-                        model_config=SMALL.model_dump(), data_hash="synthetic", log=logs.append)  # fmt: skip
+                        model_params=SMALL, data_hash="synthetic", log=logs.append)  # fmt: skip
     assert state.finished and state.epoch == 2
     assert not any("epoch" in line and "train" in line for line in logs[1:])
 
@@ -112,18 +112,18 @@ def test_stale_checkpoint_restarts_and_foreign_or_corrupt_ones_fail(tmp_path):
     logs = []
     model = build_model("mlp", SMALL)
     train, val = data.split(0.25, seed=0)
-    train_model(model, train, val, cfg(max_epochs=1), tmp_path, arch="mlp", model_config=SMALL.model_dump(),
+    train_model(model, train, val, cfg(max_epochs=1), tmp_path, arch="mlp", model_params=SMALL,
                 data_hash="other labels", log=logs.append)  # fmt: skip
     assert "different data_hash; starting afresh" in logs[0]
     with pytest.raises(CheckpointError, match="architecture 'mlp', expected 'agnn'"):
         train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=1), tmp_path, arch="agnn",
-                    model_config={}, data_hash="x", log=lambda _: None)  # fmt: skip
+                    model_params=SMALL, data_hash="x", log=lambda _: None)  # fmt: skip
     (tmp_path / "last.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
-        load_checkpoint(tmp_path / "last.pt")
+    with pytest.raises(CheckpointError, match="not a readable weights-only checkpoint"):
+        load_training_checkpoint(tmp_path / "last.pt")
     torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
-    with pytest.raises(CheckpointError, match="not a multinav checkpoint"):
-        load_checkpoint(tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not a multinav.model/1 checkpoint"):
+        load_training_checkpoint(tmp_path / "foreign.pt")
 
 
 def test_split_is_by_trajectory():

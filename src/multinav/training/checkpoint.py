@@ -1,65 +1,50 @@
-"""Training checkpoints: the weights plus everything needed to resume or to rebuild the model.
+"""Training checkpoints: a model file of :mod:`multinav.models.checkpoint` (architecture, model
+params, bounds, weights) whose ``extra`` carries what resuming needs.
 
-A checkpoint is a plain dict saved with ``torch.save`` and read with
-``torch.load(weights_only=True)``: only tensors, numbers, strings, lists and dicts, never pickled
-objects. Keys:
+``extra`` keys:
 
-    format            "multinav.checkpoint/1"
-    arch              registry name of the architecture
-    model_config      the keyword arguments that rebuild the model
-    train_config      the ``train`` params block of the run
-    data_hash         content hash of the label shards it was trained on
-    epoch             epochs completed
-    model_state       state_dict
-    optimizer_state   Adam state_dict
-    scheduler_state   ReduceLROnPlateau state_dict
-    val_loss          validation loss after ``epoch``
-    best_val_loss     best validation loss so far, and ``best_epoch``
-    epochs_since_best early-stopping counter
-    history           per-epoch lists: train_loss, val_loss, lr
-    finished          whether training ended (early stop or max epochs)
-    mlflow_run_id     the MLflow run to continue on resume (or "")
+    train_config       the ``train`` params block of the run
+    data_hash          content hash of the label shards it was trained on
+    epoch              epochs completed
+    optimizer_state    Adam state_dict
+    scheduler_state    ReduceLROnPlateau state_dict
+    val_loss           validation loss after ``epoch``
+    best_val_loss      best validation loss so far, and ``best_epoch``
+    epochs_since_best  early-stopping counter
+    history            per-epoch lists: train_loss, val_loss, lr
+    finished           whether training ended (early stop or max epochs)
+    mlflow_run_id      the MLflow run to continue on resume (or "")
+
+Any file that :class:`multinav.models.policy.Policy` can load is therefore also what training
+writes: ``best.pt`` goes straight into evaluation.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
-import torch
+from multinav.config import ModelParams
+from multinav.models.backbone import GraphController
+from multinav.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
-FORMAT = "multinav.checkpoint/1"
-REQUIRED = ("arch", "model_config", "model_state", "epoch")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that is missing, corrupt, or of another architecture."""
+__all__ = ["CheckpointError", "load_training_checkpoint", "save_training_checkpoint"]
 
 
-def save_checkpoint(payload: dict[str, Any], path: str | Path) -> None:
+def save_training_checkpoint(
+    path: str | Path, model: GraphController, arch: str, params: ModelParams, extra: dict[str, Any]
+) -> None:
     """Write atomically: a kill during the write never leaves a truncated checkpoint behind."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save({"format": FORMAT, **payload}, tmp)
-    tmp.replace(path)
+    save_checkpoint(path, model, architecture=arch, params=params, extra=extra)
 
 
-def load_checkpoint(path: str | Path, arch: str | None = None) -> dict[str, Any]:
-    """Read a checkpoint; with ``arch``, refuse one saved for another architecture."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises many types for a damaged or foreign file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a multinav checkpoint (format {FORMAT!r} expected)")
-    missing = [k for k in REQUIRED if k not in payload]
-    if missing:
-        raise CheckpointError(f"{path}: checkpoint lacks {', '.join(missing)}")
-    if arch is not None and payload["arch"] != arch:
-        raise CheckpointError(f"{path}: checkpoint of architecture {payload['arch']!r}, expected {arch!r}")
-    return payload
+def load_training_checkpoint(
+    path: str | Path, arch: str | None = None
+) -> tuple[GraphController, dict[str, Any]]:
+    """The model and its metadata; with ``arch``, refuse a checkpoint of another architecture."""
+    model, meta = load_checkpoint(path)
+    if arch is not None and meta["architecture"] != arch:
+        raise CheckpointError(
+            f"{path}: checkpoint of architecture {meta['architecture']!r}, expected {arch!r}"
+        )
+    return model, meta

@@ -21,14 +21,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
-from multinav.config import TrainParams
+from multinav.config import ModelParams, TrainParams
+from multinav.models.backbone import GraphController
 from multinav.models.graph import graph_from_batch
-from multinav.training.checkpoint import load_checkpoint, save_checkpoint
+from multinav.training.checkpoint import load_training_checkpoint, save_training_checkpoint
 from multinav.training.dataset import ImitationSet
 
 
@@ -93,14 +93,14 @@ EpochHook = Callable[[TrainState], None]
 
 
 def train_model(
-    model: torch.nn.Module,
+    model: GraphController,
     train_set: ImitationSet,
     val_set: ImitationSet,
     cfg: TrainParams,
     out_dir: str | Path,
     *,
     arch: str,
-    model_config: dict[str, Any],
+    model_params: ModelParams,
     data_hash: str,
     on_epoch: EpochHook | None = None,
     on_start: EpochHook | None = None,
@@ -108,7 +108,7 @@ def train_model(
 ) -> TrainState:
     """Train ``model`` (freshly initialised under ``cfg.seed``) and write best.pt and last.pt.
 
-    If ``out_dir/last.pt`` belongs to the same architecture, model config, train config and data,
+    If ``out_dir/last.pt`` belongs to the same architecture, model params, train config and data,
     training resumes from it; a checkpoint of another run is set aside with a message, a corrupt
     one is an error. ``on_start`` runs once (after any resume) and ``on_epoch`` after every epoch,
     e.g. for MLflow logging.
@@ -121,42 +121,38 @@ def train_model(
         optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
     )
     state = TrainState()
-    train_config = cfg.model_dump(mode="json")
-    identity = {
-        "arch": arch,
-        "model_config": model_config,
-        "train_config": train_config,
-        "data_hash": data_hash,
-    }
+    identity = {"train_config": cfg.model_dump(mode="json"), "data_hash": data_hash}
 
     last = out_dir / "last.pt"
     if last.exists():
-        ckpt = load_checkpoint(last, arch=arch)
-        stale = [k for k, v in identity.items() if ckpt.get(k) != v]
+        saved, meta = load_training_checkpoint(last, arch=arch)
+        extra = meta["extra"]
+        stale = [k for k, v in identity.items() if extra.get(k) != v]
+        if meta["model_params"] != model_params:
+            stale.insert(0, "model params")
         if stale:
             log(f"{last}: different {', '.join(stale)}; starting afresh")
         else:
-            model.load_state_dict(ckpt["model_state"])
-            optimizer.load_state_dict(ckpt["optimizer_state"])
-            scheduler.load_state_dict(ckpt["scheduler_state"])
+            model.load_state_dict(saved.state_dict())
+            optimizer.load_state_dict(extra["optimizer_state"])
+            scheduler.load_state_dict(extra["scheduler_state"])
             state = TrainState(
-                epoch=ckpt["epoch"],
-                best_val_loss=ckpt["best_val_loss"],
-                best_epoch=ckpt["best_epoch"],
-                epochs_since_best=ckpt["epochs_since_best"],
-                finished=ckpt["finished"],
-                history={k: list(v) for k, v in ckpt["history"].items()},
-                mlflow_run_id=ckpt.get("mlflow_run_id", ""),
+                epoch=extra["epoch"],
+                best_val_loss=extra["best_val_loss"],
+                best_epoch=extra["best_epoch"],
+                epochs_since_best=extra["epochs_since_best"],
+                finished=extra["finished"],
+                history={k: list(v) for k, v in extra["history"].items()},
+                mlflow_run_id=extra.get("mlflow_run_id", ""),
             )
             log(f"resuming {arch} from {last} at epoch {state.epoch}")
     if on_start:
         on_start(state)
 
-    def payload(val_loss: float) -> dict[str, Any]:
-        return {
+    def save(path: Path, val_loss: float) -> None:
+        extra = {
             **identity,
             "epoch": state.epoch,
-            "model_state": model.state_dict(),
             "optimizer_state": optimizer.state_dict(),
             "scheduler_state": scheduler.state_dict(),
             "val_loss": val_loss,
@@ -167,6 +163,7 @@ def train_model(
             "finished": state.finished,
             "mlflow_run_id": state.mlflow_run_id,
         }
+        save_training_checkpoint(path, model, arch, model_params, extra)
 
     while not state.finished:
         tic = time.perf_counter()
@@ -202,8 +199,8 @@ def train_model(
             state.epochs_since_best += 1
         state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
         if improved:
-            save_checkpoint(payload(val_loss), out_dir / "best.pt")
-        save_checkpoint(payload(val_loss), last)
+            save(out_dir / "best.pt", val_loss)
+        save(last, val_loss)
         log(
             f"{arch} epoch {state.epoch:4d}/{cfg.max_epochs}  train {train_loss:.5f}  val {val_loss:.5f}  "
             f"lr {lr:.1e}  best {state.best_val_loss:.5f} @ {state.best_epoch}  "

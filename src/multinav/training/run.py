@@ -16,7 +16,7 @@ import torch
 
 from multinav.config import Params
 from multinav.training import tracking
-from multinav.training.checkpoint import load_checkpoint
+from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.dataset import ImitationSet
 from multinav.training.loop import TrainState, train_model
 from multinav.training.plots import plot_loss_curve
@@ -114,13 +114,13 @@ def run_training(
             cfg,
             out_dir,
             arch=arch,
-            model_config=model_cfg.model_dump(mode="json"),
+            model_params=model_cfg,
             data_hash=data_hash,
             on_start=on_start,
             on_epoch=on_epoch,
             log=log,
         )
-        best = load_checkpoint(out_dir / "best.pt", arch=arch)
+        best = load_training_checkpoint(out_dir / "best.pt", arch=arch)[1]["extra"]
         (out_dir / "history.json").write_text(
             json.dumps({**state.history, "best_epoch": best["best_epoch"], "best_val_loss": best["val_loss"]})
         )
