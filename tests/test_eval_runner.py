@@ -69,6 +69,38 @@ def test_batches_that_straddle_combinations_give_the_same_results(rows):
         assert res.episodes["id"].to_pylist() == [r[0] for r in group]
 
 
+class Yielding:
+    """Goal seeking, but a vehicle brakes while another real vehicle is within 6 m ahead of it."""
+
+    def __call__(self, batch):
+        u = GoalSeekingPolicy()(batch)
+        pos, psi = batch.states[..., :2], batch.states[..., 2]
+        rel = pos[:, None, :, :] - pos[:, :, None, :]  # [b, i, j] = p_j - p_i
+        ahead = rel[..., 0] * np.cos(psi)[..., None] + rel[..., 1] * np.sin(psi)[..., None]
+        near = (np.linalg.norm(rel, axis=-1) < 6) & (ahead > 0) & batch.vehicle_mask[:, None, :]
+        brake = near.any(-1)
+        u[..., 0] = np.where(brake & batch.vehicle_mask, -0.5, u[..., 0])
+        return u
+
+
+def test_independent_run_only_where_step_efficiency_uses_it(rows):
+    joint_policy, free = Yielding(), GoalSeekingPolicy()
+    results = {r.key: r for r in evaluate_policy(joint_policy, rows, _cfg(), MODEL, FP, free)}
+    for key, group in select_scenarios(rows).items():
+        batch = SceneBatch.from_scenarios([r[2] for r in group])
+        jm = episode_metrics(rollout(joint_policy, batch, MODEL, 80))
+        im = episode_metrics(rollout(free, batch, MODEL, 80))
+        res = results[key]
+        assert res.summary == summarize(jm, im)  # as if the independent run covered everything
+        ran = res.episodes["independent_steps"].is_valid().to_numpy(zero_copy_only=False)
+        np.testing.assert_array_equal(ran, jm.all_success)
+        settle = res.episodes["independent_settle"].to_pylist()
+        for k in np.flatnonzero(ran):
+            assert settle[k] == im.settle_steps[k].tolist()
+    multi = [r.summary["step_efficiency"] for k, r in results.items() if not k.startswith("v1_")]
+    assert any(eff is not None for eff in multi)  # a multi-vehicle episode went through the mapping
+
+
 def test_episode_table_round_trip(rows, tmp_path):
     policy = GoalSeekingPolicy()
     results = list(evaluate_policy(policy, rows, _cfg(step_efficiency=False), MODEL, FP))

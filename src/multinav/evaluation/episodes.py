@@ -91,9 +91,13 @@ def episodes_table(
     ids: Sequence[str],
     rollouts: Rollouts,
     metrics: EpisodeMetrics,
-    independent: tuple[Rollouts, EpisodeMetrics] | None = None,
+    independent: tuple[np.ndarray, Rollouts, EpisodeMetrics] | None = None,
 ) -> pa.Table:
-    """Rows for episodes whose scenes all have N = ``vehicle slots`` real vehicles and M discs."""
+    """Rows for episodes whose scenes all have N real vehicles and M discs, no padding.
+
+    ``independent`` = (rows, rollouts, metrics) of the run without vehicle-vehicle edges for the
+    episodes ``rows``; the independent columns of the other episodes are null.
+    """
     scenes = rollouts.scenes
     e, n = scenes.vehicle_mask.shape
     m = scenes.obstacle_mask.shape[1]
@@ -122,16 +126,18 @@ def episodes_table(
         "vehicle_onsets": pa.array(metrics.vehicle_onsets.astype(np.int32)),
         "obstacle_onsets": pa.array(metrics.obstacle_onsets.astype(np.int32)),
     }
-    if independent is None:
-        cols["independent_steps"] = pa.nulls(e, pa.int32())
-        cols["independent_success"] = pa.nulls(e, pa.list_(pa.bool_()))
-        cols["independent_settle"] = pa.nulls(e, pa.list_(pa.int32()))
-    else:
-        ind_roll, ind = independent
-        cols["independent_steps"] = pa.array(ind_roll.steps.astype(np.int32))
-        cols["independent_success"] = _ragged(per_vehicle(ind.success), None, pa.bool_())
-        settle = ind.settle_steps.astype(np.int32)
-        cols["independent_settle"] = _ragged(per_vehicle(settle), None, pa.int32())
+    ind_steps = [None] * e
+    ind_success: list = [None] * e
+    ind_settle: list = [None] * e
+    if independent is not None:
+        rows, ind_roll, ind = independent
+        for k, row in enumerate(np.asarray(rows, int)):
+            ind_steps[row] = int(ind_roll.steps[k])
+            ind_success[row] = ind.success[k].tolist()
+            ind_settle[row] = ind.settle_steps[k].tolist()
+    cols["independent_steps"] = pa.array(ind_steps, pa.int32())
+    cols["independent_success"] = pa.array(ind_success, pa.list_(pa.bool_()))
+    cols["independent_settle"] = pa.array(ind_settle, pa.list_(pa.int32()))
     return pa.table(cols, schema=EPISODE_SCHEMA)
 
 

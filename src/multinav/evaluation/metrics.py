@@ -91,6 +91,9 @@ class EpisodeMetrics:
     def __len__(self) -> int:
         return len(self.steps)
 
+    def __getitem__(self, index) -> EpisodeMetrics:
+        return EpisodeMetrics(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
     @classmethod
     def concatenate(cls, parts: Sequence[EpisodeMetrics]) -> EpisodeMetrics:
         """Join episode sets with the same number of vehicle slots."""
@@ -223,12 +226,17 @@ def _ratio(num: float, den: float) -> float | None:
     return float(num / den) if den > 0 else None
 
 
-def summarize(joint: EpisodeMetrics, independent: EpisodeMetrics | None = None) -> dict:
+def summarize(
+    joint: EpisodeMetrics,
+    independent: EpisodeMetrics | None = None,
+    independent_rows: np.ndarray | None = None,
+) -> dict:
     """Aggregate metrics of one set of episodes (normally one combination).
 
-    ``independent`` holds the same episodes run without vehicle-vehicle interaction (for step
-    efficiency); without it, ``step_efficiency`` is None. ``collision_rate`` is None when no
-    episode has a pair that could collide (one vehicle, no obstacle) or nothing moved.
+    ``independent`` holds episodes ``independent_rows`` of ``joint`` (default: all of them) run
+    without vehicle-vehicle interaction, for step efficiency; without it ``step_efficiency`` is
+    None, as it is when no episode fully succeeds in both runs. ``collision_rate`` is None when
+    no episode has a pair that could collide (one vehicle, no obstacle) or nothing moved.
     """
     if len(joint) == 0:
         raise ValueError("no episodes to summarize")
@@ -248,11 +256,12 @@ def summarize(joint: EpisodeMetrics, independent: EpisodeMetrics | None = None) 
         "mean_steps": float(joint.steps.mean()),
     }
     if independent is not None:
-        if len(independent) != len(joint):
-            raise ValueError("the independent run must cover the same episodes as the joint run")
-        both = joint.all_success & independent.all_success
+        rows = np.arange(len(joint)) if independent_rows is None else np.asarray(independent_rows, int)
+        if len(rows) != len(independent):
+            raise ValueError("the independent run must cover the same episodes as independent_rows")
+        both = joint.all_success[rows] & independent.all_success
         out["step_efficiency"] = _ratio(
-            independent.sequential_steps[both].sum(), joint.parallel_steps[both].sum()
+            independent.sequential_steps[both].sum(), joint.parallel_steps[rows][both].sum()
         )
         out["step_efficiency_episodes"] = int(both.sum())
     return out

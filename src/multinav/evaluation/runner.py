@@ -93,10 +93,13 @@ def evaluate_policy(
     independent_policy: Policy | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Iterator[CombinationResult]:
-    """Run ``policy`` (and ``independent_policy``, the same controller with vehicle-vehicle edges
-    removed, for step efficiency) on the selected scenarios; yield one result per combination.
+    """Run ``policy`` on the selected scenarios; yield one result per combination.
 
-    ``progress(k)`` is called after every batch with the number of episodes it finished.
+    ``independent_policy`` is the same controller with vehicle-vehicle edges removed, for step
+    efficiency. It runs only where step efficiency can use it, on the episodes in which every
+    vehicle of the joint run succeeded; with one vehicle there is no edge to remove, so those
+    episodes reuse the joint run. ``progress(k)`` is called after every batch with the number of
+    episodes it finished.
     """
     groups = select_scenarios(rows, cfg.combinations, cfg.scenarios_per_combination)
     flat = [(key, row) for key, grp in groups.items() for row in grp]
@@ -109,35 +112,57 @@ def evaluate_policy(
 
     for lo in range(0, len(flat), cfg.batch_size):
         chunk = flat[lo : lo + cfg.batch_size]
-        batch = SceneBatch.from_scenarios([row[2] for _, row in chunk])
-        joint = rollout(policy, batch, model, cfg.max_steps, stop)
-        indep = (
-            rollout(independent_policy, batch, model, cfg.max_steps, stop)
-            if independent_policy is not None
-            else None
-        )
         keys = np.array([key for key, _ in chunk])
+        joint = rollout(
+            policy, SceneBatch.from_scenarios([r[2] for _, r in chunk]), model, cfg.max_steps, stop
+        )
+        scored = {}
         for key in dict.fromkeys(keys):
             idx = np.flatnonzero(keys == key)
-            n, m = _key_order(key)
-            j = _restrict(joint, idx, n, m)
-            jm = score(j)
-            ind = None
-            if indep is not None:
-                i = _restrict(indep, idx, n, m)
-                ind = (i, score(i))
+            j = _restrict(joint, idx, *_key_order(key))
+            scored[key] = (idx, j, score(j))
+        indep = {}
+        if independent_policy is not None:
+            indep = _independent_runs(independent_policy, chunk, scored, model, cfg, stop, score)
+        for key, (idx, j, jm) in scored.items():
+            ind = indep.get(key)
             ids = [chunk[k][1][0] for k in idx]
-            parts[key].append((jm, ind[1] if ind else None, episodes_table(ids, j, jm, ind)))
+            parts[key].append((jm, ind, episodes_table(ids, j, jm, ind)))
             remaining[key] -= len(idx)
             if remaining[key] == 0:
-                done = parts.pop(key)
-                joint_m = EpisodeMetrics.concatenate([p[0] for p in done])
-                ind_m = (
-                    EpisodeMetrics.concatenate([p[1] for p in done])
-                    if independent_policy is not None
-                    else None
-                )
-                table = pa.concat_tables([p[2] for p in done])
-                yield CombinationResult(key, summarize(joint_m, ind_m), table)
+                yield _finish(key, parts.pop(key), independent_policy is not None)
         if progress is not None:
             progress(len(chunk))
+
+
+def _independent_runs(policy, chunk, scored, model, cfg, stop, score) -> dict:
+    """Per key: (rows within the key's share of the batch, their rollouts, their metrics)."""
+    out, wanted = {}, []
+    for key, (_, j, jm) in scored.items():
+        rows = np.flatnonzero(jm.all_success)
+        if _key_order(key)[0] == 1:
+            out[key] = (rows, j[rows], jm[rows])
+        else:
+            none = rows[:0]
+            out[key] = (none, j[none], jm[none])
+            wanted += [(key, r) for r in rows]
+    if wanted:
+        scenes = [chunk[scored[key][0][r]][1][2] for key, r in wanted]
+        run = rollout(policy, SceneBatch.from_scenarios(scenes), model, cfg.max_steps, stop)
+        owner = np.array([key for key, _ in wanted])
+        for key in dict.fromkeys(owner):
+            sel = np.flatnonzero(owner == key)
+            i = _restrict(run, sel, *_key_order(key))
+            out[key] = (np.array([wanted[k][1] for k in sel]), i, score(i))
+    return out
+
+
+def _finish(key: str, done: list, with_independent: bool) -> CombinationResult:
+    joint = EpisodeMetrics.concatenate([p[0] for p in done])
+    independent = rows = None
+    if with_independent:
+        offsets = np.cumsum([0] + [len(p[0]) for p in done])
+        independent = EpisodeMetrics.concatenate([p[1][2] for p in done])
+        rows = np.concatenate([p[1][0] + off for p, off in zip(done, offsets)])
+    table = pa.concat_tables([p[2] for p in done])
+    return CombinationResult(key, summarize(joint, independent, rows), table)
