@@ -1,0 +1,177 @@
+"""Checkpoints: the authors' released A-GNN weights, and this project's own model files.
+
+The released file (``weights/original_IterGNN_UAttentionConv.pth``, MIT, see ``weights/NOTICE``)
+is a plain state_dict of 230 tensors saved from ``cuda:0`` (ORIGINAL_IMPLEMENTATION.md section
+12). :func:`load_original` checks its sha256, renames its keys onto :class:`GraphController`
+with :func:`UAttention` layers (K = C_out, BatchNorm), checks that every tensor is present with
+the right shape and nothing is left over, and returns the model in eval mode.
+
+Own checkpoints (:func:`save_checkpoint` / :func:`load_checkpoint`) are dicts of plain values
+and tensors, readable with ``torch.load(weights_only=True)``, that carry the architecture name,
+its :class:`~multinav.config.ModelParams` and the control bounds, so a model is rebuilt from the
+file alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from multinav.config import ModelParams
+from multinav.models.backbone import GraphController
+
+ORIGINAL_FILE = "original_IterGNN_UAttentionConv.pth"
+ORIGINAL_SHA256 = "3fa683bfc579c896f41bd3424bc7c9fede52f6540cb8e936575cac9188df6969"
+ORIGINAL_PARAMETERS = 473_846
+FORMAT = "multinav.model/1"
+
+# original key fragment -> ours, applied in order
+_RENAMES: tuple[tuple[str, str], ...] = (
+    (r"^block0\.", "encoder."),
+    (r"^block3\.", "decoder."),
+    (r"^block1\.", "blocks.0."),
+    (r"^block2\.", "blocks.1."),
+    (r"\.bn(\d)\.", r".norm\1."),
+    (r"\.lin_skip\.", ".lin_root."),
+    (r"\.query_bn\.", ".query_norm."),
+    (r"\.encoder_layer1\.", ".encoder1."),
+    (r"\.encoder_layer2\.", ".encoder2."),
+    (r"\.decoder1_layer2\.", ".key_hidden."),
+    (r"\.decoder1_layer1\.", ".key_out."),
+    (r"\.decoder2_layer2\.", ".value_hidden."),
+    (r"\.decoder2_layer1\.", ".value_out."),
+    (r"\.bn\.", ".norm."),
+)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or does not match its model."""
+
+
+def original_path() -> Path:
+    """Path of the released checkpoint shipped inside the package."""
+    return Path(str(files("multinav.models").joinpath("weights", ORIGINAL_FILE)))
+
+
+def sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def rename_original_key(key: str) -> str:
+    """Map a key of the released state_dict onto this package's module names."""
+    for pattern, repl in _RENAMES:
+        key = re.sub(pattern, repl, key)
+    return key
+
+
+def original_architecture(bounds: tuple[float, float] = (1.0, 0.8)) -> GraphController:
+    """An untrained ``agnn`` of exactly the released checkpoint's shape."""
+    from multinav.models.registry import build_model
+
+    return build_model("agnn", ModelParams(hidden=80, blocks=2, latent=None, norm="batch"),
+                       bounds=bounds)  # fmt: skip
+
+
+def _read(path: Path) -> Any:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for corrupt or unsafe files
+        raise CheckpointError(f"{path}: not a readable weights-only checkpoint ({err})") from None
+
+
+def _load_into(model: torch.nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    wrong = [
+        f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}"
+        for k, v in expected.items()
+        if k in state and state[k].shape != v.shape
+    ]
+    problems = []
+    if missing:
+        problems.append(f"missing {len(missing)} tensors, e.g. {missing[:3]}")
+    if unexpected:
+        problems.append(f"{len(unexpected)} unexpected tensors, e.g. {unexpected[:3]}")
+    if wrong:
+        problems.append(f"{len(wrong)} shape mismatches, e.g. {wrong[:3]}")
+    if problems:
+        raise CheckpointError(f"{source}: does not match the model: " + "; ".join(problems))
+    model.load_state_dict(state)
+
+
+def load_original(
+    path: str | Path | None = None, *, bounds: tuple[float, float] = (1.0, 0.8)
+) -> GraphController:
+    """The released A-GNN (registry name ``original``), in eval mode, on the CPU."""
+    path = Path(path) if path is not None else original_path()
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    digest = sha256(path)
+    if digest != ORIGINAL_SHA256:
+        raise CheckpointError(f"{path}: sha256 {digest} is not the released {ORIGINAL_SHA256}")
+    raw = _read(path)
+    state = {rename_original_key(k): v for k, v in raw.items()}
+    model = original_architecture(bounds)
+    _load_into(model, state, str(path))
+    if model.num_parameters() != ORIGINAL_PARAMETERS:  # guards the architecture, not the file
+        raise CheckpointError(f"expected {ORIGINAL_PARAMETERS} parameters, got {model.num_parameters()}")
+    return model.eval()
+
+
+# ---------------------------------------------------------------------------- own checkpoints
+def save_checkpoint(
+    path: str | Path,
+    model: GraphController,
+    *,
+    architecture: str,
+    params: ModelParams,
+    extra: dict[str, Any] | None = None,
+) -> None:
+    """Write ``model`` with what is needed to rebuild it; ``extra`` holds plain values or tensors
+    (epoch, validation loss, optimiser state, ...), returned by :func:`load_checkpoint`."""
+    from multinav.models.registry import TRAINABLE
+
+    if architecture not in TRAINABLE:
+        raise ValueError(f"architecture {architecture!r} is not one of {TRAINABLE}")
+    payload = {
+        "format": FORMAT,
+        "architecture": architecture,
+        "model_params": params.model_dump(mode="json"),
+        "bounds": [float(b) for b in model.bounds.tolist()],
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "extra": extra or {},
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".partial")
+    torch.save(payload, tmp)
+    tmp.replace(path)  # never leave a half-written checkpoint under the real name
+
+
+def load_checkpoint(path: str | Path) -> tuple[GraphController, dict[str, Any]]:
+    """Rebuild a model written by :func:`save_checkpoint`; returns (model in eval mode, metadata
+    with ``architecture``, ``model_params``, ``bounds`` and ``extra``)."""
+    from multinav.models.registry import build_model
+
+    path = Path(path)
+    raw = _read(path)
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
+    try:
+        params = ModelParams.model_validate_json(json.dumps(raw["model_params"]))
+        model = build_model(raw["architecture"], params, bounds=tuple(raw["bounds"]))
+    except (KeyError, ValueError) as err:
+        raise CheckpointError(f"{path}: bad model description ({err})") from None
+    _load_into(model, raw["state_dict"], str(path))
+    meta = {k: raw[k] for k in ("architecture", "bounds", "extra")}
+    meta["model_params"] = params
+    return model.eval(), meta

@@ -1,0 +1,199 @@
+r"""Fast eval-mode forward of the A-GNN: normalisations folded away, algebra re-associated.
+
+:func:`compile_controller` turns a :class:`GraphController` into a plain function
+``(x, edge_index) -> controls`` that computes the same numbers as the module in eval mode (to
+float32 rounding) with about half the arithmetic and a third of the tensor operations. It is a
+frozen snapshot of the weights: compile again after changing them.
+
+For a U-Attention layer (``concat`` and ``unet``, BatchNorm or no norm) in eval mode every norm
+is an affine map, so it folds into the preceding Linear (and the block norm after the layer into
+the layer's output maps). With :math:`z = [x_i \| x_j - x_i]` and the query
+:math:`q = a \odot z + c`, two more identities move work from edges to nodes:
+
+* the first encoder layer is affine in :math:`z`, hence :math:`W z = A x_i + B x_j` with node-level
+  products :math:`A x`, :math:`B x` gathered per edge;
+* the logit :math:`\langle q, k \rangle` with :math:`k = W_h h + W_e e_1 + b` (h the key decoder's
+  hidden layer) equals :math:`\langle u_{ij}, [h \| e_1 \| 1] \rangle` where
+  :math:`u_{ij} = U x_i + V x_j + u_0` is again a sum of gathered node-level products: the key
+  decoder's output layer never runs;
+* the value's output layer is linear, so it commutes with the attention-weighted sum and runs
+  once per node: :math:`\sum_j \alpha_{ij} (W f_{ij} + b) = W (\sum_j \alpha_{ij} f_{ij}) + b`.
+
+The softmax is aggregated unnormalised, :math:`\sum_j e^{l_{ij} - m_i} [f_{ij} \| 1]`, whose last
+column is the denominator (at least 1 wherever a node has incoming edges, 0 elsewhere).
+
+Folded weights of magnitude below 1e-30 are set to 0, and softmax terms below exp(-80) relative
+to a node's largest are raised to exp(-80); both changes are far below float32 resolution. The
+released checkpoint holds 245,039 float32 *subnormal* values (about half of its parameters:
+units that weight decay drove towards 0), and subnormal arithmetic is many times slower on x86
+CPUs: the unfolded module runs the checkpoint about 5x slower than the same network with normal
+weights unless ``torch.set_flush_denormal(True)`` is set.
+
+Other architectures (and LayerNorm) fall back to the module itself under ``torch.inference_mode``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from multinav.models.backbone import GraphController
+from multinav.models.layers import Dense
+from multinav.models.u_attention import UAttention
+
+Forward = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+_F64 = torch.float64
+
+
+class NotFoldable(Exception):
+    """The module has a part (LayerNorm, another layer type) that cannot be folded."""
+
+
+def _norm_affine(norm: nn.Module, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(scale, shift) of an eval-mode norm as the affine map y = scale * x + shift."""
+    if isinstance(norm, nn.Identity):
+        return torch.ones(width, dtype=_F64), torch.zeros(width, dtype=_F64)
+    if isinstance(norm, nn.BatchNorm1d) and norm.track_running_stats:
+        scale = norm.running_var.to(_F64).add(norm.eps).rsqrt()
+        shift = -norm.running_mean.to(_F64) * scale
+        if norm.affine:
+            scale, shift = scale * norm.weight.to(_F64), shift * norm.weight.to(_F64)
+            shift = shift + norm.bias.to(_F64)
+        return scale, shift
+    raise NotFoldable(f"cannot fold {type(norm).__name__}")
+
+
+def _fold(dense: Dense) -> tuple[torch.Tensor, torch.Tensor]:
+    """(W, b) in float64 with the norm folded in: norm(W0 x + b0) = W x + b."""
+    scale, shift = _norm_affine(dense.norm, dense.linear.out_features)
+    w = dense.linear.weight.to(_F64) * scale[:, None]
+    b = dense.linear.bias.to(_F64) * scale + shift
+    return w, b
+
+
+_NEGLIGIBLE = 1e-30
+
+
+def _to_float32(t: torch.Tensor) -> torch.Tensor:
+    """float32 copy with negligible entries (|w| < 1e-30, subnormals included) set to 0."""
+    t = t.to(torch.float32).contiguous()
+    return t.masked_fill_(t.abs() < _NEGLIGIBLE, 0.0)
+
+
+class _FusedUAttention:
+    """One U-Attention layer followed by the block norm, folded (see the module docstring)."""
+
+    def __init__(self, conv: UAttention, post_norm: nn.Module):
+        if not (conv.concat and conv.use_unet):
+            raise NotFoldable("only the full U-Attention layer is folded")
+        c, cv, k = conv.in_channels, conv.out_channels, conv.latent
+        half, h1, h2 = k // 2, c, cv // 2
+        unet = conv.unet
+        e1w, e1b = _fold(unet.encoder1)
+        e2w, e2b = _fold(unet.encoder2)
+        khw, khb = _fold(unet.key_hidden)
+        kow, kob = _fold(unet.key_out)
+        vhw, vhb = _fold(unet.value_hidden)
+        vow, vob = _fold(unet.value_out)
+        qa, qc = _norm_affine(conv.query_norm, 2 * c)
+        s_post, t_post = _norm_affine(post_norm, cv)
+        rw = conv.lin_root.weight.to(_F64) * s_post[:, None]
+        rb = conv.lin_root.bias.to(_F64) * s_post + t_post
+
+        # Per-edge features f = [kh, e1, 1, vh]: the logit reads its first part, the
+        # aggregation its last part [e1, 1, vh] (whose constant column sums the softmax terms).
+        # Rows of g are the functionals applied to q, aligned with [kh, e1, 1].
+        g = torch.cat([kow[:, :h1].T, kow[:, h1:].T, kob[None]]) / math.sqrt(k)
+        a1, a2 = qa[:c], qa[c:]
+        u_i = g[:, :c] * a1 - g[:, c:] * a2  # q = [a1 x_i; a2 (x_j - x_i)] + c
+        u_j = g[:, c:] * a2
+        u_0 = g @ qc
+        # Node-level product columns: [target part (e1 pre, const 1, u) | source part | root].
+        width = half + 1 + u_i.shape[0]
+        one_row = torch.zeros(1, c, dtype=_F64)
+        w_target = torch.cat([e1w[:, :c] - e1w[:, c:], one_row, u_i])
+        b_target = torch.cat([e1b, torch.ones(1, dtype=_F64), u_0])
+        w_source = torch.cat([e1w[:, c:], one_row, u_j])
+        w_node = torch.cat([w_target, w_source, rw])
+        b_node = torch.cat([b_target, torch.zeros(width, dtype=_F64), rb])
+        # e2 reads [e1, 1]: a zero column for the constant
+        e2w = torch.cat([e2w, torch.zeros(k, 1, dtype=_F64)], 1)
+        kvw, kvb = torch.cat([khw, vhw]), torch.cat([khb, vhb])
+        vo = torch.cat([vow[:, h2:], vob[:, None], vow[:, :h2]], 1) * s_post[:, None]
+
+        f32 = _to_float32
+        self.w_node_t, self.b_node = f32(w_node.T), f32(b_node)
+        self.e2w_t, self.e2b = f32(e2w.T), f32(e2b)
+        self.kvw_t, self.kvb = f32(kvw.T), f32(kvb)
+        self.vo_t = f32(vo.T)
+        self.width, self.half, self.h1 = width, half, h1
+
+    def __call__(self, x: torch.Tensor, source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        n, w, h1, half = x.shape[0], self.width, self.h1, self.half
+        node = torch.addmm(self.b_node, x, self.w_node_t)
+        per_edge = node[:, :w].index_select(0, target) + node[:, w : 2 * w].index_select(0, source)
+        e1 = per_edge[:, : half + 1].relu_()  # [e1, 1]
+        u = per_edge[:, half + 1 :]
+        e2 = torch.addmm(self.e2b, e1, self.e2w_t).relu_()
+        kv = torch.addmm(self.kvb, e2, self.kvw_t).relu_()
+        f = torch.cat([kv[:, :h1], e1, kv[:, h1:]], 1)
+        logits = torch.linalg.vecdot(u, f[:, : h1 + half + 1])
+        peak = logits.new_full((n,), -math.inf).scatter_reduce_(0, target, logits, "amax")
+        # exp(-80) ~ 2e-35 is already negligible next to the peak's 1; clamping keeps the
+        # weights out of the subnormal range, where CPU arithmetic is slow
+        ex = (logits - peak.index_select(0, target)).clamp_min_(-80.0).exp_()
+        values = f[:, h1:]
+        agg = values.new_zeros(n, values.shape[1]).index_add_(0, target, values * ex[:, None])
+        agg = agg / agg[:, half : half + 1].clamp_min(1.0)
+        return torch.addmm(node[:, 2 * w :], agg, self.vo_t)
+
+
+def _fused_controller(model: GraphController) -> Forward:
+    enc_w, enc_b = (_to_float32(t) for t in _fold(model.encoder))
+    dec_w, dec_b = (_to_float32(t) for t in _fold(model.decoder))
+    enc_w_t, dec_w_t = enc_w.T.contiguous(), dec_w.T.contiguous()
+    layers = []
+    for block in model.blocks:
+        if not (isinstance(block.conv1, UAttention) and isinstance(block.conv2, UAttention)):
+            raise NotFoldable(f"{type(block.conv1).__name__} is not folded")
+        layers.append((_FusedUAttention(block.conv1, block.norm1),
+                       _FusedUAttention(block.conv2, block.norm2)))  # fmt: skip
+    bounds = model.bounds.detach().clone()
+
+    def forward(x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
+        with torch.inference_mode():
+            source, target = edge_index[0].contiguous(), edge_index[1].contiguous()
+            h = torch.addmm(enc_b, x, enc_w_t).relu_()
+            for first, second in layers:
+                u = first(h, source, target).relu_()
+                h = second(u, source, target).add_(h).relu_()
+            return torch.addmm(dec_b, h, dec_w_t).tanh_().mul_(bounds)
+
+    return forward
+
+
+def compile_controller(model: GraphController) -> Forward:
+    """An eval-mode forward ``(x, edge_index) -> controls (num_nodes, 2)`` for ``model`` (on the
+    CPU): folded for U-Attention with BatchNorm or no norm, the module itself otherwise."""
+    was_training = model.training
+    model.eval()
+    try:
+        return _fused_controller(model)
+    except NotFoldable:
+        pass
+    finally:
+        model.train(was_training)
+
+    def forward(x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
+        training = model.training
+        model.eval()
+        try:
+            with torch.inference_mode():
+                return model(x, edge_index)
+        finally:
+            model.train(training)
+
+    return forward

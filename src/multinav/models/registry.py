@@ -1,0 +1,108 @@
+"""Every architecture the paper compares, by name (``python -m multinav.models.registry`` prints
+their parameter counts).
+
+=================  ======================================================================
+name               graph layer
+=================  ======================================================================
+``agnn``           U-Attention (the A-GNN)
+``gain``           graph attention isomorphism (GATConv-based)
+``transformer``    PyG TransformerConv, one head
+``edgeconv``       PyG EdgeConv, max aggregation
+``mlp``            no edges: a per-node Linear ("No Graph")
+``agnn_no_concat`` U-Attention without the [x_i || x_j - x_i] concatenation (ablation)
+``agnn_no_unet``   U-Attention with plain Linear query/key/value maps (ablation)
+``original``       ``agnn`` with the authors' released weights (evaluated, never trained)
+=================  ======================================================================
+
+Later stages iterate over :data:`TRAINABLE` (train) or :data:`ARCHITECTURES` (evaluate).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from multinav.config import TRAINABLE_ARCHITECTURES, ModelParams
+from multinav.models.backbone import ConvFactory, GraphController
+from multinav.models.layers import Norm
+
+TRAINABLE: tuple[str, ...] = TRAINABLE_ARCHITECTURES  # the one list, kept in config.py
+PRETRAINED: tuple[str, ...] = ("original",)
+ARCHITECTURES: tuple[str, ...] = TRAINABLE + PRETRAINED
+
+
+def _u_attention(latent: int | None, norm: Norm, **flags) -> ConvFactory:
+    from multinav.models.u_attention import UAttention
+
+    return lambda c_in, c_out: UAttention(c_in, c_out, latent, norm=norm, **flags)
+
+
+def _gain(norm: Norm) -> ConvFactory:
+    from multinav.models.gain import GAINConv
+
+    return lambda c_in, c_out: GAINConv(c_in, c_out, norm)
+
+
+def _baseline(name: str) -> ConvFactory:
+    from multinav.models import baselines
+
+    return {
+        "transformer": baselines.transformer_conv,
+        "edgeconv": baselines.edge_conv,
+        "mlp": baselines.NodeLinear,
+    }[name]
+
+
+_CONVS: dict[str, Callable[[ModelParams], ConvFactory]] = {
+    "agnn": lambda p: _u_attention(p.latent, p.norm),
+    "agnn_no_concat": lambda p: _u_attention(p.latent, p.norm, concat=False),
+    "agnn_no_unet": lambda p: _u_attention(p.latent, p.norm, unet=False),
+    "gain": lambda p: _gain(p.norm),
+    "transformer": lambda p: _baseline("transformer"),
+    "edgeconv": lambda p: _baseline("edgeconv"),
+    "mlp": lambda p: _baseline("mlp"),
+}
+
+
+def check_architecture(name: str) -> None:
+    """Raise a ``ValueError`` naming the valid choices if ``name`` is not an architecture."""
+    if name not in ARCHITECTURES:
+        raise ValueError(f"unknown architecture {name!r}; choose one of {', '.join(ARCHITECTURES)}")
+
+
+def build_model(
+    name: str,
+    params: ModelParams | None = None,
+    *,
+    bounds: tuple[float, float] = (1.0, 0.8),
+) -> GraphController:
+    """A freshly initialised model of architecture ``name`` (``original`` loads the released
+    weights and ignores ``params``). ``bounds`` = (pedal_max, steer_max) scale the tanh output."""
+    check_architecture(name)
+    if name == "original":
+        from multinav.models.checkpoint import load_original
+
+        return load_original(bounds=bounds)
+    params = params or ModelParams()
+    return GraphController(
+        _CONVS[name](params),
+        hidden=params.hidden,
+        blocks=params.blocks,
+        norm=params.norm,
+        bounds=bounds,
+    )
+
+
+def parameter_counts(params: ModelParams | None = None) -> dict[str, int]:
+    """Trainable parameters of every architecture."""
+    return {name: build_model(name, params).num_parameters() for name in ARCHITECTURES}
+
+
+def main() -> None:
+    counts = parameter_counts()
+    width = max(map(len, counts))
+    for name, count in counts.items():
+        print(f"{name:<{width}}  {count:>9,}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""The folded eval-mode forward equals the module; the policy adapter maps scene batches to
+controls of the right slots."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from test_models_backbone import mixed_graph
+from test_models_layers import randomise
+
+from multinav.config import ModelParams
+from multinav.models.checkpoint import load_original
+from multinav.models.inference import compile_controller
+from multinav.models.policy import Policy
+from multinav.models.registry import build_model
+from multinav.world.batch import SceneBatch
+from multinav.world.scenarios import Scenario
+
+
+def module_eval(model, g):
+    model.eval()
+    with torch.no_grad():
+        return model(g.x, g.edge_index)
+
+
+@pytest.mark.parametrize(
+    "params", [ModelParams(), ModelParams(norm="none"), ModelParams(latent=12, hidden=10)]
+)
+@pytest.mark.parametrize("vehicle_edges", [True, False])
+def test_folded_forward_equals_the_module(params, vehicle_edges):
+    model = randomise(build_model("agnn", params), seed=7)
+    _, g = mixed_graph(2, vehicle_edges=vehicle_edges)
+    fast = compile_controller(model)
+    torch.testing.assert_close(fast(g.x, g.edge_index), module_eval(model, g), rtol=1e-4, atol=2e-5)
+    # no edges at all: every node gets only its root terms
+    bare = replace(g, edge_index=torch.zeros(2, 0, dtype=torch.long))
+    torch.testing.assert_close(fast(bare.x, bare.edge_index), module_eval(model, bare),
+                               rtol=1e-4, atol=2e-5)  # fmt: skip
+
+
+def test_folded_forward_of_the_checkpoint_and_snapshot_semantics():
+    model = load_original()
+    _, g = mixed_graph(3)
+    fast = compile_controller(model)
+    torch.testing.assert_close(fast(g.x, g.edge_index), module_eval(model, g), rtol=1e-4, atol=2e-5)
+    model.train()
+    fast(g.x, g.edge_index)
+    compile_controller(model)
+    assert model.training  # compiling and running never change the model's mode
+
+
+@pytest.mark.parametrize("name", ["mlp", "gain", "agnn_no_unet"])
+def test_other_architectures_fall_back_to_the_module(name):
+    model = randomise(build_model(name), seed=8).train()
+    _, g = mixed_graph(4)
+    out = compile_controller(model)(g.x, g.edge_index)
+    assert model.training
+    torch.testing.assert_close(out, module_eval(model, g))
+
+
+def scenes(rng, counts):
+    out = []
+    for nv, no in counts:
+        starts = np.c_[rng.uniform(-15, 15, (nv, 2)), rng.uniform(-3, 3, nv), np.zeros(nv)]
+        targets = np.c_[rng.uniform(-15, 15, (nv, 2)), rng.uniform(-3, 3, nv)]
+        obstacles = np.c_[rng.uniform(-15, 15, (no, 2)), rng.uniform(1, 3, no)]
+        out.append(Scenario(starts, targets, obstacles))
+    return out
+
+
+@pytest.mark.parametrize("name", ["original", "mlp"])
+def test_policy_on_a_mixed_batch_equals_each_scene_alone(name):
+    model = load_original() if name == "original" else randomise(build_model(name), seed=9)
+    policy = Policy(model)
+    rng = np.random.default_rng(5)
+    batch_scenes = scenes(rng, [(1, 0), (6, 2), (3, 4), (2, 1)])
+    controls = policy(SceneBatch.from_scenarios(batch_scenes))
+    assert controls.shape == (4, 6, 2) and controls.dtype == np.float64
+    for b, s in enumerate(batch_scenes):
+        alone = policy(SceneBatch.from_scenarios([s]))[0]
+        np.testing.assert_allclose(controls[b, : s.n_vehicles], alone, rtol=1e-4, atol=2e-5)
+        assert (controls[b, s.n_vehicles :] == 0).all()  # padded slots
+    assert np.abs(controls[..., 0]).max() <= 1 and np.abs(controls[..., 1]).max() <= 0.8 + 1e-7
+
+
+def test_policy_variants_and_attention():
+    model = load_original()
+    rng = np.random.default_rng(6)
+    batch = SceneBatch.from_scenarios(scenes(rng, [(3, 2)]))
+    dense, sparse = Policy(model), Policy(model, vehicle_edges=False)
+    assert dense.graph(batch).num_edges == 3 * 2 + 3 * 2 and sparse.graph(batch).num_edges == 6
+    assert not np.allclose(dense(batch), sparse(batch))
+    gated = Policy(model, radius=1e-3)  # nothing within reach: the graph has no edges
+    assert gated.graph(batch).num_edges == 0
+    graph, attention = dense.attention(batch)
+    assert len(attention) == 4 and attention[0].weights.shape == (graph.num_edges,)
