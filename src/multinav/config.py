@@ -331,6 +331,28 @@ class EvaluateParams(Block):
         return Tolerances(position=self.position_tolerance, angle=self.angle_tolerance)
 
 
+# --------------------------------------------------------------------------------------- runtime
+class RuntimeParams(Block):
+    """The ``runtime`` stage: per-step wall time of the expert and of every model, batch 1."""
+
+    scenarios_per_combination: PositiveInt = 3
+    """Test scenarios per combination (the first ones of data/scenarios/test.parquet)."""
+    steps: Annotated[int, Field(ge=2)] = 30
+    """Controller calls per scenario, in closed loop."""
+    warmup: NonNegInt = 5
+    """Calls per scenario not counted (caches, allocator, first graph)."""
+    expert_max_vehicles: NonNegInt = 3
+    """The MPC expert is timed only up to this many vehicles (the paper stops at 3)."""
+    threads: PositiveInt = 1
+    """torch intra-op threads while timing."""
+
+    @model_validator(mode="after")
+    def _warmup(self) -> RuntimeParams:
+        if self.warmup >= self.steps:
+            raise ValueError(f"warmup ({self.warmup}) must be below steps ({self.steps})")
+        return self
+
+
 # ------------------------------------------------------------------------------------------ root
 class Params(Block):
     """The whole of ``params.yaml``."""
@@ -344,6 +366,7 @@ class Params(Block):
     architectures: dict[ArchName, ModelOverrides] = {}
     """Per-architecture overrides of ``model``; ``train@{arch}`` depends only on its own entry."""
     evaluate: EvaluateParams = EvaluateParams()
+    runtime: RuntimeParams = RuntimeParams()
 
     def model_for(self, arch: str) -> ModelParams:
         """The model settings of ``arch``: the shared block with its overrides applied."""
