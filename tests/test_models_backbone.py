@@ -165,3 +165,12 @@ def test_unknown_architecture_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown architecture 'agnnn'.*agnn"):
         build_model("agnnn")
     assert set(ARCHITECTURES) == set(TRAINABLE) | {"original"}
+
+
+def test_cli_prints_every_parameter_count(capsys, repo_root):
+    from multinav.cli import main
+
+    assert main(["params", "--params", str(repo_root / "params.yaml")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    printed = {line.split()[0]: int(line.split()[1].replace(",", "")) for line in lines}
+    assert printed == parameter_counts()

@@ -1,0 +1,3 @@
+from multinav.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,46 @@
+"""``multinav`` command line: small one-off tools (``multinav --help``).
+
+Each subcommand is a function taking the parsed arguments; add one with a parser in
+``_parser()`` and an entry in ``COMMANDS``. Heavy imports happen inside the commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+
+
+def params_command(args: argparse.Namespace) -> int:
+    """Print the trainable parameter count of every architecture."""
+    from multinav.config import ModelParams, load_params
+    from multinav.models.registry import ARCHITECTURES, build_model
+
+    params = load_params(args.params) if args.params else None
+    counts = {
+        name: build_model(name, params.model_for(name) if params else ModelParams()).num_parameters()
+        for name in ARCHITECTURES
+    }
+    width = max(map(len, counts))
+    for name, count in counts.items():
+        print(f"{name:<{width}}  {count:>9,}")
+    return 0
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"params": params_command}
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="multinav", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("params", help=params_command.__doc__)
+    p.add_argument("--params", default=None, help="params.yaml whose model block to use")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    return COMMANDS[args.command](args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
