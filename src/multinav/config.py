@@ -303,7 +303,7 @@ class EvaluateParams(Block):
     """The ``evaluate`` stage: closed-loop rollouts on the test scenarios and their metrics."""
 
     seed: NonNegInt = 0
-    """Seeds torch and numpy before the rollouts (the rollouts themselves are deterministic)."""
+    """Seeds torch before the rollouts (the rollouts themselves are deterministic)."""
     max_steps: PositiveInt = 200
     stop_window: Annotated[int, Field(ge=2)] = 10
     """An episode ends once every vehicle was still over this many states."""
@@ -353,6 +353,20 @@ class RuntimeParams(Block):
         return self
 
 
+# ---------------------------------------------------------------------------------------- report
+class ReportParams(Block):
+    """The ``report`` stage: which episodes the figures show."""
+
+    figure_combination: CombinationKey = "v6_o2"
+    """Every model's trajectories and the GIF show this combination's scenario..."""
+    figure_index: NonNegInt = 0
+    """... number ``figure_index`` (in test-table order)."""
+    attention_combination: CombinationKey = "v3_o2"
+    attention_index: NonNegInt = 0
+    gif_every: PositiveInt = 2
+    """Frame stride of the GIF (1 = every simulation step)."""
+
+
 # ------------------------------------------------------------------------------------------ root
 class Params(Block):
     """The whole of ``params.yaml``."""
@@ -367,6 +381,7 @@ class Params(Block):
     """Per-architecture overrides of ``model``; ``train@{arch}`` depends only on its own entry."""
     evaluate: EvaluateParams = EvaluateParams()
     runtime: RuntimeParams = RuntimeParams()
+    report: ReportParams = ReportParams()
 
     def model_for(self, arch: str) -> ModelParams:
         """The model settings of ``arch``: the shared block with its overrides applied."""
