@@ -6,7 +6,7 @@ import pytest
 import torch
 from test_models_layers import randomise
 
-from multinav.config import ModelParams
+from multinav.config import ModelParams, load_params
 from multinav.models.graph import build_graph
 from multinav.models.registry import ARCHITECTURES, TRAINABLE, build_model, parameter_counts
 
@@ -173,4 +173,5 @@ def test_cli_prints_every_parameter_count(capsys, repo_root):
     assert main(["params", "--params", str(repo_root / "params.yaml")]) == 0
     lines = capsys.readouterr().out.splitlines()
     printed = {line.split()[0]: int(line.split()[1].replace(",", "")) for line in lines}
-    assert printed == parameter_counts()
+    params = load_params(repo_root / "params.yaml")
+    assert printed == {a: build_model(a, params.model_for(a)).num_parameters() for a in ARCHITECTURES}
