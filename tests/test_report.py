@@ -1,0 +1,105 @@
+"""Report pieces: ours-beside-paper tables, the attention matrices, figures, the runtime timer."""
+
+import numpy as np
+import pytest
+
+from multinav.config import LayoutParams
+from multinav.evaluation.policies import GoalSeekingPolicy
+from multinav.evaluation.runtime import batch_policy_controller, time_closed_loop
+from multinav.reporting import figures, tables
+from multinav.reporting.attention import attention_over_episode
+from multinav.reporting.paper import combination_order, is_unseen, paper_results
+from multinav.world.dynamics import BicycleModel
+from multinav.world.geometry import Footprint
+from multinav.world.scenarios import sample_scenario
+
+
+def test_paper_tables_are_complete():
+    paper = paper_results()
+    for name in ("table1", "ablation", "runtime_seconds_per_step"):
+        assert len(paper[name]) == 25
+    assert paper["table1"]["v6_o2"]["agnn"] == {"success_to_goal": 0.8717, "collision_rate": 1.8932e-3,
+                                                "step_efficiency": 2.835}  # fmt: skip
+    assert paper["ablation"]["v6_o2"]["agnn_no_unet"]["success_to_goal"] == 0.1423
+    assert paper["runtime_seconds_per_step"]["v1_o0"]["mpc_s"] == 0.6323
+    assert is_unseen("v3_o1") and is_unseen("v6_o0") and not is_unseen("v3_o0") and not is_unseen("v2_o4")
+    assert combination_order(["v2_o1", "v10_o0", "v1_o4"]) == ["v1_o4", "v2_o1", "v10_o0"]
+
+
+def test_table_cells_and_bold_best():
+    ours = {
+        "agnn": {"v2_o1": {"success_to_goal": 0.91, "collision_rate": 1e-4}},
+        "gain": {"v2_o1": {"success_to_goal": 0.95, "collision_rate": 3e-4}},
+    }
+    text = tables.table1(ours)
+    row = next(line for line in text.splitlines() if line.startswith("| 2 | 1 |"))
+    assert "0.910 / 0.963" in row and "**0.950** / 0.625" in row and "– / 0.622" in row
+    rate_row = [line for line in text.splitlines() if line.startswith("| 2 | 1 |")][1]
+    assert "**1.00e-04** / 1.60e-04" in rate_row
+    assert "| 3* | 1* |" in text  # unseen rows are starred
+
+
+def test_fidelity_table_reports_the_difference():
+    text = tables.fidelity_table({"v2_o2": {"success_to_goal": 0.9, "collision_rate": 2e-4, "episodes": 500}})
+    row = next(line for line in text.splitlines() if line.startswith("| 2 | 2 |"))
+    assert "| 0.900 | 0.888 | 0.868 | +0.012 |" in row
+
+
+@pytest.fixture(scope="module")
+def original_policy():
+    from multinav.models.policy import Policy
+
+    return Policy.load("original")
+
+
+def test_attention_matrices_match_the_edges(original_policy):
+    scenario = sample_scenario(np.random.default_rng(0), 3, 2, LayoutParams(), placement="test")
+    states = np.stack([scenario.starts, scenario.starts + [1.0, 0.5, 0.1, 0.3]])
+    logits = attention_over_episode(original_policy, states, scenario.targets, scenario.obstacles)
+    assert logits.shape == (2, 3, 5)
+    assert np.all(logits[:, np.arange(3), np.arange(3)] == 0)  # no self-loops
+    # Every other entry is an edge of the dense graph and carries a logit.
+    off = ~np.eye(3, 5, dtype=bool)
+    assert np.all(logits[:, off] != 0)
+    # Independent check of one state: the mean over layers of the per-edge logits.
+    from multinav.world.batch import SceneBatch
+
+    graph, layers = original_policy.attention(SceneBatch.from_scenarios([scenario]))
+    src, dst = layers[0].edge_index.numpy()
+    k = int(np.nonzero((dst == 1) & (src == 4))[0][0])  # obstacle node 4 -> vehicle 1
+    expected = np.mean([layer.logits.numpy()[k] for layer in layers])
+    assert logits[0, 1, 4] == pytest.approx(expected, rel=1e-5)
+
+
+def test_figures_render(tmp_path):
+    fp = Footprint()
+    states = np.zeros((5, 2, 4))
+    states[:, 0, 0] = np.linspace(0, 4, 5)
+    states[:, 1, 0] = 4.0  # vehicle 0 drives into vehicle 1
+    targets = np.array([[10.0, 0, 0], [10.0, 5, 0]])
+    obstacles = np.array([[0.0, 6.0, 1.0]])
+    hit = figures.collision_states(states, obstacles, fp)
+    assert hit[:, 0].tolist() == [False, False, True, True, True]
+    out = figures.trajectory_comparison({"a": (states, targets, obstacles)}, fp, tmp_path / "t.png")
+    gif = figures.episode_gif(states, targets, obstacles, fp, tmp_path / "e.gif")
+    att = figures.attention_heatmaps(states, targets, obstacles, np.zeros((5, 2, 3)), fp, tmp_path / "a.png", [0, 4])
+    for path in (out, gif, att):
+        assert path.stat().st_size > 1000
+    assert gif.read_bytes()[:6] == b"GIF89a"
+
+
+def test_runtime_timer_counts_calls_after_warmup_in_closed_loop():
+    seen = []
+    policy = GoalSeekingPolicy()
+
+    def recording(batch):
+        seen.append(batch.states.copy())
+        return policy(batch)
+
+    scenarios = [sample_scenario(np.random.default_rng(s), 2, 1, LayoutParams()) for s in range(3)]
+    timing = time_closed_loop(batch_policy_controller(recording), scenarios, BicycleModel(), steps=7, warmup=2)
+    assert timing.calls == 3 * 5 and timing.mean_s > 0
+    assert len(seen) == 21
+    assert not np.allclose(seen[0], seen[6])  # the controller drove the states forward
+    with pytest.raises(ValueError, match="must exceed warmup"):
+        time_closed_loop(batch_policy_controller(policy), scenarios, BicycleModel(), steps=2, warmup=2)
