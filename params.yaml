@@ -88,3 +88,15 @@ model:            # graph controllers; `original` (the released checkpoint) keep
   latent: null    # U-Attention latent width K; null = layer output width (the checkpoint)
   norm: batch     # batch (faithful) | layer | none
   radius: null    # distance gate in m; null = the paper's dense graph
+
+evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 25 x 4000)
+  seed: 0
+  max_steps: 200
+  stop_window: 10           # an episode ends once every vehicle was still over 10 states
+  stop_tolerance: 0.05      # still: path < 0.05 m and summed |d psi| < 0.1 rad over the window
+  position_tolerance: 1.25  # success: final state within 1.25 m ...
+  angle_tolerance: 0.2      # ... and 0.2 rad of the target, never in collision
+  batch_size: 2048          # scenes stepped together
+  combinations: null        # v{N}_o{M} keys; null = every combination in the test file
+  scenarios_per_combination: null   # first K of each; null = all (sample.test sets the count)
+  step_efficiency: true     # also run each model without vehicle-vehicle edges

@@ -371,6 +371,8 @@ class ReportParams(Block):
 class Params(Block):
     """The whole of ``params.yaml``."""
 
+    profile: str = "default"
+    """The scale profile last applied by ``multinav profile`` (documentation only)."""
     world: WorldParams = WorldParams()
     sample: SampleParams
     expert: ExpertParams = ExpertParams()

@@ -1,0 +1,70 @@
+"""The controllers the ``evaluate`` stage can run, by name, each with its edge-free variant.
+
+Every registry architecture (:data:`multinav.models.registry.ARCHITECTURES`) plus ``pursuit``,
+the analytic :class:`~multinav.evaluation.policies.GoalSeekingPolicy` baseline. For step
+efficiency each comes with the same controller run with vehicle-vehicle edges removed (the
+paper's lower bound of driving the vehicles one at a time); the pursuit baseline ignores other
+vehicles anyway, so it is its own variant.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from multinav.config import WorldParams
+from multinav.evaluation.closed_loop import Policy
+from multinav.evaluation.policies import GoalSeekingPolicy
+
+PURSUIT = "pursuit"
+
+
+def controller_names() -> tuple[str, ...]:
+    from multinav.models.registry import ARCHITECTURES
+
+    return (*ARCHITECTURES, PURSUIT)
+
+
+def checkpoint_file(path: str | Path) -> Path:
+    """A checkpoint path, or the single ``*.pt``/``*.pth`` file inside a folder."""
+    path = Path(path)
+    if path.is_dir():
+        found = sorted(path.glob("*.pt")) + sorted(path.glob("*.pth"))
+        if len(found) != 1:
+            raise ValueError(f"{path}: expected one checkpoint (*.pt, *.pth), found {len(found)}")
+        return found[0]
+    if not path.is_file():
+        raise ValueError(f"{path}: no such checkpoint")
+    return path
+
+
+def load_controller(
+    name: str, checkpoint: str | Path | None, world: WorldParams, device: str = "cpu"
+) -> tuple[Policy, Policy]:
+    """(policy, the same policy without vehicle-vehicle edges) for controller ``name``.
+
+    ``checkpoint`` is required for trained architectures; ``original`` loads the released weights
+    (from ``checkpoint`` if given) and ``pursuit`` needs none.
+    """
+    names = controller_names()
+    if name not in names:
+        raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(names)}")
+    if name == PURSUIT:
+        policy = GoalSeekingPolicy(model=world.bicycle())
+        return policy, policy
+    from multinav.models.policy import Policy as ModelPolicy
+
+    if name == "original":
+        from multinav.models.checkpoint import load_original
+
+        model = load_original(checkpoint, bounds=(world.pedal_max, world.steer_max))
+    else:
+        if checkpoint is None:
+            raise ValueError(f"controller {name!r} needs a checkpoint")
+        from multinav.models.checkpoint import load_checkpoint
+
+        model, meta = load_checkpoint(checkpoint_file(checkpoint))
+        if meta["architecture"] != name:
+            raise ValueError(f"{checkpoint}: holds a {meta['architecture']!r} model, not {name!r}")
+    joint = ModelPolicy(model, vehicle_edges=True, device=device)
+    alone = ModelPolicy(model, vehicle_edges=False, device=device)
+    return joint, alone

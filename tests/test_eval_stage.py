@@ -1,0 +1,94 @@
+"""The controllers the evaluate stage runs, and the stage script end to end on a tiny table."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from multinav.config import Combination, LayoutParams, ModelParams, WorldParams
+from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.evaluation.controllers import load_controller
+from multinav.evaluation.episodes import read_episodes
+from multinav.models.checkpoint import save_checkpoint
+from multinav.models.registry import build_model
+from multinav.world.batch import SceneBatch
+from multinav.world.scenarios import Scenario
+
+
+def test_edge_free_variant_drives_each_vehicle_as_if_alone():
+    joint, alone = load_controller("original", None, WorldParams())
+    rng = np.random.default_rng(0)
+    starts = np.column_stack([rng.uniform(-8, 8, (3, 2)), rng.uniform(-3, 3, 3), rng.uniform(0, 2, 3)])
+    targets = np.column_stack([rng.uniform(-8, 8, (3, 2)), rng.uniform(-3, 3, 3)])
+    obstacles = np.array([[0.0, 0.0, 1.5], [4.0, -3.0, 2.0]])
+    scene = Scenario(starts, targets, obstacles)
+    together = alone(SceneBatch.from_scenarios([scene]))[0]
+    singles = SceneBatch.from_scenarios([Scenario(starts[i : i + 1], targets[i : i + 1], obstacles) for i in range(3)])
+    np.testing.assert_allclose(together, joint(singles)[:, 0], atol=1e-5)
+    # with the other vehicles visible the controls differ
+    assert np.abs(joint(SceneBatch.from_scenarios([scene]))[0] - together).max() > 1e-3
+
+
+def test_controller_errors(tmp_path):
+    with pytest.raises(ValueError, match="unknown controller"):
+        load_controller("nope", None, WorldParams())
+    with pytest.raises(ValueError, match="needs a checkpoint"):
+        load_controller("agnn", None, WorldParams())
+    path = tmp_path / "mlp" / "model.pt"
+    save_checkpoint(path, build_model("mlp"), architecture="mlp", params=ModelParams())
+    with pytest.raises(ValueError, match="not 'agnn'"):
+        load_controller("agnn", path.parent, WorldParams())
+    policy, alone = load_controller("mlp", path.parent, WorldParams())
+    assert policy.vehicle_edges and not alone.vehicle_edges
+
+
+def test_evaluate_stage_script(tmp_path, repo_root):
+    params = yaml.safe_load((repo_root / "params.yaml").read_text())
+    params["evaluate"] = {"max_steps": 40, "batch_size": 5, "scenarios_per_combination": 3}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    combos = [Combination(vehicles=v, obstacles=o, scenarios=4) for v, o in [(1, 1), (2, 0)]]
+    rows = list(draw_split("test", combos, 0, LayoutParams()))
+    write_scenarios(scenarios_to_table("test", rows), tmp_path / "test.parquet")
+    env = dict(os.environ, MLFLOW_TRACKING_URI=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    out = subprocess.run(
+        [sys.executable, str(repo_root / "pipeline" / "evaluate.py"), "--arch", "pursuit",
+         "--params", str(tmp_path / "params.yaml"), "--scenarios", str(tmp_path / "test.parquet"),
+         "--out", str(tmp_path / "eval"), "--metrics", str(tmp_path / "m" / "pursuit.json")],
+        capture_output=True, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    metrics = json.loads((tmp_path / "m" / "pursuit.json").read_text())
+    assert list(metrics) == ["v1_o1", "v2_o0"]
+    for summary in metrics.values():
+        assert summary["episodes"] == 3
+        assert set(summary) >= {"success_to_goal", "collision_rate", "step_efficiency"}
+    table = read_episodes(tmp_path / "eval")
+    first3 = [r[0] for r in rows if int(r[0].rsplit("-", 1)[1]) < 3]
+    assert sorted(table["id"].to_pylist()) == sorted(first3)
+
+    import mlflow
+
+    mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
+    runs = mlflow.search_runs(experiment_names=["evaluate"])
+    assert len(runs) == 1 and runs["tags.arch"][0] == "pursuit"
+    assert runs["metrics.eval/v2_o0/success_to_goal"][0] == metrics["v2_o0"]["success_to_goal"]
+
+
+def test_evaluate_stage_rejects_bad_requests_before_work(tmp_path, repo_root):
+    params = yaml.safe_load((repo_root / "params.yaml").read_text())
+    params["evaluate"] = {"combinations": ["v9_o9"]}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    rows = draw_split("test", [Combination(vehicles=1, obstacles=0, scenarios=2)], 0, LayoutParams())
+    write_scenarios(scenarios_to_table("test", rows), tmp_path / "test.parquet")
+    out = subprocess.run(
+        [sys.executable, str(repo_root / "pipeline" / "evaluate.py"), "--arch", "pursuit",
+         "--params", str(tmp_path / "params.yaml"), "--scenarios", str(tmp_path / "test.parquet"),
+         "--out", str(tmp_path / "eval"), "--metrics", str(tmp_path / "m.json"), "--no-mlflow"],
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode != 0 and "v9_o9" in out.stderr
+    assert not (tmp_path / "eval").exists()
