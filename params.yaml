@@ -2,6 +2,8 @@
 # Profiles with the paper's numbers live in profiles/; see the README.
 # Every block is validated by src/multinav/config.py: unknown keys and bad values are errors.
 
+profile: default  # the scale profile last applied (`multinav profile NAME`, see profiles/)
+
 world:            # vehicle dynamics and footprint, shared by every stage
   dt: 0.2
   velocity_decay: 0.99
@@ -82,6 +84,23 @@ label:
     noise_free_steps: 10
     base_offsets: [1.0, 1.001]
 
+train:            # imitation training, one run per architecture (train@{arch})
+  seed: 0
+  max_epochs: 30  # paper: 500
+  batch_size: 256  # samples per step (paper code: 4096)
+  lr: 0.01
+  weight_decay: 1.0e-6
+  lr_factor: 0.2
+  lr_patience: 5  # paper: 15
+  min_lr: 1.0e-8
+  early_stop: 10  # paper: 50
+  obstacle_weight: 0.1
+  val_fraction: 0.2
+  split: trajectory   # trajectory (no leakage) | step (the original's leaky split)
+  device: auto        # auto | cpu | cuda
+
+architectures: {} # per-architecture overrides of `model`, e.g. {gain: {hidden: 64}}
+
 model:            # graph controllers; `original` (the released checkpoint) keeps its own shape
   hidden: 80      # node width d (blocks widen to 2d)
   blocks: 2       # residual blocks of two graph layers (paper: L = 4 layers)
@@ -100,3 +119,17 @@ evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 
   combinations: null        # v{N}_o{M} keys; null = every combination in the test file
   scenarios_per_combination: null   # first K of each; null = all (sample.test sets the count)
   step_efficiency: true     # also run each model without vehicle-vehicle edges
+
+runtime:          # per-step wall time of the expert and every model (batch 1)
+  scenarios_per_combination: 2
+  steps: 20
+  warmup: 5
+  expert_max_vehicles: 3
+  threads: 1
+
+report:           # which test episodes the figures show
+  figure_combination: v6_o2
+  figure_index: 0
+  attention_combination: v3_o2
+  attention_index: 0
+  gif_every: 2

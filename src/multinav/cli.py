@@ -7,6 +7,7 @@ Each subcommand is a function taking the parsed arguments; add one with a parser
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable, Sequence
 
 
@@ -26,7 +27,26 @@ def params_command(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"params": params_command}
+def profile_command(args: argparse.Namespace) -> int:
+    """Switch params.yaml to a scale profile of profiles/ (default, medium, paper)."""
+    from multinav.config import ConfigError
+    from multinav.profiles import apply_profile
+
+    try:
+        changed = apply_profile(args.name, args.params, args.profiles)
+    except ConfigError as err:
+        print(err, file=sys.stderr)
+        return 2
+    print(f"{args.params}: profile {args.name}; {len(changed)} value(s) changed")
+    for key in changed:
+        print(f"  {key}")
+    return 0
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "params": params_command,
+    "profile": profile_command,
+}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -34,6 +54,10 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("params", help=params_command.__doc__)
     p.add_argument("--params", default=None, help="params.yaml whose model block to use")
+    p = sub.add_parser("profile", help=profile_command.__doc__)
+    p.add_argument("name", help="a file name in profiles/ without .yaml")
+    p.add_argument("--params", default="params.yaml")
+    p.add_argument("--profiles", default="profiles")
     return parser
 
 
