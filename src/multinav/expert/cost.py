@@ -1,0 +1,294 @@
+"""The MPC cost of the expert and its analytic gradient (ORIGINAL_IMPLEMENTATION.md section 3.5).
+
+A plan ``u`` (H, N, 2) = [pedal a, steering delta] per step and vehicle is rolled out from the
+current states s_0 (N, 4) with the world's bicycle model (explicit Euler, previous-state right-hand
+sides), giving s_1..s_H. With p = (x, y) and targets (p*, psi*):
+
+    J =  w_d  sum_{k=1..H} sum_i ||p_ik - p*_i||                               (not squared)
+       + w_a  sum_{k=1..H} sum_i |wrap(psi_ik - psi*_i)|
+       + w_o  sum_{k=1..H} sum_i sum_o [d_iko < R_o] (1/d_iko - 1/R_o),
+                 d_iko = max(||p_ik - c_o|| - r_o, 0) + 1e-8                  (to the obstacle edge)
+       + w_c  sum_{k=1..H} sum_{pairs (i, j)} [D_ijk < R_c] (1/D_ijk - 1/R_c),
+                 D_ijk = max(||p_ik - p_jk||, 1e-8)                           (centre to centre)
+       + w_s  S(u)
+
+Two quirks of the original are named options (:class:`CostSpec`):
+
+- ``smoothness_form``: ``linear`` is the original's *signed* sum of first differences,
+  S = sum_{k,i,c} (u_{k+1,i,c} - u_{k,i,c}) = sum_{i,c} (u_{H-1,i,c} - u_{0,i,c}); it is linear
+  and biases the first control toward positive pedal and steering. ``squared`` is the intended
+  sum of squared first differences.
+- ``pair_counting``: ``ordered`` sums over ordered pairs i != j, so each pair counts twice
+  (effective weight 2 w_c), as the original does; ``unordered`` counts each pair once.
+
+**Default: the original's form (``linear``, ``ordered``).** The paper's networks were trained on
+labels produced by exactly this cost, so reproducing the paper means reproducing its quirks; the
+corrected forms are there for deliberate experiments. The 1e-8 floor on D only differs from the
+original where two centres coincide (the original divides by zero there).
+
+Vectorised evaluation (no loop over the horizon). With beta the velocity factor, gamma the pedal
+gain, L the wheelbase and omega_k = v_k dt tan(delta_k) / L:
+
+    v_k   = beta^k v_0 + gamma dt sum_{j<k} beta^(k-1-j) a_j       (a lower-triangular product)
+    psi_k = psi_0 + sum_{j<k} omega_j                               (unwrapped: cos/sin agree)
+    x_k   = x_0 + dt sum_{j<k} v_j cos(psi_j),   y_k likewise with sin.
+
+The gradient is the adjoint of these cumulative sums: reverse cumulative sums of the per-step
+partial derivatives (see :func:`mpc_cost`). :func:`mpc_cost_loop` is the plain-loop evaluation in
+the original's order (one :meth:`BicycleModel.step` per horizon step, Python loops over vehicles,
+obstacles and pairs); it is the test reference and what the ``legacy`` solver differentiates.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal
+
+import numpy as np
+
+from multinav.config import CostWeights, ExpertParams, WorldParams
+from multinav.world.dynamics import BicycleModel, angle_error, wrap_angle
+
+OBSTACLE_EPS = 1e-8
+"""Added to the distance to an obstacle's edge, as in the original."""
+PAIR_FLOOR = 1e-8
+"""Floor on centre-centre distances (the original has none and divides by zero)."""
+
+SmoothnessForm = Literal["linear", "squared"]
+PairCounting = Literal["ordered", "unordered"]
+
+
+@dataclass(frozen=True)
+class CostSpec:
+    """Everything that defines J apart from the problem data."""
+
+    model: BicycleModel = BicycleModel()
+    weights: CostWeights = CostWeights()
+    smoothness_form: SmoothnessForm = "linear"
+    pair_counting: PairCounting = "ordered"
+
+    @classmethod
+    def from_params(cls, expert: ExpertParams, world: WorldParams) -> CostSpec:
+        return cls(world.bicycle(), expert.weights, expert.smoothness_form, expert.pair_counting)
+
+    def original(self) -> CostSpec:
+        """The same weights and physics with the original's quirks switched on."""
+        return CostSpec(self.model, self.weights, "linear", "ordered")
+
+    @property
+    def pair_multiplier(self) -> float:
+        return 2.0 if self.pair_counting == "ordered" else 1.0
+
+
+@lru_cache(maxsize=64)
+def _decay_matrix(horizon: int, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """``powers`` (H,) = beta^k and strictly lower-triangular ``B`` (H, H) = beta^(k-1-j), j < k."""
+    k = np.arange(horizon)
+    exponent = k[:, None] - 1 - k[None, :]
+    lower = np.where(exponent >= 0, beta ** np.maximum(exponent, 0), 0.0)
+    powers = beta**k
+    powers.flags.writeable = False
+    lower.flags.writeable = False
+    return powers, lower
+
+
+def _revcumsum(a: np.ndarray) -> np.ndarray:
+    """Reverse cumulative sum along axis 0: out[j] = sum_{k >= j} a[k]."""
+    return np.cumsum(a[::-1], axis=0)[::-1]
+
+
+def check_problem(
+    state: np.ndarray, targets: np.ndarray, obstacles: np.ndarray, controls: np.ndarray
+) -> None:
+    """Raise ``ValueError`` unless the shapes are (N, 4), (N, 3), (M, 3) and (H, N, 2)."""
+    n = state.shape[0] if state.ndim == 2 else -1
+    if state.ndim != 2 or state.shape[1] != 4 or n < 1:
+        raise ValueError(f"states must be (N, 4) with N >= 1, got {state.shape}")
+    if targets.shape != (n, 3):
+        raise ValueError(f"targets must be ({n}, 3), got {targets.shape}")
+    if obstacles.ndim != 2 or obstacles.shape[1] != 3:
+        raise ValueError(f"obstacles must be (M, 3), got {obstacles.shape}")
+    if controls.ndim != 3 or controls.shape[1:] != (n, 2) or controls.shape[0] < 1:
+        raise ValueError(f"controls must be (H, {n}, 2) with H >= 1, got {controls.shape}")
+
+
+def predicted_states(
+    model: BicycleModel, state: np.ndarray, controls: np.ndarray, wrap: bool = True
+) -> np.ndarray:
+    """States s_1..s_H (H, N, 4) of a plan (H, N, 2), without a horizon loop.
+
+    The heading is wrapped to [-pi, pi) as the model's step does, or with ``wrap=False`` left
+    continuous from psi_0.
+    """
+    x, y, psi, v, _ = _forward(model, state, controls)
+    last_v = model.velocity_decay * v[-1] + model.pedal_gain * controls[-1, :, 0] * model.dt
+    v_next = np.concatenate([v[1:], last_v[None]], 0)
+    return np.stack([x, y, wrap_angle(psi) if wrap else psi, v_next], -1)
+
+
+def _forward(model: BicycleModel, state: np.ndarray, controls: np.ndarray):
+    """x, y, psi at steps 1..H and v, and (cos, sin, tan) at steps 0..H-1; each (H, N)."""
+    horizon = controls.shape[0]
+    powers, lower = _decay_matrix(horizon, model.velocity_decay)
+    dt = model.dt
+    pedal, steer = controls[..., 0], controls[..., 1]
+    v = powers[:, None] * state[None, :, 3] + (model.pedal_gain * dt) * (lower @ pedal)
+    tan = np.tan(steer)
+    psi = state[None, :, 2] + np.cumsum(v * (dt / model.wheelbase) * tan, axis=0)
+    psi_prev = np.concatenate([state[None, :, 2], psi[:-1]], 0)
+    cos, sin = np.cos(psi_prev), np.sin(psi_prev)
+    x = state[None, :, 0] + np.cumsum(v * cos * dt, axis=0)
+    y = state[None, :, 1] + np.cumsum(v * sin * dt, axis=0)
+    return x, y, psi, v, (cos, sin, tan)
+
+
+def mpc_cost(
+    spec: CostSpec,
+    state: np.ndarray,
+    targets: np.ndarray,
+    obstacles: np.ndarray,
+    controls: np.ndarray,
+    grad: bool = False,
+) -> float | tuple[float, np.ndarray]:
+    """J of a plan ``controls`` (H, N, 2) from ``state`` (N, 4); with ``grad`` also dJ/du (H, N, 2).
+
+    ``targets`` (N, 3) = [x*, y*, psi*], ``obstacles`` (M, 3) = [x, y, r] (M may be 0).
+
+    Gradient (adjoint of the forward cumulative sums). Let g^x_k, g^y_k, g^psi_k be the partial
+    derivatives of the per-step terms at step k = 1..H. Then, for j = 0..H-1:
+
+        R^x_j = sum_{k>j} g^x_k,  R^y_j likewise
+        lambda_k = g^psi_k + dt v_k (-sin psi_k R^x_k + cos psi_k R^y_k)        (k = 1..H)
+        R^psi_j = sum_{k>j} lambda_k
+        dJ/d delta_j = R^psi_j v_j dt / (L cos^2 delta_j)
+        mu_j = dt (cos psi_j R^x_j + sin psi_j R^y_j) + R^psi_j dt tan(delta_j) / L     (= dJ/dv_j)
+        dJ/da = gamma dt B^T mu
+
+    plus the smoothness term's own derivative. The kinks (|.| at zero, the hinges at the margins,
+    the norm at the target) take the one-sided value numpy's ``sign`` and the indicator give.
+    """
+    model, w = spec.model, spec.weights
+    x, y, psi, v, (cos, sin, tan) = _forward(model, state, controls)
+    horizon, n = x.shape
+
+    dx, dy = x - targets[None, :, 0], y - targets[None, :, 1]
+    dist = np.hypot(dx, dy)
+    err = wrap_angle(psi - targets[None, :, 2])
+    total = w.distance * dist.sum() + w.heading * np.abs(err).sum()
+    if grad:
+        safe = np.where(dist > 0, dist, 1.0)
+        gx = w.distance * dx / safe
+        gy = w.distance * dy / safe
+        gpsi = w.heading * np.sign(err)
+
+    if w.obstacle > 0 and obstacles.shape[0] > 0:
+        ox = x[..., None] - obstacles[None, None, :, 0]
+        oy = y[..., None] - obstacles[None, None, :, 1]
+        rho = np.hypot(ox, oy)
+        outside = rho - obstacles[None, None, :, 2]
+        d = np.maximum(outside, 0.0) + OBSTACLE_EPS
+        active = d < w.obstacle_margin
+        total += w.obstacle * np.where(active, 1.0 / d - 1.0 / w.obstacle_margin, 0.0).sum()
+        if grad:
+            # d/d rho (1/d) = -1/d^2 where the clip is inactive; zero inside the obstacle.
+            coef = np.where(active & (outside > 0), -w.obstacle / d**2 / np.where(rho > 0, rho, 1), 0)
+            gx += (coef * ox).sum(-1)
+            gy += (coef * oy).sum(-1)
+
+    if w.vehicle > 0 and n > 1:
+        px = x[..., :, None] - x[..., None, :]
+        py = y[..., :, None] - y[..., None, :]
+        raw = np.hypot(px, py)
+        dd = np.maximum(raw, PAIR_FLOOR)
+        off_diag = ~np.eye(n, dtype=bool)
+        active = (dd < w.vehicle_margin) & off_diag
+        # the full off-diagonal sum counts each pair twice: halve it for unordered counting
+        scale = w.vehicle * spec.pair_multiplier / 2.0
+        total += scale * np.where(active, 1.0 / dd - 1.0 / w.vehicle_margin, 0.0).sum()
+        if grad:
+            # each unordered pair appears twice in the matrix, both times with the same factor
+            coef = np.where(active & (raw > PAIR_FLOOR), -2.0 * scale / dd**3, 0.0)
+            gx += (coef * px).sum(-1)
+            gy += (coef * py).sum(-1)
+
+    if w.smoothness > 0 and horizon > 1:
+        if spec.smoothness_form == "linear":
+            total += w.smoothness * (controls[-1] - controls[0]).sum()
+        else:
+            diff = np.diff(controls, axis=0)
+            total += w.smoothness * (diff**2).sum()
+
+    if not grad:
+        return float(total)
+
+    dt, wheelbase = model.dt, model.wheelbase
+    rx, ry = _revcumsum(gx), _revcumsum(gy)  # rx[j] = sum over steps k >= j+1 of g^x_k
+    lam = gpsi.copy()  # lam[m] is dJ/dpsi_{m+1}, through the cost and through later positions
+    lam[:-1] += dt * v[1:] * (-sin[1:] * rx[1:] + cos[1:] * ry[1:])
+    rpsi = _revcumsum(lam)
+    g = np.empty_like(controls)
+    g[..., 1] = rpsi * v * dt / (wheelbase * np.cos(controls[..., 1]) ** 2)
+    mu = dt * (cos * rx + sin * ry) + rpsi * dt * tan / wheelbase
+    _, lower = _decay_matrix(horizon, model.velocity_decay)
+    g[..., 0] = (model.pedal_gain * dt) * (lower.T @ mu)
+
+    if w.smoothness > 0 and horizon > 1:
+        if spec.smoothness_form == "linear":
+            g[-1] += w.smoothness
+            g[0] -= w.smoothness
+        else:
+            diff = np.diff(controls, axis=0)
+            g[1:] += 2 * w.smoothness * diff
+            g[:-1] -= 2 * w.smoothness * diff
+    return float(total), g
+
+
+def mpc_cost_loop(
+    spec: CostSpec,
+    state: np.ndarray,
+    targets: np.ndarray,
+    obstacles: np.ndarray,
+    controls: np.ndarray,
+) -> float:
+    """J evaluated the original's way: one model step at a time, loops over objects and pairs.
+
+    Independent of :func:`mpc_cost` (it never forms the cumulative sums); same definition.
+    """
+    model, w = spec.model, spec.weights
+    horizon, n = controls.shape[0], controls.shape[1]
+    total = 0.0
+    current = np.asarray(state, dtype=float)
+    for k in range(horizon):
+        current = model.step(current, controls[k])
+        for i in range(n):
+            xi, yi, psi_i = current[i, 0], current[i, 1], current[i, 2]
+            total += w.distance * math.hypot(xi - targets[i, 0], yi - targets[i, 1])
+            total += w.heading * float(angle_error(psi_i, targets[i, 2]))
+            if w.obstacle > 0:
+                for cx, cy, r in obstacles:
+                    d = max(math.hypot(xi - cx, yi - cy) - r, 0.0) + OBSTACLE_EPS
+                    if d < w.obstacle_margin:
+                        total += w.obstacle * (1.0 / d - 1.0 / w.obstacle_margin)
+        if w.vehicle > 0 and n > 1:
+            pairs = (
+                itertools.permutations(range(n), 2)
+                if spec.pair_counting == "ordered"
+                else itertools.combinations(range(n), 2)
+            )
+            for i, j in pairs:
+                dd = max(
+                    math.hypot(current[i, 0] - current[j, 0], current[i, 1] - current[j, 1]),
+                    PAIR_FLOOR,
+                )
+                if dd < w.vehicle_margin:
+                    total += w.vehicle * (1.0 / dd - 1.0 / w.vehicle_margin)
+    if w.smoothness > 0:
+        for k in range(horizon - 1):
+            step = controls[k + 1] - controls[k]
+            total += w.smoothness * float(
+                step.sum() if spec.smoothness_form == "linear" else (step**2).sum()
+            )
+    return total
