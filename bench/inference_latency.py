@@ -1,0 +1,127 @@
+"""Per-step inference latency of every architecture, CPU, eval mode, one thread.
+
+For each architecture of the registry (fresh weights; ``original`` = the released checkpoint) and
+a fixed test-like scene of 6 vehicles and 2 obstacles:
+
+* ``step_ms``: one control step at batch 1 through :class:`multinav.models.policy.Policy`, i.e.
+  SceneBatch -> graph -> forward -> (B, N, 2) controls (the folded fast path where it applies);
+* ``forward_ms``: the module's own forward alone on a prebuilt graph, under
+  ``torch.inference_mode`` (the straightforward implementation);
+* ``b1024_us_per_scene``: one control step of 1024 such scenes in one batch, in microseconds per
+  scene-step.
+
+Times are medians over rounds of CPU time of this process (``time.process_time``: robust to other
+processes on a shared machine; one thread), after warm-up. The released checkpoint's module
+forward also runs once with ``torch.set_flush_denormal(True)``, since half of its weights are
+float32 subnormals (see multinav.models.inference). For scale, the authors' own model code with
+this checkpoint took 9.3 ms per forward for 6v2o on a machine of this kind (not re-measured here).
+
+The last line printed is a JSON object:
+{"unit": "ms", "threads": 1, "scene": "v6_o2", "step_ms": {arch: ms}, "forward_ms": {...},
+ "b1024_us_per_scene": {...}, "original_forward_ms_flush_denormal": ms, "speedup_agnn": x}
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/inference_latency.py          # about a minute
+    .venv/bin/python bench/inference_latency.py --quick                     # a quick look
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from multinav.config import LayoutParams  # noqa: E402
+from multinav.models.graph import graph_from_batch  # noqa: E402
+from multinav.models.policy import Policy  # noqa: E402
+from multinav.models.registry import ARCHITECTURES, build_model  # noqa: E402
+from multinav.world.batch import SceneBatch  # noqa: E402
+from multinav.world.scenarios import sample_scenario  # noqa: E402
+
+
+def cpu_ms(fn: Callable[[], object], calls: int, rounds: int, warmup: int) -> float:
+    """Median over ``rounds`` of the CPU milliseconds per call of ``fn``."""
+    for _ in range(warmup):
+        fn()
+    per_call = []
+    for _ in range(rounds):
+        start = time.process_time()
+        for _ in range(calls):
+            fn()
+        per_call.append((time.process_time() - start) / calls * 1e3)
+    return statistics.median(per_call)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--big-batch", type=int, default=1024)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore")
+    calls, rounds = (20, 3) if args.quick else (100, 7)
+
+    rng = np.random.default_rng(2023)
+    scene = sample_scenario(rng, 6, 2, LayoutParams(), placement="test")
+    one = SceneBatch.from_scenarios([scene])
+    big = SceneBatch.from_scenarios(
+        [sample_scenario(rng, 6, 2, LayoutParams(), placement="test") for _ in range(args.big_batch)]
+    )
+    graph = graph_from_batch(one)
+
+    step, forward, big_step = {}, {}, {}
+    models = {}
+    for name in ARCHITECTURES:
+        torch.manual_seed(0)
+        model = build_model(name).eval()
+        models[name] = model
+        policy = Policy(model)
+        step[name] = cpu_ms(lambda p=policy: p(one), calls, rounds, warmup=calls)
+        with torch.inference_mode():
+            forward[name] = cpu_ms(
+                lambda m=model: m(graph.x, graph.edge_index), max(calls // 4, 5), rounds, warmup=10
+            )
+        big_step[name] = cpu_ms(lambda p=policy: p(big), 1, max(rounds // 2, 2), warmup=1) * 1e3
+        big_step[name] /= args.big_batch
+        print(
+            f"{name:<15} step {step[name]:7.3f} ms   module forward {forward[name]:7.3f} ms   "
+            f"batch {args.big_batch}: {big_step[name]:7.2f} us/scene-step",
+            flush=True,
+        )
+
+    torch.set_flush_denormal(True)
+    with torch.inference_mode():
+        model = models["original"]
+        flushed = cpu_ms(lambda: model(graph.x, graph.edge_index), max(calls // 4, 5), rounds, 10)
+    torch.set_flush_denormal(False)
+    speedup = forward["agnn"] / step["agnn"]
+    print(f"original module forward with flush-denormal: {flushed:.3f} ms")
+    print(f"agnn: policy step / module forward = 1 / {speedup:.1f} (same run, same weights kind)")
+    print(
+        json.dumps(
+            {
+                "unit": "ms",
+                "threads": 1,
+                "scene": "v6_o2",
+                "step_ms": {k: round(v, 4) for k, v in step.items()},
+                "forward_ms": {k: round(v, 4) for k, v in forward.items()},
+                "b1024_us_per_scene": {k: round(v, 2) for k, v in big_step.items()},
+                "original_forward_ms_flush_denormal": round(flushed, 4),
+                "speedup_agnn": round(speedup, 2),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,138 @@
+"""Labeler speed and quality on identical recorded MPC problems, one core.
+
+For each combination (default 1v0o, 1v2o, 2v0o, 2v2o, 3v0o) the script records closed-loop expert
+problems (state, shifted warm start) on training-like scenarios with the original's noise model,
+then replays every recorded problem through every solver from the same warm start and reports,
+per combination and solver: ms per step (mean CPU time of one solve: one core, and robust to
+other processes on a shared machine), the speed-up over ``legacy`` (the
+original algorithm: SLSQP with finite-difference gradients) and the cost ratio J / J_legacy on
+each problem (mean and 95th percentile). All solvers minimise, and are scored on, the same cost:
+the original's, with its quirks switched on (linear smoothness sum, ordered pairs), whatever
+params.yaml says. The problems are recorded with ``slsqp`` (the same algorithm and labels as
+``legacy``, only faster), so no candidate solver sees warm starts of its own making.
+
+The last line printed is a JSON object: {"v{N}_o{M}": {solver: {ms, speedup, cost_ratio_mean,
+cost_ratio_p95}, ..., "default": {... , "solver": name}}}.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/label_speed.py            # a few minutes
+    .venv/bin/python bench/label_speed.py --problems 4 --combos v1_o0  # a quick look
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from multinav.config import load_params  # noqa: E402
+from multinav.expert.cost import CostSpec  # noqa: E402
+from multinav.expert.noise import StateNoise  # noqa: E402
+from multinav.expert.rollout import trajectory_rng  # noqa: E402
+from multinav.expert.solvers import (  # noqa: E402
+    Problem,
+    control_box,
+    make_solver,
+    shift_and_hold,
+)
+from multinav.world.dynamics import wrap_angle  # noqa: E402
+from multinav.world.scenarios import sample_scenario  # noqa: E402
+
+COMBOS = ("v1_o0", "v1_o2", "v2_o0", "v2_o2", "v3_o0")
+
+
+def record_problems(spec, lower, upper, tol, maxiter, n, m, args, layout, label, collision_mode):
+    """Closed-loop slsqp runs; returns a list of (Problem, warm start) spread over the runs."""
+    recorder = make_solver("slsqp", spec, lower, upper, tol, maxiter)
+    pool = []
+    for s in range(args.scenarios):
+        seed = int(np.random.SeedSequence([args.seed, n, m, s]).generate_state(1)[0])
+        scenario = sample_scenario(np.random.default_rng(seed), n, m, layout,
+                                   collision_mode=collision_mode)
+        noise = StateNoise(label.noise, label.steps, trajectory_rng(args.seed, seed))
+        state, warm = scenario.starts.astype(float), np.zeros((args.horizon, n, 2))
+        for t in range(1, args.record_steps + 1):
+            problem = Problem(state, scenario.targets, scenario.obstacles)
+            pool.append((problem, warm))
+            solution = recorder.solve(problem, warm)
+            state = noise(t, spec.model.step(state, solution.controls[0]))
+            state[:, 2] = wrap_angle(state[:, 2])
+            warm = shift_and_hold(solution.controls)
+    rng = np.random.default_rng([args.seed, n, m])
+    pick = np.sort(rng.choice(len(pool), size=min(args.problems, len(pool)), replace=False))
+    return [pool[i] for i in pick]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--combos", nargs="+", default=list(COMBOS))
+    parser.add_argument("--solvers", nargs="+", default=["legacy", "slsqp", "ipopt", "best"])
+    parser.add_argument("--problems", type=int, default=16, help="problems per combination")
+    parser.add_argument("--scenarios", type=int, default=2, help="recorded runs per combination")
+    parser.add_argument("--record-steps", type=int, default=40, help="steps recorded per run")
+    parser.add_argument("--horizon", type=int, default=None, help="default: expert.horizon")
+    parser.add_argument("--seed", type=int, default=2026)
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+    params = load_params(args.params)
+    expert, label = params.expert, params.label
+    args.horizon = args.horizon or expert.horizon
+    spec = CostSpec.from_params(expert, params.world).original()
+    lower, upper = control_box(expert, params.world)
+    default = expert.solver
+    solvers = list(dict.fromkeys(["legacy", *args.solvers]))
+    table = {}
+    print(f"horizon {args.horizon}, {args.problems} problems per combination, default solver "
+          f"{default!r}, cost: original (linear smoothness, ordered pairs), one core")
+    header = f"{'combo':7} {'solver':8} {'ms/step':>9} {'speed-up':>9} {'J/J_leg mean':>13} " \
+             f"{'p95':>8} {'max':>8}  statuses"
+    print(header)
+    for key in args.combos:
+        n, m = (int(part[1:]) for part in key.split("_"))
+        problems = record_problems(spec, lower, upper, expert.tol, expert.maxiter, n, m, args,
+                                   params.sample.layout, label, params.sample.collision_mode)
+        chosen = {name: make_solver(name, spec, lower, upper, expert.tol, expert.maxiter)
+                  for name in solvers}
+        for solver in chosen.values():
+            solver.solve(*problems[0])  # builds and caches the NLP outside the timing
+        ms = {name: [] for name in solvers}
+        costs = {name: [] for name in solvers}
+        statuses = {name: {} for name in solvers}
+        # solvers take turns on each problem, so a load change on the shared machine hits all
+        for problem, warm in problems:
+            for name, solver in chosen.items():
+                started = time.process_time()
+                solution = solver.solve(problem, warm)
+                ms[name].append((time.process_time() - started) * 1e3)
+                costs[name].append(solution.cost)
+                statuses[name][solution.status] = statuses[name].get(solution.status, 0) + 1
+        results = {name: (np.mean(ms[name]), np.asarray(costs[name]), statuses[name])
+                   for name in solvers}
+        legacy_ms, legacy_cost, _ = results["legacy"]
+        table[key] = {}
+        for name, (mean_ms, costs, statuses) in results.items():
+            ratio = costs / legacy_cost
+            row = {"ms": round(float(mean_ms), 2),
+                   "speedup": round(float(legacy_ms / mean_ms), 1),
+                   "cost_ratio_mean": round(float(ratio.mean()), 5),
+                   "cost_ratio_p95": round(float(np.percentile(ratio, 95)), 5)}
+            table[key][name] = row
+            print(f"{key:7} {name:8} {row['ms']:9.2f} {row['speedup']:9.1f} "
+                  f"{row['cost_ratio_mean']:13.5f} {row['cost_ratio_p95']:8.5f} "
+                  f"{ratio.max():8.4f}  {statuses}", flush=True)
+        if default in table[key]:
+            table[key]["default"] = {**table[key][default], "solver": default}
+    print(json.dumps(table))
+
+
+if __name__ == "__main__":
+    main()
