@@ -1,0 +1,222 @@
+import math
+
+import numpy as np
+import pytest
+from expert_problems import random_problem
+
+import multinav.expert.solvers as solvers_module
+from multinav.config import CostWeights, ExpertParams, WorldParams
+from multinav.expert.cost import CostSpec, mpc_cost
+from multinav.expert.rollout import ExpertPolicy
+from multinav.expert.solvers import (
+    SOLVERS,
+    Problem,
+    control_box,
+    make_solver,
+    shift_and_hold,
+    solver_from_params,
+)
+
+SPEC = CostSpec()
+LOWER, UPPER = np.array([-1.0, -0.8]), np.array([1.0, 0.8])
+NARROW_LOWER, NARROW_UPPER = np.array([-0.3, -0.25]), np.array([0.5, 0.4])
+
+
+def problems(seed, n, m, horizon, count):
+    rng = np.random.default_rng([seed, n, m, horizon])
+    for _ in range(count):
+        state, targets, obstacles, warm = random_problem(rng, n, m, horizon)
+        yield Problem(state, targets, obstacles), warm
+
+
+# ------------------------------------------------------------------------------ the box
+@pytest.mark.parametrize("name", SOLVERS)
+@pytest.mark.parametrize("n, m", [(1, 0), (2, 2), (3, 1)])
+def test_every_solver_stays_inside_the_box(name, n, m):
+    solver = make_solver(name, SPEC, NARROW_LOWER, NARROW_UPPER)
+    touched = 0
+    for problem, warm in problems(1, n, m, 4, 3):
+        solution = solver.solve(problem, warm * 2.0)  # a warm start partly outside the box
+        assert solution.controls.shape == warm.shape
+        assert np.all(solution.controls >= NARROW_LOWER) and np.all(solution.controls <= NARROW_UPPER)
+        assert solution.status in solvers_module.STATUSES and solution.status != "error", solution.message
+        assert solution.cost == pytest.approx(
+            mpc_cost(SPEC, problem.state, problem.targets, problem.obstacles, solution.controls), rel=1e-12)
+        touched += np.isclose(solution.controls, NARROW_LOWER, atol=1e-6).any() or np.isclose(
+            solution.controls, NARROW_UPPER, atol=1e-6).any()
+    assert touched  # the box binds: the test checks real bound handling, not an interior optimum
+
+
+@pytest.mark.parametrize("name", ["slsqp", "ipopt"])
+def test_solvers_improve_on_the_warm_start(name):
+    solver = make_solver(name, SPEC, LOWER, UPPER)
+    for problem, warm in problems(2, 2, 1, 6, 3):
+        start = mpc_cost(SPEC, problem.state, problem.targets, problem.obstacles, warm)
+        assert solver.solve(problem, warm).cost < start
+
+
+# ------------------------------------------------------------- slsqp agrees with legacy
+def smooth_cases():
+    """One vehicle, no obstacles, target far away: distance is smooth and the heading weight off."""
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        psi, v = rng.uniform(-math.pi, math.pi), rng.uniform(0.5, 3.0)
+        bearing = psi + rng.uniform(-0.2, 0.2)
+        target = [40 * math.cos(bearing), 40 * math.sin(bearing), 0.0]
+        warm = rng.uniform([-0.2, -0.2], [0.2, 0.2], (10, 1, 2))
+        yield Problem(np.array([[0.0, 0.0, psi, v]]), np.array([target]), np.zeros((0, 3))), warm
+
+
+@pytest.mark.parametrize("form", ["linear", "squared"])
+def test_slsqp_and_legacy_agree_on_smooth_cases(form):
+    spec = CostSpec(weights=CostWeights(heading=0.0), smoothness_form=form)
+    fast = make_solver("slsqp", spec, LOWER, UPPER, tol=1e-5)
+    legacy = make_solver("legacy", spec, LOWER, UPPER, tol=1e-5)
+    interior = 0
+    for problem, warm in smooth_cases():
+        a, b = fast.solve(problem, warm), legacy.solve(problem, warm)
+        assert a.status == b.status == "converged"
+        np.testing.assert_allclose(a.control, b.control, atol=2e-3)
+        assert a.cost == pytest.approx(b.cost, rel=1e-5)
+        interior += abs(a.control[0, 1]) < 0.7  # steering off its bound: agreement is not just the box
+    assert interior >= 2
+
+
+# -------------------------------------------------------------------------- bad input
+def test_unknown_solver_name():
+    with pytest.raises(ValueError, match="unknown expert solver 'sqp'.*slsqp, legacy, ipopt, best"):
+        make_solver("sqp", SPEC, LOWER, UPPER)
+    with pytest.raises(ValueError):
+        ExpertParams(solver="sqp")
+
+
+def test_inverted_bounds():
+    with pytest.raises(ValueError, match="pedal bounds"):
+        ExpertParams(control_lower=(1.0, -0.5), control_upper=(-1.0, 0.5))
+    # control_box checks on its own, whatever built the params
+    inverted = ExpertParams.model_construct(control_lower=(-1.0, 0.5), control_upper=(1.0, -0.5))
+    with pytest.raises(ValueError, match="inverted or empty"):
+        control_box(inverted, WorldParams())
+    with pytest.raises(ValueError, match="inverted or empty"):
+        control_box(ExpertParams.model_construct(control_lower=(0.2, 0.0), control_upper=(0.2, 0.5)),
+                    WorldParams())
+    with pytest.raises(ValueError, match="pi/2"):
+        control_box(ExpertParams(control_lower=(-1.0, -1.6), control_upper=(1.0, 1.6)), WorldParams())
+
+
+def test_default_box_is_the_world_limits():
+    lower, upper = control_box(ExpertParams(), WorldParams())
+    world = WorldParams()
+    np.testing.assert_array_equal(upper, [world.pedal_max, world.steer_max])
+    np.testing.assert_array_equal(lower, -upper)
+
+
+def test_horizon_zero():
+    with pytest.raises(ValueError):
+        ExpertParams(horizon=0)
+    solver = make_solver("slsqp", SPEC, LOWER, UPPER)
+    with pytest.raises(ValueError, match="horizon must be at least 1"):
+        ExpertPolicy(solver, 0)
+    problem, _ = next(problems(3, 1, 0, 1, 1))
+    with pytest.raises(ValueError, match="H >= 1"):
+        solver.solve(problem, np.zeros((0, 1, 2)))
+
+
+def test_solver_from_params_uses_the_configured_name_and_box():
+    expert = ExpertParams(solver="legacy", control_lower=(-0.5, -0.3), control_upper=(0.5, 0.3))
+    solver = solver_from_params(expert, WorldParams())
+    assert solver.name == "legacy"
+    np.testing.assert_array_equal(solver.upper, [0.5, 0.3])
+    assert solver_from_params(expert, WorldParams(), "slsqp").name == "slsqp"
+
+
+# ------------------------------------------------------------- a failed solve is data
+def bad_warm(horizon, n):
+    warm = np.full((horizon, n, 2), 3.0)
+    warm[0, 0, 0] = np.nan
+    warm[1, 0, 1] = -np.inf
+    return warm
+
+
+def expect_error_fallback(solution, problem, warm, lower, upper, text):
+    assert solution.status == "error"
+    assert text in solution.message
+    expected = np.clip(np.nan_to_num(warm, nan=0.0, posinf=0.0, neginf=0.0), lower, upper)
+    np.testing.assert_array_equal(solution.controls, expected)
+    assert math.isfinite(solution.cost)
+    assert solution.cost == mpc_cost(SPEC, problem.state, problem.targets, problem.obstacles, expected)
+
+
+def test_exception_in_the_analytic_cost_becomes_an_error_status(monkeypatch):
+    real = solvers_module.mpc_cost
+
+    def broken(*args, grad=False):
+        if grad:  # what the optimiser calls; scoring the fallback plan still works
+            raise FloatingPointError("boom in the gradient")
+        return real(*args)
+
+    monkeypatch.setattr(solvers_module, "mpc_cost", broken)
+    problem, _ = next(problems(4, 2, 1, 5, 1))
+    warm = bad_warm(5, 2)
+    solution = make_solver("slsqp", SPEC, LOWER, UPPER).solve(problem, warm)
+    expect_error_fallback(solution, problem, warm, LOWER, UPPER, "FloatingPointError: boom in the gradient")
+
+
+def test_exception_in_the_loop_cost_becomes_an_error_status(monkeypatch):
+    def broken(*args):
+        raise RuntimeError("legacy cost failed")
+
+    monkeypatch.setattr(solvers_module, "mpc_cost_loop", broken)
+    problem, _ = next(problems(4, 1, 0, 5, 1))
+    warm = bad_warm(5, 1)
+    solution = make_solver("legacy", SPEC, LOWER, UPPER).solve(problem, warm)
+    expect_error_fallback(solution, problem, warm, LOWER, UPPER, "RuntimeError: legacy cost failed")
+
+
+def test_exception_in_ipopt_becomes_an_error_status_and_best_falls_back_to_slsqp(monkeypatch):
+    import multinav.expert.ipopt as ipopt_module
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("nlp build failed")
+
+    monkeypatch.setattr(ipopt_module, "_cached_build", broken)
+    problem, warm = next(problems(6, 2, 0, 5, 1))
+    solution = make_solver("ipopt", SPEC, LOWER, UPPER).solve(problem, bad_warm(5, 2))
+    expect_error_fallback(solution, problem, bad_warm(5, 2), LOWER, UPPER, "nlp build failed")
+    best = make_solver("best", SPEC, LOWER, UPPER).solve(problem, warm)
+    slsqp = make_solver("slsqp", SPEC, LOWER, UPPER).solve(problem, warm)
+    assert best.status != "error" and best.message.startswith("slsqp")
+    np.testing.assert_array_equal(best.controls, slsqp.controls)
+
+
+def test_non_finite_optimiser_output_becomes_an_error_status(monkeypatch):
+    real = solvers_module.minimize
+
+    def nan_result(*args, **kwargs):
+        result = real(*args, **kwargs)
+        result.x = np.full_like(result.x, np.nan)
+        return result
+
+    monkeypatch.setattr(solvers_module, "minimize", nan_result)
+    problem, warm = next(problems(7, 1, 1, 4, 1))
+    solution = make_solver("slsqp", SPEC, NARROW_LOWER, NARROW_UPPER).solve(problem, warm)
+    expect_error_fallback(solution, problem, warm, NARROW_LOWER, NARROW_UPPER, "non-finite plan")
+
+
+# ------------------------------------------------------------------------------- best
+@pytest.mark.parametrize("n, m", [(1, 2), (2, 0), (2, 2), (3, 0)])
+def test_best_is_never_worse_than_either_member(n, m):
+    slsqp, ipopt = (make_solver(name, SPEC, LOWER, UPPER) for name in ("slsqp", "ipopt"))
+    best = make_solver("best", SPEC, LOWER, UPPER)
+    for problem, warm in problems(8, n, m, 6, 3):
+        chosen = best.solve(problem, warm)
+        assert chosen.solver == "best" and chosen.message.split(":")[0] in ("slsqp", "ipopt")
+        assert chosen.cost <= slsqp.solve(problem, warm).cost
+        assert chosen.cost <= ipopt.solve(problem, warm).cost
+
+
+def test_shift_and_hold():
+    plan = np.arange(4 * 2 * 2, dtype=float).reshape(4, 2, 2)
+    shifted = shift_and_hold(plan)
+    np.testing.assert_array_equal(shifted[:3], plan[1:])
+    np.testing.assert_array_equal(shifted[3], plan[3])
