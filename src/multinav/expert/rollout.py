@@ -117,7 +117,7 @@ def rollout_expert(
         status.append(solution.status)
         iters.append(solution.iterations)
         costs.append(solution.cost)
-        if solution.status == "error":
+        if solution.status in ("failed", "error"):
             msgs.append(f"step {t - 1}: {solution.message}")
         nxt = noise(t, model.step(state, solution.controls[0]))
         nxt[:, 2] = wrap_angle(nxt[:, 2])

@@ -1,0 +1,259 @@
+"""Label shards: the expert's closed-loop trajectories as Parquet, one row per sample.
+
+Layout of ``data/labels/``:
+
+- ``v{N}_o{M}-{chunk:04d}.parquet``: the samples of the training scenarios
+  ``chunk * P .. (chunk + 1) * P - 1`` of combination (N, M), P = ``label.trajectories_per_shard``;
+- ``v{N}_o{M}-{chunk:04d}.json``: that shard's receipt, written after the Parquet file: its
+  fingerprint, its scenarios and per-trajectory statistics (wall time included, which is why it is
+  not in the Parquet file: the Parquet files are a pure function of scenarios and params);
+- ``summary.json``: the stage's summary (:func:`summarise`).
+
+Shard schema (``LABEL_SCHEMA``), rows ordered by trajectory, then step:
+
+===========  ==============================  ===============================================
+column       type                            meaning
+===========  ==============================  ===============================================
+scenario_id  string                          the training scenario (data/scenarios/train.parquet)
+step         int32                           t = 0..T'-1 within the trajectory
+n_vehicles   int32                           N
+n_obstacles  int32                           M
+states       list<list<float64>[4]>          N rows [x, y, psi, v]: the state the expert saw
+targets      list<list<float64>[3]>          N rows [x*, y*, psi*]
+obstacles    list<list<float64>[3]>          M rows [x, y, r]
+controls     list<list<list<float64>[2]>>    (H, N, 2): the whole plan; controls[0] is applied
+status       string                          converged | acceptable | iteration_limit | failed | error
+iterations   int32                           solver iterations
+cost         float64                         J of the stored plan
+message      string                          the solver's message where the solve failed, else ""
+===========  ==============================  ===============================================
+
+Chunking by combination and scenario index means a larger profile keeps a smaller one's complete
+shards: scenario seeds depend only on (seed, split, N, M, index) (:mod:`multinav.data.scenarios`).
+A shard is complete when its receipt exists and its fingerprint (the label-relevant params and the
+shard's scenario ids and seeds) matches; both files are written to a temporary name, then renamed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from multinav.expert.rollout import ExpertTrajectory
+from multinav.world.scenarios import Scenario
+
+LABEL_SCHEMA = pa.schema(
+    [
+        ("scenario_id", pa.string()),
+        ("step", pa.int32()),
+        ("n_vehicles", pa.int32()),
+        ("n_obstacles", pa.int32()),
+        ("states", pa.list_(pa.list_(pa.float64(), 4))),
+        ("targets", pa.list_(pa.list_(pa.float64(), 3))),
+        ("obstacles", pa.list_(pa.list_(pa.float64(), 3))),
+        ("controls", pa.list_(pa.list_(pa.list_(pa.float64(), 2)))),
+        ("status", pa.string()),
+        ("iterations", pa.int32()),
+        ("cost", pa.float64()),
+        ("message", pa.string()),
+    ]
+)
+SHARD_FORMAT = "multinav.labels/1"
+
+
+@dataclass(frozen=True)
+class ShardPlan:
+    """One shard to write: its name, its scenarios ``(id, seed, Scenario)`` and fingerprint."""
+
+    name: str
+    combination: str
+    scenarios: tuple[tuple[str, int, Scenario], ...]
+    fingerprint: str
+
+    @property
+    def parquet(self) -> str:
+        return f"{self.name}.parquet"
+
+    @property
+    def receipt(self) -> str:
+        return f"{self.name}.json"
+
+
+def combination_key(scenario: Scenario) -> str:
+    return f"v{scenario.n_vehicles}_o{scenario.n_obstacles}"
+
+
+def plan_shards(
+    scenarios: list[tuple[str, int, Scenario]], per_shard: int, settings: dict
+) -> list[ShardPlan]:
+    """Group scenarios by combination (in file order) and chunk each group into shards.
+
+    ``settings`` is everything besides the scenarios that determines the labels (world, expert and
+    the label block's rollout fields); it enters every shard's fingerprint.
+    """
+    settings_digest = json.dumps(settings, sort_keys=True, default=str)
+    groups: dict[str, list[tuple[str, int, Scenario]]] = {}
+    for row in scenarios:
+        groups.setdefault(combination_key(row[2]), []).append(row)
+    plans = []
+    for key, rows in groups.items():
+        for chunk, start in enumerate(range(0, len(rows), per_shard)):
+            members = tuple(rows[start : start + per_shard])
+            ident = json.dumps([[sid, int(seed)] for sid, seed, _ in members])
+            digest = hashlib.sha256(f"{SHARD_FORMAT}\n{settings_digest}\n{ident}".encode()).hexdigest()
+            plans.append(ShardPlan(f"{key}-{chunk:04d}", key, members, digest[:32]))
+    return plans
+
+
+def read_receipt(directory: Path, plan: ShardPlan) -> dict | None:
+    """The shard's receipt if the shard is complete and current, else ``None``."""
+    receipt, parquet = directory / plan.receipt, directory / plan.parquet
+    if not (receipt.exists() and parquet.exists()):
+        return None
+    try:
+        data = json.loads(receipt.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if data.get("fingerprint") == plan.fingerprint else None
+
+
+def _atomic_write_bytes(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def trajectories_to_table(trajectories: list[ExpertTrajectory]) -> pa.Table:
+    cols: dict[str, list] = {name: [] for name in LABEL_SCHEMA.names}
+    for traj in trajectories:
+        s = traj.n_samples
+        n, m = traj.states.shape[1], traj.obstacles.shape[0]
+        cols["scenario_id"] += [traj.scenario_id] * s
+        cols["step"] += list(range(s))
+        cols["n_vehicles"] += [n] * s
+        cols["n_obstacles"] += [m] * s
+        cols["states"] += traj.states.tolist()
+        cols["targets"] += [traj.targets.tolist()] * s
+        cols["obstacles"] += [traj.obstacles.tolist()] * s
+        cols["controls"] += traj.controls.tolist()
+        cols["status"] += list(traj.status)
+        cols["iterations"] += traj.iterations.tolist()
+        cols["cost"] += traj.cost.tolist()
+        errors = dict(_split_message(msg) for msg in traj.messages)
+        cols["message"] += [errors.get(t, "") for t in range(s)]
+    return pa.table(cols, schema=LABEL_SCHEMA)
+
+
+def _split_message(message: str) -> tuple[int, str]:
+    """``"step 7: text"`` (as :func:`rollout_expert` records errors) -> ``(7, "text")``."""
+    head, _, text = message.partition(": ")
+    return int(head.removeprefix("step ")), text
+
+
+def trajectory_stats(traj: ExpertTrajectory) -> dict:
+    failures = sum(status in ("failed", "error") for status in traj.status)
+    return {
+        "scenario_id": traj.scenario_id,
+        "samples": traj.n_samples,
+        "failures": failures,
+        "iteration_limit": sum(status == "iteration_limit" for status in traj.status),
+        "success": traj.success,
+        "stopped_early": traj.stopped_early,
+        "seconds": float(traj.seconds.sum()),
+        "mean_cost": float(traj.cost.mean()),
+    }
+
+
+def write_shard(directory: Path, plan: ShardPlan, trajectories: list[ExpertTrajectory]) -> dict:
+    """Write the shard's Parquet file, then its receipt (the completion marker); returns the receipt."""
+    table = trajectories_to_table(trajectories)
+    _atomic_write_bytes(directory / plan.parquet, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    receipt = {
+        "format": SHARD_FORMAT,
+        "fingerprint": plan.fingerprint,
+        "combination": plan.combination,
+        "rows": table.num_rows,
+        "scenarios": [sid for sid, _, _ in plan.scenarios],
+        "trajectories": [trajectory_stats(t) for t in trajectories],
+    }
+    text = json.dumps(receipt, indent=1)
+    _atomic_write_bytes(directory / plan.receipt, lambda tmp: tmp.write_text(text))
+    return receipt
+
+
+def summarise(receipts: list[dict], solver: str, n_jobs: int, wall_seconds: float | None) -> dict:
+    """Per combination and in total: trajectories, samples, failure share, the expert's own
+    goal-reaching rate and solver ms per step; plus throughput where the wall time is known."""
+
+    def block(trajs: list[dict]) -> dict:
+        samples = sum(t["samples"] for t in trajs)
+        seconds = sum(t["seconds"] for t in trajs)
+        return {
+            "trajectories": len(trajs),
+            "samples": samples,
+            "failure_share": sum(t["failures"] for t in trajs) / max(samples, 1),
+            "iteration_limit_share": sum(t["iteration_limit"] for t in trajs) / max(samples, 1),
+            "goal_rate": sum(t["success"] for t in trajs) / max(len(trajs), 1),
+            "ms_per_step": 1e3 * seconds / max(samples, 1),
+            "solver_seconds": seconds,
+        }
+
+    by_combo: dict[str, list[dict]] = {}
+    for receipt in receipts:
+        by_combo.setdefault(receipt["combination"], []).extend(receipt["trajectories"])
+    everything = [t for trajs in by_combo.values() for t in trajs]
+    total = block(everything)
+    total["solver"] = solver
+    total["n_jobs"] = n_jobs
+    if wall_seconds:
+        total["wall_seconds_this_run"] = wall_seconds
+    # throughput from solver time over the workers: independent of how much was resumed
+    if total["solver_seconds"] > 0:
+        total["samples_per_hour"] = 3600 * total["samples"] / total["solver_seconds"] * n_jobs
+    return {"total": total, "combinations": {k: block(v) for k, v in sorted(by_combo.items())}}
+
+
+def label_files(directory: Path) -> list[Path]:
+    """The shard Parquet files of a label directory, in name order."""
+    return sorted(Path(directory).glob("v*_o*-*.parquet"))
+
+
+def labels_digest(directory: Path) -> str:
+    """sha256 over the shard files' names and bytes: the identity of a label set."""
+    digest = hashlib.sha256()
+    for path in label_files(directory):
+        digest.update(path.name.encode())
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+def read_label_table(directory: Path) -> pa.Table:
+    files = label_files(directory)
+    if not files:
+        raise FileNotFoundError(f"{directory}: no label shards (v*_o*-*.parquet); run `dvc repro label`")
+    tables = []
+    for path in files:
+        table = pq.read_table(path)
+        if not table.schema.equals(LABEL_SCHEMA, check_metadata=False):
+            raise ValueError(f"{path}: not a label shard (schema differs from LABEL_SCHEMA)")
+        tables.append(table)
+    return pa.concat_tables(tables)
+
+
+def fixed_lists(column: pa.ChunkedArray, rows: int, shape: tuple[int, ...]) -> np.ndarray:
+    """A nested list column whose rows all have ``shape`` -> float array (rows, *shape)."""
+    flat = column
+    for _ in shape:
+        flat = pc.list_flatten(flat)
+    return np.asarray(flat.to_numpy(), dtype=float).reshape(rows, *shape)

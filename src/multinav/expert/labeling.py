@@ -1,0 +1,196 @@
+"""The ``label`` stage's engine: expert trajectories for every training scenario, in shards.
+
+Each job is one trajectory, a pure function of (scenario, scenario seed, params): its noise comes
+from :func:`~multinav.expert.rollout.trajectory_rng`, so which worker runs it, and when, changes
+nothing. Jobs go to joblib (loky processes, ``label.n_jobs``) or to an existing Dask cluster
+(``label.backend: dask``); results come back in any order and the parent writes a shard as soon as
+its last trajectory arrives (:mod:`multinav.data.labels`). A killed run loses only the shards in
+flight; a rerun skips every complete shard.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from multinav.config import Params
+from multinav.data.labels import (
+    ShardPlan,
+    label_files,
+    plan_shards,
+    read_receipt,
+    summarise,
+    write_shard,
+)
+from multinav.data.scenarios import read_scenarios
+from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory_rng
+from multinav.expert.solvers import control_box, solver_from_params
+from multinav.world.scenarios import Scenario
+
+
+def label_settings(params: Params) -> dict:
+    """Everything besides the scenarios that determines the labels (the shards' fingerprint)."""
+    label = params.label.model_dump(
+        mode="json", exclude={"n_jobs", "backend", "scheduler_address", "trajectories_per_shard"}
+    )
+    return {
+        "world": params.world.model_dump(mode="json"),
+        "expert": params.expert.model_dump(mode="json"),
+        "label": label,
+        "shard_size": params.label.trajectories_per_shard,
+    }
+
+
+def check_label_params(params: Params) -> None:
+    """Fail before any work on settings the schema cannot see (the solver's availability)."""
+    control_box(params.expert, params.world)  # raises on an empty or unsafe box
+    if params.expert.solver in ("ipopt", "best"):
+        try:
+            import casadi  # noqa: F401
+        except ImportError as exc:  # pragma: no cover - casadi is a hard dependency
+            raise ValueError(f"expert.solver {params.expert.solver!r} needs casadi: {exc}") from exc
+
+
+def label_one(params: Params, scenario_id: str, seed: int, scenario: Scenario) -> ExpertTrajectory:
+    """One expert trajectory (runs in a worker).
+
+    BLAS is held to one thread: a multi-threaded matrix product sums in another order, and the
+    last bits of a solve would then depend on the worker's thread count.
+    """
+    with threadpool_limits(limits=1):
+        solver = _cached_solver(params)
+        rng = trajectory_rng(params.label.seed, seed)
+        return rollout_expert(scenario, solver, params.expert.horizon, params.label, rng, scenario_id)
+
+
+_SOLVERS: dict[str, object] = {}
+
+
+def _cached_solver(params: Params):
+    """One solver per worker process and settings (IPOPT builds its NLP once per shape)."""
+    key = json.dumps([params.expert.model_dump(mode="json"), params.world.model_dump(mode="json")])
+    if key not in _SOLVERS:
+        _SOLVERS[key] = solver_from_params(params.expert, params.world)
+    return _SOLVERS[key]
+
+
+def _run_joblib(fn: Callable, jobs: list[tuple], n_jobs: int) -> Iterator:
+    from joblib import Parallel, delayed
+
+    if n_jobs == 1:
+        for job in jobs:
+            yield job[:2], fn(*job[2:])
+        return
+    parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)
+    yield from parallel(delayed(_tagged)(fn, job) for job in jobs)
+
+
+def _tagged(fn: Callable, job: tuple):
+    return job[:2], fn(*job[2:])
+
+
+def _run_dask(fn: Callable, jobs: list[tuple], address: str) -> Iterator:
+    from distributed import Client, as_completed
+
+    with Client(address, set_as_default=False) as client:
+        futures = [client.submit(_tagged, fn, job, pure=False) for job in jobs]
+        for future in as_completed(futures, loop=client.loop):
+            yield future.result()
+
+
+def workers(params: Params) -> int:
+    n = params.label.n_jobs
+    return os.cpu_count() or 1 if n == -1 else n
+
+
+def run_labeling(
+    params: Params,
+    scenarios_path: Path,
+    out_dir: Path,
+    progress: bool = True,
+) -> dict:
+    """Label every training scenario into ``out_dir``; returns (and writes) the summary."""
+    check_label_params(params)
+    scenarios = read_scenarios(scenarios_path)
+    if not scenarios:
+        raise ValueError(f"{scenarios_path}: no training scenarios")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plans = plan_shards(scenarios, params.label.trajectories_per_shard, label_settings(params))
+    _remove_foreign(out_dir, plans)
+
+    receipts: dict[str, dict] = {}
+    todo: list[ShardPlan] = []
+    for plan in plans:
+        receipt = read_receipt(out_dir, plan)
+        if receipt is None:
+            todo.append(plan)
+        else:
+            receipts[plan.name] = receipt
+    n_jobs = workers(params)
+    done_before = sum(len(p.scenarios) for p in plans) - sum(len(p.scenarios) for p in todo)
+    if done_before:
+        print(f"label: {len(receipts)} complete shards kept ({done_before} trajectories), {len(todo)} to do")
+
+    jobs = [
+        (plan.name, pos, params, sid, int(seed), scenario)
+        for plan in todo
+        for pos, (sid, seed, scenario) in enumerate(plan.scenarios)
+    ]
+    started = time.perf_counter()
+    if jobs:
+        _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress)
+    wall = time.perf_counter() - started if jobs else None
+    summary = summarise([receipts[p.name] for p in plans], params.expert.solver, n_jobs, wall)
+    _write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress) -> None:
+    plans = {p.name: p for p in todo}
+    pending: dict[str, dict[int, ExpertTrajectory]] = {name: {} for name in plans}
+    if params.label.backend == "dask":
+        results: Iterable = _run_dask(label_one, jobs, params.label.scheduler_address)
+    else:
+        results = _run_joblib(label_one, jobs, n_jobs)
+    bar = tqdm(total=len(jobs), desc="label", unit="traj", disable=not progress)
+    samples = 0
+    try:
+        for (name, pos), trajectory in results:
+            pending[name][pos] = trajectory
+            samples += trajectory.n_samples
+            bar.update(1)
+            bar.set_postfix(samples=samples, shards=len(receipts))
+            plan = plans[name]
+            if len(pending[name]) == len(plan.scenarios):
+                done = pending.pop(name)
+                receipts[name] = write_shard(out_dir, plan, [done[i] for i in range(len(done))])
+    finally:
+        bar.close()
+
+
+def _remove_foreign(out_dir: Path, plans: list[ShardPlan]) -> None:
+    """Delete shard files that no current plan names (another profile's), stale receipts (other
+    params: their shard is recomputed) and temporary files of a killed run."""
+    wanted = {p.parquet for p in plans} | {p.receipt for p in plans}
+    foreign = [p for p in [*label_files(out_dir), *out_dir.glob("v*_o*-*.json")] if p.name not in wanted]
+    if foreign:
+        print(f"label: removing {len(foreign)} files of shards the current params do not name")
+    for path in foreign:
+        path.unlink()
+    for path in out_dir.glob(".*.tmp"):
+        path.unlink()
+    for plan in plans:
+        if (out_dir / plan.receipt).exists() and read_receipt(out_dir, plan) is None:
+            (out_dir / plan.receipt).unlink()
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)
