@@ -25,9 +25,11 @@ def controller_names() -> tuple[str, ...]:
 
 
 def checkpoint_file(path: str | Path) -> Path:
-    """A checkpoint path, or the single ``*.pt``/``*.pth`` file inside a folder."""
+    """A checkpoint path; for a folder, its ``best.pt`` (a training run's) or its only ``*.pt``/``*.pth``."""
     path = Path(path)
     if path.is_dir():
+        if (path / "best.pt").is_file():
+            return path / "best.pt"
         found = sorted(path.glob("*.pt")) + sorted(path.glob("*.pth"))
         if len(found) != 1:
             raise ValueError(f"{path}: expected one checkpoint (*.pt, *.pth), found {len(found)}")
