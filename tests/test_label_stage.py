@@ -66,7 +66,11 @@ def test_shards_hold_every_sample_and_the_summary_adds_up(tmp_path):
     assert summary["total"]["samples"] == total
     assert summary["total"]["trajectories"] == 4
     assert set(summary["combinations"]) == {"v1_o0", "v2_o1"}
-    assert json.loads((tmp_path / "labels" / "summary.json").read_text()) == summary
+    written = (tmp_path / "labels" / "summary.json").read_text()
+    assert json.loads(written) == summary
+    # a rerun with every shard complete computes nothing and rewrites the same summary (DVC: unchanged)
+    assert run_labeling(params, scenarios, tmp_path / "labels", progress=False) == summary
+    assert (tmp_path / "labels" / "summary.json").read_text() == written
 
 
 def test_without_noise_each_state_is_the_model_step_of_the_previous(tmp_path):

@@ -192,9 +192,12 @@ def write_shard(directory: Path, plan: ShardPlan, trajectories: list[ExpertTraje
     return receipt
 
 
-def summarise(receipts: list[dict], solver: str, n_jobs: int, wall_seconds: float | None) -> dict:
+def summarise(receipts: list[dict], solver: str, n_jobs: int) -> dict:
     """Per combination and in total: trajectories, samples, failure share, the expert's own
-    goal-reaching rate and solver ms per step; plus throughput where the wall time is known."""
+    goal-reaching rate and solver ms per step; in total also the throughput on ``n_jobs`` workers.
+
+    A function of the receipts alone, so a rerun that finds every shard complete rewrites the same
+    summary (and DVC sees an unchanged output)."""
 
     def block(trajs: list[dict]) -> dict:
         samples = sum(t["samples"] for t in trajs)
@@ -216,9 +219,7 @@ def summarise(receipts: list[dict], solver: str, n_jobs: int, wall_seconds: floa
     total = block(everything)
     total["solver"] = solver
     total["n_jobs"] = n_jobs
-    if wall_seconds:
-        total["wall_seconds_this_run"] = wall_seconds
-    # throughput from solver time over the workers: independent of how much was resumed
+    # throughput from solver time spread over the workers: independent of how much was resumed
     if total["solver_seconds"] > 0:
         total["samples_per_hour"] = 3600 * total["samples"] / total["solver_seconds"] * n_jobs
     return {"total": total, "combinations": {k: block(v) for k, v in sorted(by_combo.items())}}

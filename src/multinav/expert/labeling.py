@@ -145,8 +145,9 @@ def run_labeling(
     started = time.perf_counter()
     if jobs:
         _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress)
-    wall = time.perf_counter() - started if jobs else None
-    summary = summarise([receipts[p.name] for p in plans], params.expert.solver, n_jobs, wall)
+        rate = sum(len(p.scenarios) for p in todo) / (time.perf_counter() - started)
+        print(f"label: {len(jobs)} trajectories in this run, {3600 * rate:.0f} per hour on {n_jobs} workers")
+    summary = summarise([receipts[p.name] for p in plans], params.expert.solver, n_jobs)
     _write_json(out_dir / "summary.json", summary)
     return summary
 
