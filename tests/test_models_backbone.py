@@ -161,6 +161,16 @@ def test_model_params_variants(params):
         assert len(model.blocks) == params.blocks
 
 
+def test_layer_norm_does_not_normalise_the_two_output_values():
+    # LayerNorm over 2 values gives +-1 for every node, so the controls would all be +-tanh(1) * bound
+    _, g = mixed_graph()
+    torch.manual_seed(0)
+    model = build_model("agnn", ModelParams(norm="layer")).eval()
+    with torch.no_grad():
+        pedal = model(g.x, g.edge_index)[:, 0].abs()
+    assert not torch.allclose(pedal, torch.full_like(pedal, float(np.tanh(1.0))), atol=1e-3)
+
+
 def test_unknown_architecture_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown architecture 'agnnn'.*agnn"):
         build_model("agnnn")

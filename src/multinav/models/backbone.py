@@ -87,7 +87,9 @@ class GraphController(nn.Module):
         self.blocks = nn.ModuleList(
             ResidualGraphBlock(conv, hidden, 2 * hidden, norm) for _ in range(blocks)
         )
-        self.decoder = Dense(hidden, 2, norm, relu=False)
+        # BatchNorm on the 2-dim output is the original's; LayerNorm over two values would map
+        # every node to +-1 before the tanh, so the other norms leave the output unnormalised.
+        self.decoder = Dense(hidden, 2, norm if norm == "batch" else "none", relu=False)
         self.register_buffer("bounds", torch.tensor(bounds, dtype=torch.float32), persistent=False)
 
     @property
