@@ -11,12 +11,52 @@ stages:
       - data/scenarios/train.parquet
       - data/scenarios/test.parquet
 
+  label:          # resumable: complete shards survive a kill and a rerun (`persist`)
+    cmd: python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels
+    deps:
+      - pipeline/label.py
+      - src/multinav/expert
+      - src/multinav/data/labels.py
+      - src/multinav/world/dynamics.py
+      - data/scenarios/train.parquet
+    params:
+      - world
+      - expert
+      - label
+    outs:
+      - data/labels:
+          persist: true
+
+  train:          # one stage per architecture: `dvc repro train@agnn`
+    foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
+    do:
+      cmd: python pipeline/train.py --arch ${item} --params params.yaml --labels data/labels --out data/models/${item}
+      deps:
+        - pipeline/train.py
+        - src/multinav/training
+        - src/multinav/models
+        - data/labels
+      params:
+        - train
+        - model
+        - architectures.${item}
+      outs:
+        - data/models/${item}:
+            persist: true   # last.pt lets an interrupted run resume
+
   evaluate:       # one stage per controller: `dvc repro evaluate@original`
     foreach:
       original:   # the authors' released checkpoint, evaluated, never trained
         model: src/multinav/models/weights/original_IterGNN_UAttentionConv.pth
       pursuit:    # analytic goal-seeking baseline: no weights, its "model" is its code
         model: src/multinav/evaluation/policies.py
+      agnn: {model: data/models/agnn}
+      gain: {model: data/models/gain}
+      transformer: {model: data/models/transformer}
+      edgeconv: {model: data/models/edgeconv}
+      mlp: {model: data/models/mlp}
+      agnn_no_concat: {model: data/models/agnn_no_concat}
+      agnn_no_unet: {model: data/models/agnn_no_unet}
     do:
       cmd: >-
         python pipeline/evaluate.py --arch ${key} --params params.yaml
@@ -37,3 +77,47 @@ stages:
       metrics:
         - reports/metrics/${key}.json:
             cache: false
+
+  runtime:        # per-step wall time of the expert and every model, one run, batch 1
+    cmd: python pipeline/runtime.py --params params.yaml --scenarios data/scenarios/test.parquet --models data/models --out reports/metrics/runtime.json
+    deps:
+      - pipeline/runtime.py
+      - src/multinav/evaluation/runtime.py
+      - src/multinav/expert
+      - src/multinav/models
+      - data/scenarios/test.parquet
+      - data/models/agnn
+      - data/models/gain
+      - data/models/transformer
+      - data/models/edgeconv
+      - data/models/mlp
+      - data/models/agnn_no_concat
+      - data/models/agnn_no_unet
+    params:
+      - runtime
+      - expert
+    metrics:
+      - reports/metrics/runtime.json:
+          cache: false
+
+  report:         # reports/README.md: our tables beside the paper's, and the figures
+    cmd: python pipeline/report.py --params params.yaml --metrics reports/metrics --eval data/eval --models data/models --labels data/labels --out reports
+    deps:
+      - pipeline/report.py
+      - src/multinav/reporting
+      - reports/metrics
+      - data/eval
+      - data/labels/summary.json
+      - data/models
+    params:
+      - report
+    outs:
+      - reports/README.md:
+          cache: false
+    plots:
+      - reports/figures/trajectories.png:
+          cache: false
+      - reports/figures/attention.png:
+          cache: false
+      - reports/figures/episode.gif:
+          cache: false

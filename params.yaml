@@ -99,7 +99,14 @@ train:            # imitation training, one run per architecture (train@{arch})
   split: trajectory   # trajectory (no leakage) | step (the original's leaky split)
   device: auto        # auto | cpu | cuda
 
-architectures: {} # per-architecture overrides of `model`, e.g. {gain: {hidden: 64}}
+architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own
+  agnn: {}
+  gain: {}
+  transformer: {}
+  edgeconv: {}
+  mlp: {}
+  agnn_no_concat: {}
+  agnn_no_unet: {}
 
 model:            # graph controllers; `original` (the released checkpoint) keeps its own shape
   hidden: 80      # node width d (blocks widen to 2d)
