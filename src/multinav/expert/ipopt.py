@@ -293,8 +293,11 @@ class IpoptSolver(_Base):
         wopt = np.asarray(out["x"]).ravel()
         duals = {"lam_x": np.asarray(out["lam_x"]).ravel(),
                  "lam_g": np.asarray(out["lam_g"]).ravel()}
+        iterations = int(stats.get("iter_count", 0))
+        if not 0 <= iterations <= 100 * self.maxiter:  # IPOPT failing before its first iteration
+            iterations = 0                               # reports an uninitialised count
         return self.finish(problem, warm, wopt[lay.slices["u"]].reshape(plan.shape), status,
-                           int(stats["iter_count"]), started, stats["return_status"], duals)
+                           iterations, started, stats["return_status"], duals)
 
 
 def _shift_blocks(lay: _Layout, vec: np.ndarray, slices: dict) -> np.ndarray:
