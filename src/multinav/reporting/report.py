@@ -108,7 +108,10 @@ def build_report(
             "\n## Fidelity: the released checkpoint in our evaluator\n",
             "The authors' released weights, evaluated by this pipeline, beside the authors' own "
             "inference and metrics code on the same checkpoint (300 scenarios per combination, "
-            "run on this machine kind) and the paper's column.\n",
+            "run on this machine kind) and the paper's column. Test obstacles come from the released "
+            "test-set sampler (one side of each route); the paper's lower one-vehicle rows with "
+            "obstacles (0.899, 0.813, 0.736) are what the training sampler (both sides) gives: "
+            "0.900, 0.826, 0.716 on 500 scenarios each.\n",
             tables.fidelity_table(metrics["original"]),
         ]
     if runtime:
