@@ -5,8 +5,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from multinav.config import EvaluateParams, LayoutParams
-from multinav.evaluation.closed_loop import rollout
+from multinav.config import EvaluateParams, LayoutParams, WorldParams
+from multinav.evaluation.closed_loop import ChunkedPolicy, chunked, rollout
+from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.episodes import (
     episode_states,
     read_episodes,
@@ -37,7 +38,7 @@ def rows():
 
 
 def _cfg(**kw):
-    return EvaluateParams(max_steps=80, **kw)
+    return EvaluateParams(**{"max_steps": 80, **kw})
 
 
 def test_selection_orders_filters_and_rejects_bad_requests(rows):
@@ -124,3 +125,92 @@ def test_reading_a_foreign_table_is_an_error(tmp_path):
     pq.write_table(pa.table({"id": ["x"]}), tmp_path / "x.parquet")
     with pytest.raises(ValueError, match="not an episode table"):
         read_episodes(tmp_path / "x.parquet")
+
+
+class Sizes:
+    """Goal seeking that records the batch size of every call."""
+
+    def __init__(self):
+        self.sizes = []
+
+    def __call__(self, batch):
+        self.sizes.append(batch.size)
+        return GoalSeekingPolicy()(batch)
+
+
+def test_chunked_policy_splits_calls_and_keeps_scene_order(rows):
+    batch = SceneBatch.from_scenarios([r[2] for r in rows])  # 18 scenes, 1-3 vehicles, padded to 3
+    inner = Sizes()
+    out = ChunkedPolicy(inner, 5)(batch)
+    assert inner.sizes == [5, 5, 5, 3]
+    np.testing.assert_array_equal(out, GoalSeekingPolicy()(batch))
+    # each scene's controls are those of the scene alone, in the batch's order
+    for k, (_, _, sc) in enumerate(rows):
+        alone = GoalSeekingPolicy()(SceneBatch.from_scenarios([sc]))[0]
+        np.testing.assert_array_equal(out[k, : sc.n_vehicles], alone)
+        assert not out[k, sc.n_vehicles :].any()
+
+
+def test_chunked_model_controls_equal_one_call_to_rounding(rows):
+    policy, alone = load_controller("original", None, WorldParams())
+    batch = SceneBatch.from_scenarios([r[2] for r in rows])
+    for p in (policy, alone):
+        whole = p(batch)
+        np.testing.assert_allclose(ChunkedPolicy(p, 4)(batch), whole, rtol=1e-5, atol=1e-5)  # float32 forward
+        np.testing.assert_allclose(ChunkedPolicy(p, 1)(batch), whole, rtol=1e-5, atol=1e-5)
+
+
+class Stateful:
+    def start_episodes(self, batch):
+        pass
+
+    def __call__(self, batch):
+        return GoalSeekingPolicy()(batch)
+
+
+def test_stateful_policies_are_not_chunked_and_bad_settings_are_rejected():
+    s = Stateful()
+    assert chunked(s, 4) is s
+    with pytest.raises(ValueError, match="stateful"):
+        ChunkedPolicy(s, 4)
+    with pytest.raises(ValueError, match="at least 1"):
+        ChunkedPolicy(GoalSeekingPolicy(), 0)
+    assert isinstance(chunked(GoalSeekingPolicy(), 4), ChunkedPolicy)
+    assert isinstance(chunked(GoalSeekingPolicy(), None), GoalSeekingPolicy)
+    for bad in ({"n_jobs": 0}, {"n_jobs": -2}, {"chunk_scenes": 0}):
+        with pytest.raises(ValueError):
+            EvaluateParams(**bad)
+    assert EvaluateParams(n_jobs=-1, chunk_scenes=None).n_jobs == -1
+
+
+def _same(a, b):
+    assert [r.key for r in a] == [r.key for r in b]
+    for x, y in zip(a, b):
+        assert x.summary == y.summary
+        assert x.episodes.equals(y.episodes)
+
+
+def test_chunked_and_parallel_evaluation_equal_the_plain_one(rows):
+    """Mixed counts, batches straddling combinations, step-efficiency runs: same results, same order."""
+    joint, free = Yielding(), GoalSeekingPolicy()
+    plain = list(evaluate_policy(joint, rows, _cfg(batch_size=5, chunk_scenes=None), MODEL, FP, free))
+    assert any(r.summary["step_efficiency"] is not None for r in plain if not r.key.startswith("v1_"))
+    _same(list(evaluate_policy(joint, rows, _cfg(batch_size=5, chunk_scenes=2), MODEL, FP, free)), plain)
+    # worker processes (policies from the package, so the workers can unpickle them)
+    seq = list(evaluate_policy(free, rows, _cfg(batch_size=4, chunk_scenes=None), MODEL, FP, free))
+    done = []
+    par = evaluate_policy(free, rows, _cfg(batch_size=4, chunk_scenes=3, n_jobs=2), MODEL, FP, free, done.append)
+    _same(list(par), seq)
+    assert done == [4, 4, 4, 4, 2]
+
+
+def test_chunked_model_evaluation_equals_the_unchunked_one(rows):
+    policy, alone = load_controller("original", None, WorldParams())
+    a = list(evaluate_policy(policy, rows, _cfg(max_steps=60, chunk_scenes=None), MODEL, FP, alone))
+    b = list(evaluate_policy(policy, rows, _cfg(max_steps=60, chunk_scenes=4), MODEL, FP, alone))
+    assert [r.key for r in a] == [r.key for r in b]
+    for x, y in zip(a, b):
+        for col in ("id", "steps", "stopped", "success", "settle_steps", "vehicle_onsets", "obstacle_onsets"):
+            assert x.episodes[col].equals(y.episodes[col]), col
+        for k, v in x.summary.items():
+            assert y.summary[k] == (v if not isinstance(v, float) else pytest.approx(v, rel=1e-9)), k

@@ -319,6 +319,17 @@ class EvaluateParams(Block):
     """Take the first K scenarios of each combination; default: all of them."""
     step_efficiency: bool = True
     """Also run each policy with vehicle-vehicle edges removed (doubles the cost)."""
+    chunk_scenes: PositiveInt | None = 32
+    """Each policy call is split into runs of this many scenes (same controls, faster: the forward's
+    per-edge tensors stay in cache); ``None``: one call for the whole batch."""
+    n_jobs: int = 1
+    """Worker processes running batches in parallel (joblib; -1: one per CPU). Same results, same order."""
+
+    @model_validator(mode="after")
+    def _n_jobs(self) -> EvaluateParams:
+        if self.n_jobs == 0 or self.n_jobs < -1:
+            raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {self.n_jobs}")
+        return self
 
     def stop_rule(self):
         from multinav.evaluation.closed_loop import StopRule

@@ -100,6 +100,40 @@ class Rollouts:
         )
 
 
+class ChunkedPolicy:
+    """``policy`` called on consecutive runs of at most ``scenes`` scenes, controls concatenated.
+
+    For a policy whose controls for one scene do not depend on the other scenes of the batch
+    (every model here: the scene graphs are disjoint), the result equals one call on the whole
+    batch; it is only faster, because a graph of a few dozen scenes keeps the per-edge tensors of
+    the forward in cache. A stateful policy (``start_episodes`` / ``keep_episodes``) sees whole
+    batches by contract, so it cannot be chunked.
+    """
+
+    def __init__(self, policy: Policy, scenes: int):
+        if scenes < 1:
+            raise ValueError(f"chunk size must be at least 1 scene, got {scenes}")
+        if hasattr(policy, "start_episodes") or hasattr(policy, "keep_episodes"):
+            raise ValueError("a stateful policy (start_episodes / keep_episodes) cannot be chunked")
+        self.policy, self.scenes = policy, scenes
+
+    def __call__(self, batch: SceneBatch) -> np.ndarray:
+        if batch.size <= self.scenes:
+            return self.policy(batch)
+        parts = [
+            np.asarray(self.policy(batch[lo : lo + self.scenes]), dtype=float)
+            for lo in range(0, batch.size, self.scenes)
+        ]
+        return np.concatenate(parts)
+
+
+def chunked(policy: Policy, scenes: int | None) -> Policy:
+    """``policy`` in chunks of ``scenes`` (``None``: unchanged; a stateful policy stays whole)."""
+    if scenes is None or hasattr(policy, "start_episodes") or hasattr(policy, "keep_episodes"):
+        return policy
+    return ChunkedPolicy(policy, scenes)
+
+
 def _trimmed(batch: SceneBatch, rows: np.ndarray, states: np.ndarray) -> SceneBatch:
     """The scenes ``rows`` of ``batch`` at ``states``, without trailing all-padding slots."""
     n = max(int(batch.vehicle_mask[rows].sum(1).max()), 1)

@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from multinav.config import EvaluateParams
-from multinav.evaluation.closed_loop import Policy, Rollouts, rollout
+from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.episodes import episodes_table
 from multinav.evaluation.metrics import EpisodeMetrics, episode_metrics, summarize
 from multinav.world.batch import SceneBatch
@@ -100,39 +100,64 @@ def evaluate_policy(
     vehicle of the joint run succeeded; with one vehicle there is no edge to remove, so those
     episodes reuse the joint run. ``progress(k)`` is called after every batch with the number of
     episodes it finished.
+
+    Each policy call is split into ``cfg.chunk_scenes`` scenes (:class:`ChunkedPolicy`; stateful
+    policies stay whole). With ``cfg.n_jobs`` other than 1 the batches run in joblib worker
+    processes (each gets a pickled copy of the policies); they are collected in batch order, so the
+    results are those of the sequential run. Batches are independent: nothing carries over.
     """
     groups = select_scenarios(rows, cfg.combinations, cfg.scenarios_per_combination)
     flat = [(key, row) for key, grp in groups.items() for row in grp]
     remaining = {key: len(grp) for key, grp in groups.items()}
     parts: dict[str, list] = defaultdict(list)
+    policy = chunked(policy, cfg.chunk_scenes)
+    if independent_policy is not None:
+        independent_policy = chunked(independent_policy, cfg.chunk_scenes)
+    batches = [flat[lo : lo + cfg.batch_size] for lo in range(0, len(flat), cfg.batch_size)]
+    args = (policy, independent_policy, cfg, model, footprint)
+    if cfg.n_jobs == 1 or len(batches) == 1:
+        done = (_run_batch(chunk, *args) for chunk in batches)
+    else:
+        from joblib import Parallel, delayed, parallel_config
+
+        # one BLAS/OpenMP thread per worker (torch reads it at import): identical to the sequential run
+        with parallel_config(backend="loky", inner_max_num_threads=1):
+            run = Parallel(n_jobs=cfg.n_jobs, return_as="generator", pre_dispatch="n_jobs")
+        done = run(delayed(_run_batch)(chunk, *args) for chunk in batches)
+    for chunk, shares in zip(batches, done):
+        for key, count, part in shares:
+            parts[key].append(part)
+            remaining[key] -= count
+            if remaining[key] == 0:
+                yield _finish(key, parts.pop(key), independent_policy is not None)
+        if progress is not None:
+            progress(len(chunk))
+
+
+def _run_batch(chunk, policy, independent_policy, cfg, model, footprint) -> list:
+    """One batch of (key, row) pairs: per key, (key, episodes, (metrics, independent, table))."""
     stop, tol = cfg.stop_rule(), cfg.tolerances()
 
     def score(r: Rollouts) -> EpisodeMetrics:
         return episode_metrics(r, footprint, tol, stop)
 
-    for lo in range(0, len(flat), cfg.batch_size):
-        chunk = flat[lo : lo + cfg.batch_size]
-        keys = np.array([key for key, _ in chunk])
-        joint = rollout(
-            policy, SceneBatch.from_scenarios([r[2] for _, r in chunk]), model, cfg.max_steps, stop
-        )
-        scored = {}
-        for key in dict.fromkeys(keys):
-            idx = np.flatnonzero(keys == key)
-            j = _restrict(joint, idx, *_key_order(key))
-            scored[key] = (idx, j, score(j))
-        indep = {}
-        if independent_policy is not None:
-            indep = _independent_runs(independent_policy, chunk, scored, model, cfg, stop, score)
-        for key, (idx, j, jm) in scored.items():
-            ind = indep.get(key)
-            ids = [chunk[k][1][0] for k in idx]
-            parts[key].append((jm, ind, episodes_table(ids, j, jm, ind)))
-            remaining[key] -= len(idx)
-            if remaining[key] == 0:
-                yield _finish(key, parts.pop(key), independent_policy is not None)
-        if progress is not None:
-            progress(len(chunk))
+    keys = np.array([key for key, _ in chunk])
+    joint = rollout(policy, SceneBatch.from_scenarios([r[2] for _, r in chunk]), model, cfg.max_steps, stop)
+    scored = {}
+    for key in dict.fromkeys(keys):
+        idx = np.flatnonzero(keys == key)
+        j = _restrict(joint, idx, *_key_order(key))
+        scored[key] = (idx, j, score(j))
+    indep = {}
+    if independent_policy is not None:
+        indep = _independent_runs(independent_policy, chunk, scored, model, cfg, stop, score)
+    out = []
+    for key, (idx, j, jm) in scored.items():
+        ind = indep.get(key)
+        ids = [chunk[k][1][0] for k in idx]
+        table = episodes_table(ids, j, jm, ind)
+        out.append((key, len(idx), (jm, None if ind is None else (ind[0], ind[2]), table)))
+    return out
 
 
 def _independent_runs(policy, chunk, scored, model, cfg, stop, score) -> dict:
@@ -162,7 +187,7 @@ def _finish(key: str, done: list, with_independent: bool) -> CombinationResult:
     independent = rows = None
     if with_independent:
         offsets = np.cumsum([0] + [len(p[0]) for p in done])
-        independent = EpisodeMetrics.concatenate([p[1][2] for p in done])
+        independent = EpisodeMetrics.concatenate([p[1][1] for p in done])
         rows = np.concatenate([p[1][0] + off for p, off in zip(done, offsets)])
     table = pa.concat_tables([p[2] for p in done])
     return CombinationResult(key, summarize(joint, independent, rows), table)
