@@ -127,7 +127,7 @@ evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 
   scenarios_per_combination: null   # first K of each; null = all (sample.test sets the count)
   step_efficiency: true     # also run each model without vehicle-vehicle edges
   chunk_scenes: 32          # scenes per policy call (same controls; small graphs stay in cache); null = whole batch
-  n_jobs: 1                 # worker processes for batches (joblib; -1 = every CPU); same results, same order
+  n_jobs: -1                # worker processes for batches (joblib; -1 = every CPU); same results, same order
 
 runtime:          # per-step wall time of the expert and every model (batch 1)
   scenarios_per_combination: 2
