@@ -37,6 +37,9 @@ def test_table_cells_and_bold_best():
     rate_row = [line for line in text.splitlines() if line.startswith("| 2 | 1 |")][1]
     assert "**1.00e-04** / 1.60e-04" in rate_row
     assert "| 3* | 1* |" in text  # unseen rows are starred
+    tie = tables.table1({a: {"v1_o0": {"success_to_goal": 0.0}} for a in ("agnn", "gain", "mlp")})
+    row = next(line for line in tie.splitlines() if line.startswith("| 1 | 0 |"))
+    assert "**" not in row and row.count("0.000 / ") == 3  # a tie is nobody's best
 
 
 def test_fidelity_table_reports_the_difference():

@@ -2,7 +2,7 @@
 
 Each cell reads ``ours / paper``; a dash marks a value that does not exist (no collision is
 possible with one vehicle and no obstacle) or was not measured. In every row the best of *our*
-models is in bold. Rows the paper's training mix never contained carry an asterisk.
+models is in bold (none where all of them tie). Rows the paper's training mix never contained carry an asterisk.
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ def comparison_table(
         cells = []
         for model, value in zip(models, mine):
             text = _fmt(value, metric)
-            if value is not None and value == best and sum(v is not None for v in mine) > 1:
+            present = {v for v in mine if v is not None}
+            if value is not None and value == best and len(present) > 1:  # no bold when all tie
                 text = f"**{text}**"
             reference = paper.get(key, {}).get(model, {}).get(metric)
             cells.append(f"{text} / {_fmt(reference, metric)}")
