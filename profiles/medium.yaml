@@ -1,5 +1,7 @@
 # Profile `medium`: a tenth of the paper's training mix, 500 test scenarios per
-# combination; sized for about two hours on 2 cores.
+# combination; sized for about two hours on 2 cores. Estimated from measured rates (README):
+# labels ~55 min (about 250,000 samples), training ~50 min (20 epochs of the seven models,
+# ~2.5 min per epoch for all of them), evaluation ~25 min (nine controllers x 12,500 episodes).
 # Apply with `multinav profile medium` (rewrites the keys below in params.yaml), then `dvc repro`.
 # Every profile sets the same keys, so any profile can be switched back.
 
@@ -48,10 +50,10 @@ label:
   trajectories_per_shard: 32
 
 train:
-  max_epochs: 60
+  max_epochs: 20
   batch_size: 1024
-  lr_patience: 5
-  early_stop: 15
+  lr_patience: 3
+  early_stop: 6
 
 evaluate:
   scenarios_per_combination: null
