@@ -1,5 +1,6 @@
 """Metrics on hand-made episodes with known answers, and brute-force cross-checks."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -128,6 +129,24 @@ def test_settle_steps_and_step_efficiency_of_independent_vehicles():
     assert s["step_efficiency"] == pytest.approx(sum(arrive) / max(arrive))
     assert s["step_efficiency_episodes"] == 1
     assert summarize(m)["step_efficiency"] is None
+
+
+def test_the_edge_free_run_is_judged_as_vehicles_driving_alone():
+    # Two cars cross each other's path head-on and both reach their goals. In the edge-free run
+    # that contact would not happen (the sequential bound runs them one at a time), so it still
+    # counts for step efficiency; a disc contact in that run does not.
+    a = np.column_stack([_line(-10, 10, 41), np.zeros(41), np.zeros(41)])
+    b = np.column_stack([_line(10, -10, 41), np.zeros(41), np.full(41, math.pi)])
+    paths = np.concatenate([np.stack([a, b], 1), np.repeat(np.stack([a, b], 1)[-1:], 10, 0)])
+    crossing = episode_metrics(_episode(paths, targets=[[10, 0, 0], [-10, 0, math.pi]]))
+    assert crossing.collided[0].all() and not crossing.hit_obstacle[0].any()
+    assert crossing.alone_success[0].all() and not crossing.success[0].any()
+    apart = dataclasses.replace(crossing, collided=np.zeros_like(crossing.collided), vehicle_onsets=np.array([0]))
+    s = summarize(apart, crossing)
+    assert s["step_efficiency_episodes"] == 1
+    assert s["step_efficiency"] == pytest.approx(crossing.sequential_steps[0] / apart.parallel_steps[0])
+    scraped = dataclasses.replace(crossing, hit_obstacle=np.array([[True, False]]))
+    assert summarize(apart, scraped)["step_efficiency"] is None
 
 
 def test_step_efficiency_skips_episodes_with_a_failure_in_either_run():

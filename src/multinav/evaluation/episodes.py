@@ -23,7 +23,7 @@ settle_steps            list<int32>                      N, first state from whi
 vehicle_onsets          int32                            collisions (rising edges) between vehicles
 obstacle_onsets         int32                            collisions between vehicles and discs
 independent_steps       int32, nullable                  T of the run without vehicle-vehicle edges
-independent_success     list<bool>, nullable             N, success in that run
+independent_success     list<bool>, nullable             N, in that run: reached, never hit a disc
 independent_settle      list<int32>, nullable            N, settle steps in that run
 ======================  ===============================  ==========================================
 
@@ -133,7 +133,7 @@ def episodes_table(
         rows, ind_roll, ind = independent
         for k, row in enumerate(np.asarray(rows, int)):
             ind_steps[row] = int(ind_roll.steps[k])
-            ind_success[row] = ind.success[k].tolist()
+            ind_success[row] = ind.alone_success[k].tolist()
             ind_settle[row] = ind.settle_steps[k].tolist()
     cols["independent_steps"] = pa.array(ind_steps, pa.int32())
     cols["independent_success"] = pa.array(ind_success, pa.list_(pa.bool_()))

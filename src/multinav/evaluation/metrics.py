@@ -22,7 +22,10 @@ stays inside its episode):
 - *step efficiency* (the paper's definition): the lower bound on the steps of running the vehicles
   one after another, sum_i S_i of a run of the same controller with vehicle-vehicle interaction
   removed, over the steps of the joint run, max_i S_i. Both sums run over the episodes in which
-  every vehicle succeeds in both runs.
+  every vehicle succeeds in the joint run and succeeds *alone* in the other: reached and never
+  touched an obstacle. Contacts between vehicles of the edge-free run do not count against it,
+  since in the sequential execution it bounds each vehicle drives while the others are absent
+  (judging it by full success left almost no 5- and 6-vehicle episodes to average).
 - *trajectory efficiency*: sum of straight start-goal distances over the metres travelled, both
   summed over successful vehicles.
 """
@@ -57,6 +60,7 @@ class EpisodeMetrics:
     vehicle_mask: np.ndarray  # (E, N)
     reached: np.ndarray  # (E, N)
     collided: np.ndarray  # (E, N)
+    hit_obstacle: np.ndarray  # (E, N) ever in contact with a disc
     vehicle_onsets: np.ndarray  # (E,) rising edges over vehicle pairs
     obstacle_onsets: np.ndarray  # (E,) rising edges over (vehicle, obstacle) pairs
     distance: np.ndarray  # (E, N) metres travelled
@@ -73,6 +77,15 @@ class EpisodeMetrics:
     def all_success(self) -> np.ndarray:
         """(E,) whether every real vehicle of the episode succeeded."""
         return (self.success | ~self.vehicle_mask).all(1)
+
+    @property
+    def alone_success(self) -> np.ndarray:
+        """(E, N) reached and never touched an obstacle: success as if driving alone."""
+        return self.reached & ~self.hit_obstacle & self.vehicle_mask
+
+    @property
+    def all_alone_success(self) -> np.ndarray:
+        return (self.alone_success | ~self.vehicle_mask).all(1)
 
     @property
     def onsets(self) -> np.ndarray:
@@ -194,7 +207,8 @@ def episode_metrics(
     e, n = mask.shape
     pair_flags, disc_flags, pair_i, pair_j = collision_flags(rollouts, footprint)
 
-    collided = disc_flags.any((1, 3))
+    hit_obstacle = disc_flags.any((1, 3))
+    collided = hit_obstacle.copy()
     pair_hit = pair_flags.any(1)  # (E, P)
     for p, (i, j) in enumerate(zip(pair_i, pair_j)):
         collided[:, i] |= pair_hit[:, p]
@@ -210,6 +224,7 @@ def episode_metrics(
         vehicle_mask=mask.copy(),
         reached=reached & mask,
         collided=collided & mask,
+        hit_obstacle=hit_obstacle & mask,
         vehicle_onsets=_rising_edges(pair_flags).sum((1, 2)),
         obstacle_onsets=_rising_edges(disc_flags).sum((1, 2, 3)),
         distance=np.where(mask, moved.sum(1), 0.0),
@@ -259,7 +274,7 @@ def summarize(
         rows = np.arange(len(joint)) if independent_rows is None else np.asarray(independent_rows, int)
         if len(rows) != len(independent):
             raise ValueError("the independent run must cover the same episodes as independent_rows")
-        both = joint.all_success[rows] & independent.all_success
+        both = joint.all_success[rows] & independent.all_alone_success
         out["step_efficiency"] = _ratio(
             independent.sequential_steps[both].sum(), joint.parallel_steps[rows][both].sum()
         )
