@@ -16,6 +16,7 @@ from multinav.config import Params
 from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
+from multinav.reporting.claims import claims_section
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
 
 
@@ -56,8 +57,9 @@ def _scale(params: Params, labels: dict | None, histories: dict[str, dict], metr
     episodes = {m.get("episodes") for per in metrics.values() for m in per.values() if isinstance(m, dict)}
     episodes.discard(None)
     if episodes:
+        counts = f"{min(episodes)}" if len(episodes) == 1 else f"{min(episodes)}–{max(episodes)}"
         lines.append(
-            f"- evaluation: {min(episodes)}–{max(episodes)} test scenarios per combination (paper: 4062), "
+            f"- evaluation: {counts} test scenarios per combination (paper: 4062), "
             f"at most {params.evaluate.max_steps} steps"
         )
     return "\n".join(lines)
@@ -93,6 +95,8 @@ def build_report(
         "row is in bold.\n",
         "## Scale of this run\n",
         _scale(params, labels, histories, metrics),
+        "\n## The paper's claims, checked on this run\n",
+        claims_section(metrics),
         "\n## Table I: the five models\n",
         tables.table1(metrics),
         "\n## Ablations of U-Attention (supplementary Table II)\n",

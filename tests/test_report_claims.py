@@ -1,0 +1,82 @@
+"""The claims section: verdicts against hand-built metrics and the paper's own table."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from multinav.reporting.claims import best_in_rows, claims_section, gap_to_paper
+from multinav.reporting.paper import paper_results
+
+
+@pytest.fixture
+def paper_as_ours() -> dict:
+    """The paper's Table I and ablation columns, shaped like our evaluate metrics."""
+    ours: dict = {}
+    for table in ("table1", "ablation"):
+        for key, row in paper_results()[table].items():
+            for arch, values in row.items():
+                ours.setdefault(arch, {})[key] = dict(values)
+    return ours
+
+
+def test_the_papers_own_numbers_satisfy_every_claim_with_no_gap(paper_as_ours):
+    text = claims_section(paper_as_ours)
+    assert "fails" not in text
+    assert text.count("**holds**") == 4
+    for arch in ("agnn", "gain", "agnn_no_unet"):
+        n, mean, _, worst = gap_to_paper(paper_as_ours, arch, "table1" if arch == "gain" else "ablation")
+        assert (n, mean, worst) == (25, 0.0, 0.0)
+
+
+def test_a_baseline_ahead_in_one_row_is_named(paper_as_ours):
+    ours = copy.deepcopy(paper_as_ours)
+    ours["gain"]["v4_o1"]["success_to_goal"] = 0.99  # above the A-GNN's 0.955
+    ours["mlp"]["v1_o2"]["success_to_goal"] = 0.99  # one vehicle: outside the claim
+    rows, failures = best_in_rows(ours, "agnn", ["gain", "mlp"], "success_to_goal", higher_is_better=True,
+                                  min_vehicles=3)  # fmt: skip
+    assert len(rows) == 15
+    assert failures == [("v4_o1", "gain", ours["agnn"]["v4_o1"]["success_to_goal"], 0.99)]
+    assert "**fails** in 1 of 15 rows: v4_o1 (0.955 vs GAIN 0.990)" in claims_section(ours)
+
+
+def test_a_success_tie_fails_but_a_collision_tie_at_zero_passes():
+    ours = {
+        "agnn": {"v3_o0": {"success_to_goal": 0.5, "collision_rate": 0.0}},
+        "gain": {"v3_o0": {"success_to_goal": 0.5, "collision_rate": 0.0}},
+    }
+    _, fails = best_in_rows(ours, "agnn", ["gain"], "success_to_goal", higher_is_better=True)
+    assert fails == [("v3_o0", "gain", 0.5, 0.5)]
+    _, fails = best_in_rows(ours, "agnn", ["gain"], "collision_rate", higher_is_better=False, strict=False)
+    assert fails == []
+    ours["gain"]["v3_o0"]["collision_rate"] = -1e-9 + 1e-9  # still a tie
+    ours["agnn"]["v3_o0"]["collision_rate"] = 1e-3
+    _, fails = best_in_rows(ours, "agnn", ["gain"], "collision_rate", higher_is_better=False, strict=False)
+    assert fails == [("v3_o0", "gain", 1e-3, 0.0)]
+
+
+def test_gap_and_generalisation_are_the_hand_computed_means():
+    paper = paper_results()["table1"]
+    ours = {
+        "agnn": {
+            "v1_o0": {"success_to_goal": 0.8},
+            "v3_o0": {"success_to_goal": 0.6},
+            "v4_o0": {"success_to_goal": 0.5},
+            "v6_o2": {"success_to_goal": 0.3},
+        }
+    }
+    n, mean, worst, diff = gap_to_paper(ours, "agnn")
+    diffs = {k: ours["agnn"][k]["success_to_goal"] - paper[k]["agnn"]["success_to_goal"] for k in ours["agnn"]}
+    assert n == 4
+    assert mean == pytest.approx(sum(diffs.values()) / 4)
+    assert worst == "v6_o2" and diff == pytest.approx(0.3 - paper["v6_o2"]["agnn"]["success_to_goal"])
+    text = claims_section(ours)
+    expected_paper = (paper["v4_o0"]["agnn"]["success_to_goal"] + paper["v6_o2"]["agnn"]["success_to_goal"]) / 2
+    assert "mean A-GNN success 0.400 over 2 rows, against 0.700 on 1–3 vehicles" in text
+    assert f"the paper's mean over the same rows is {expected_paper:.3f}" in text
+    assert "not checked" in text  # no baselines: nothing to compare against
+
+
+def test_no_agnn_means_nothing_to_check():
+    assert "nothing to check" in claims_section({"gain": {}})
