@@ -107,10 +107,11 @@ stages:
       - src/multinav/reporting
       - reports/metrics
       - data/eval
-      - data/labels/summary.json
+      - data/labels
       - data/models
     params:
       - report
+      - train
     outs:
       - reports/README.md:
           cache: false

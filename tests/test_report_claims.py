@@ -80,3 +80,53 @@ def test_gap_and_generalisation_are_the_hand_computed_means():
 
 def test_no_agnn_means_nothing_to_check():
     assert "nothing to check" in claims_section({"gain": {}})
+
+
+def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, monkeypatch):
+    import json
+
+    import yaml
+    from synthetic_labels import synthetic_set
+
+    from multinav.config import parse_params
+    from multinav.reporting.imitation_fit import fit_table, validation_losses
+    from multinav.training.run import run_training
+
+    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    raw["train"] = {"max_epochs": 2, "batch_size": 16, "seed": 3}
+    raw["model"] = {"hidden": 8}
+    params = parse_params(raw)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    data = synthetic_set(n_trajectories=12, steps=6)
+    run_training("mlp", params, data, "x", tmp_path / "models" / "mlp", log=lambda _: None)
+    history = json.loads((tmp_path / "models" / "mlp" / "history.json").read_text())
+
+    losses = validation_losses(params, data, tmp_path / "models")
+    assert set(losses) == {"mlp", "original"}
+    assert losses["mlp"] == pytest.approx(history["best_val_loss"], rel=1e-6)
+    assert 0 < losses["original"] < 10  # the released model on the synthetic rule: finite, not zero
+    table = fit_table(losses, {"mlp": history})
+    ratio = losses["mlp"] / losses["original"]
+    assert f"| No Graph (MLP) | {losses['mlp']:.4f} | {ratio:.2f} | 2 | {history['best_epoch']} |" in table
+
+
+def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root, paper_as_ours):
+    import json
+
+    from multinav.config import load_params
+    from multinav.reporting.report import build_report
+
+    metrics = tmp_path / "metrics"
+    metrics.mkdir()
+    for arch, rows in paper_as_ours.items():
+        (metrics / f"{arch}.json").write_text(json.dumps({k: {**v, "episodes": 7} for k, v in rows.items()}))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    readme = build_report(load_params(repo_root / "params.yaml"), metrics, empty, empty, empty, tmp_path / "out")
+    text = readme.read_text()
+    assert "## The paper's claims, checked on this run" in text
+    assert text.count("**holds**") == 4
+    assert "- evaluation: 7 test scenarios per combination" in text
+    assert "## Imitation" not in text  # no labels, no checkpoints: nothing to compare
+    assert "| 3* | 2* | **0.930** / 0.930 |" in text

@@ -17,6 +17,7 @@ from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section
+from multinav.reporting.imitation_fit import fit_table, validation_losses
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
 
 
@@ -97,6 +98,23 @@ def build_report(
         _scale(params, labels, histories, metrics),
         "\n## The paper's claims, checked on this run\n",
         claims_section(metrics),
+    ]
+    losses = {}
+    if labels and any(models_dir.glob("*/best.pt")):
+        from multinav.training.labels import load_imitation_set
+
+        losses = validation_losses(params, load_imitation_set(labels_dir, seed=params.train.seed)[0], models_dir)
+    if losses:
+        sections += [
+            "\n## Imitation: each model's validation loss beside the released checkpoint's\n",
+            "The training objective on this run's validation trajectories (the same samples and "
+            "obstacle headings for every model). The released weights were trained by the authors "
+            "on the paper's 2.5 M samples of their own expert: a much lower loss than ours means our "
+            "labels agree with their expert and our models are short of data or epochs; a higher one "
+            "would mean the two experts disagree.\n",
+            fit_table(losses, histories),
+        ]
+    sections += [
         "\n## Table I: the five models\n",
         tables.table1(metrics),
         "\n## Ablations of U-Attention (supplementary Table II)\n",
