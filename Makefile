@@ -6,6 +6,8 @@ BIN    := $(VENV)/bin
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
+# The scale `make repro` runs at: profiles/$(PROFILE).yaml is applied to params.yaml first.
+PROFILE ?= default
 # Let Python cache bytecode in the venv (an unset cache recompiles torch and mlflow every run).
 unexport PYTHONDONTWRITEBYTECODE
 
@@ -20,6 +22,7 @@ $(BIN)/.installed: pyproject.toml requirements.lock
 env: $(BIN)/.installed
 
 repro: env
+	$(BIN)/multinav profile $(PROFILE)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
 
 test: env

@@ -2,6 +2,7 @@ import os
 from pathlib import Path
 
 import pytest
+from default_params import default_params_file
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -12,3 +13,8 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture
 def repo_root() -> Path:
     return REPO
+
+
+@pytest.fixture
+def params_file(tmp_path) -> Path:
+    return default_params_file(tmp_path)

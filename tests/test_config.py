@@ -3,15 +3,14 @@
 import copy
 
 import pytest
-import yaml
+from default_params import default_params_raw
 
 from multinav.config import ConfigError, load_params, parse_params
 
 
 @pytest.fixture
-def raw(repo_root):
-    with open(repo_root / "params.yaml") as f:
-        return yaml.safe_load(f)
+def raw(tmp_path):
+    return default_params_raw(tmp_path)
 
 
 def _error(raw) -> str:

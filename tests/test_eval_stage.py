@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from default_params import default_params_raw
 
 from multinav.config import Combination, LayoutParams, ModelParams, WorldParams
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
@@ -47,7 +48,7 @@ def test_controller_errors(tmp_path):
 
 
 def test_evaluate_stage_script(tmp_path, repo_root):
-    params = yaml.safe_load((repo_root / "params.yaml").read_text())
+    params = default_params_raw(tmp_path)
     params["evaluate"] = {"max_steps": 40, "batch_size": 5, "scenarios_per_combination": 3}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     combos = [Combination(vehicles=v, obstacles=o, scenarios=4) for v, o in [(1, 1), (2, 0)]]
@@ -79,7 +80,7 @@ def test_evaluate_stage_script(tmp_path, repo_root):
 
 
 def test_evaluate_stage_rejects_bad_requests_before_work(tmp_path, repo_root):
-    params = yaml.safe_load((repo_root / "params.yaml").read_text())
+    params = default_params_raw(tmp_path)
     params["evaluate"] = {"combinations": ["v9_o9"]}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     rows = draw_split("test", [Combination(vehicles=1, obstacles=0, scenarios=2)], 0, LayoutParams())

@@ -12,6 +12,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from default_params import default_params_raw
 
 from multinav.config import Combination, ConfigError, LayoutParams, load_params
 from multinav.data.labels import LABEL_SCHEMA, label_files, labels_digest
@@ -27,7 +28,7 @@ COMBOS = [(1, 0, 2), (2, 1, 2)]
 
 def make_inputs(tmp_path, combos=COMBOS, **label_overrides):
     """A params file for a tiny, fast labeling run and its training scenarios."""
-    raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    raw = default_params_raw(tmp_path)
     raw["sample"]["train"] = [{"vehicles": v, "obstacles": o, "scenarios": k} for v, o, k in combos]
     raw["expert"].update(horizon=6, solver="slsqp")
     raw["label"]["noise"]["noise_free_steps"] = 2  # noise from step 2 (8 steps in all)

@@ -177,11 +177,11 @@ def test_unknown_architecture_is_a_clear_error():
     assert set(ARCHITECTURES) == set(TRAINABLE) | {"original"}
 
 
-def test_cli_prints_every_parameter_count(capsys, repo_root):
+def test_cli_prints_every_parameter_count(capsys, params_file):
     from multinav.cli import main
 
-    assert main(["params", "--params", str(repo_root / "params.yaml")]) == 0
+    assert main(["params", "--params", str(params_file)]) == 0
     lines = capsys.readouterr().out.splitlines()
     printed = {line.split()[0]: int(line.split()[1].replace(",", "")) for line in lines}
-    params = load_params(repo_root / "params.yaml")
+    params = load_params(params_file)
     assert printed == {a: build_model(a, params.model_for(a)).num_parameters() for a in ARCHITECTURES}

@@ -4,6 +4,7 @@ import shutil
 
 import pytest
 import yaml
+from default_params import default_params_file
 
 from multinav.config import ConfigError, load_params
 from multinav.profiles import apply_profile, available
@@ -17,8 +18,9 @@ def _keys(tree, prefix=""):
 
 
 @pytest.fixture
-def work(repo_root, tmp_path):
-    shutil.copy(repo_root / "params.yaml", tmp_path / "params.yaml")
+def work(tmp_path):
+    """A copy of params.yaml switched to the default profile."""
+    default_params_file(tmp_path)
     return tmp_path
 
 
@@ -29,7 +31,17 @@ def test_profiles_set_the_same_keys(repo_root):
     assert all(k == keys["default"] for k in keys.values())
 
 
-def test_default_profile_is_what_params_yaml_holds(repo_root, work):
+def test_params_yaml_holds_one_of_the_profiles_exactly(repo_root, tmp_path):
+    """The committed params.yaml is a profile, unchanged: re-applying its own profile is a no-op."""
+    shutil.copy(repo_root / "params.yaml", tmp_path / "params.yaml")
+    name = load_params(tmp_path / "params.yaml").profile
+    assert name in available(repo_root / "profiles")
+    before = (tmp_path / "params.yaml").read_text()
+    assert apply_profile(name, tmp_path / "params.yaml", repo_root / "profiles") == []
+    assert (tmp_path / "params.yaml").read_text() == before
+
+
+def test_default_profile_is_a_fixed_point(repo_root, work):
     before = (work / "params.yaml").read_text()
     assert apply_profile("default", work / "params.yaml", repo_root / "profiles") == []
     assert (work / "params.yaml").read_text() == before

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 
 import pytest
+from default_params import default_params_file, default_params_raw
 
 from multinav.reporting.claims import best_in_rows, claims_section, gap_to_paper
 from multinav.reporting.paper import paper_results
@@ -85,14 +86,13 @@ def test_no_agnn_means_nothing_to_check():
 def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, monkeypatch):
     import json
 
-    import yaml
     from synthetic_labels import synthetic_set
 
     from multinav.config import parse_params
     from multinav.reporting.imitation_fit import fit_table, validation_losses
     from multinav.training.run import run_training
 
-    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    raw = default_params_raw(tmp_path)
     raw["train"] = {"max_epochs": 2, "batch_size": 16, "seed": 3}
     raw["model"] = {"hidden": 8}
     params = parse_params(raw)
@@ -123,7 +123,7 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
         (metrics / f"{arch}.json").write_text(json.dumps({k: {**v, "episodes": 7} for k, v in rows.items()}))
     empty = tmp_path / "empty"
     empty.mkdir()
-    readme = build_report(load_params(repo_root / "params.yaml"), metrics, empty, empty, empty, tmp_path / "out")
+    readme = build_report(load_params(default_params_file(tmp_path)), metrics, empty, empty, empty, tmp_path / "out")
     text = readme.read_text()
     assert "## The paper's claims, checked on this run" in text
     assert text.count("**holds**") == 4

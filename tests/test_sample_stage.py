@@ -7,6 +7,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from default_params import default_params_raw
 
 from multinav.config import Combination, LayoutParams
 from multinav.data.scenarios import (
@@ -79,7 +80,7 @@ def _run_stage(repo_root, params, out, cwd=None):
 
 
 def test_stage_rejects_bad_params_before_writing(repo_root, tmp_path):
-    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    raw = default_params_raw(tmp_path)
     raw["sample"]["test"][0]["obstacles"] = -1
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
     result = _run_stage(repo_root, tmp_path / "params.yaml", tmp_path / "out")

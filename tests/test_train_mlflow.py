@@ -2,7 +2,7 @@
 
 import mlflow
 import pytest
-import yaml
+from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
 from multinav.config import parse_params
@@ -11,8 +11,8 @@ from multinav.training.run import run_training
 
 
 @pytest.fixture
-def params(repo_root):
-    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+def params(tmp_path):
+    raw = default_params_raw(tmp_path)
     raw["train"] = {"max_epochs": 3, "batch_size": 32, "seed": 0}
     raw["model"] = {"hidden": 16}
     raw["architectures"] = {"gain": {"hidden": 8}}
