@@ -1,10 +1,9 @@
 # Profile `medium`: a tenth of the paper's training mix, 500 test scenarios per
-# combination; sized for about two hours on 2 cores. Estimated from measured rates (README):
-# labels ~55 min (about 250,000 samples), training ~50 min (20 epochs of the seven models,
-# ~2.5 min per epoch for all of them), evaluation ~25 min (nine controllers x 12,500 episodes).
+# combination; sized for about two hours on 2 cores. Measured here: labels 52 min (251,448
+# samples), one epoch of the A-GNN 50 s; 10 epochs of the seven models about 37 min,
+# evaluation of the nine controllers about 25-40 min.
 # Apply with `multinav profile medium` (rewrites the keys below in params.yaml), then `dvc repro`.
 # Every profile sets the same keys, so any profile can be switched back.
-
 sample:
   train:
     - {vehicles: 1, obstacles: 0, scenarios: 100}
@@ -50,7 +49,7 @@ label:
   trajectories_per_shard: 32
 
 train:
-  max_epochs: 20
+  max_epochs: 10
   batch_size: 1024
   lr_patience: 3
   early_stop: 6
