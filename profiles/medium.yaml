@@ -4,6 +4,7 @@
 # evaluation of the nine controllers about 25-40 min.
 # Apply with `multinav profile medium` (rewrites the keys below in params.yaml), then `dvc repro`.
 # Every profile sets the same keys, so any profile can be switched back.
+
 sample:
   train:
     - {vehicles: 1, obstacles: 0, scenarios: 100}
