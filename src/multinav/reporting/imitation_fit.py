@@ -2,9 +2,9 @@
 released checkpoint's loss on the same validation samples.
 
 The released weights were trained by the authors on the paper's full 2.5 M samples of their own
-expert. If they fit *our* labels far better than our models do, our expert agrees with theirs and
-the gap in closed loop is one of data and training time, not of labels; if they fit our labels
-worse than our own models, the experts disagree.
+expert. A loss on our labels close to our models' says the two experts label the states our expert
+visits alike; it does not say how a model fares in the states it drives itself into, which is what
+the closed-loop tables measure.
 """
 
 from __future__ import annotations

@@ -108,10 +108,11 @@ def build_report(
         sections += [
             "\n## Imitation: each model's validation loss beside the released checkpoint's\n",
             "The training objective on this run's validation trajectories (the same samples and "
-            "obstacle headings for every model). The released weights were trained by the authors "
-            "on the paper's 2.5 M samples of their own expert: a much lower loss than ours means our "
-            "labels agree with their expert and our models are short of data or epochs; a higher one "
-            "would mean the two experts disagree.\n",
+            "obstacle headings for every model), beside the released weights, which the authors "
+            "trained on the paper's 2.5 M samples of their own expert. The loss measures agreement "
+            "with our expert on the states our expert visited; closed-loop success also depends on "
+            "what a model does in the states it drives itself into, so read this table beside "
+            "Table I, not alone.\n",
             fit_table(losses, histories),
         ]
     sections += [
