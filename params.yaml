@@ -2,7 +2,7 @@
 # Profiles with the paper's numbers live in profiles/; see the README.
 # Every block is validated by src/multinav/config.py: unknown keys and bad values are errors.
 
-profile: default  # the scale profile last applied (`multinav profile NAME`, see profiles/)
+profile: medium   # the scale profile last applied (`multinav profile NAME`, see profiles/)
 
 world:            # vehicle dynamics and footprint, shared by every stage
   dt: 0.2
@@ -18,43 +18,43 @@ sample:
   seed: 0
   collision_mode: true
   train:          # paper: the 11 combinations of Table IV (20,961 trajectories)
-    - {vehicles: 1, obstacles: 0, scenarios: 4}
-    - {vehicles: 1, obstacles: 1, scenarios: 4}
-    - {vehicles: 1, obstacles: 2, scenarios: 4}
-    - {vehicles: 1, obstacles: 3, scenarios: 4}
-    - {vehicles: 1, obstacles: 4, scenarios: 4}
-    - {vehicles: 2, obstacles: 0, scenarios: 4}
-    - {vehicles: 2, obstacles: 1, scenarios: 4}
-    - {vehicles: 2, obstacles: 2, scenarios: 4}
-    - {vehicles: 2, obstacles: 3, scenarios: 4}
-    - {vehicles: 2, obstacles: 4, scenarios: 4}
-    - {vehicles: 3, obstacles: 0, scenarios: 4}
+    - {vehicles: 1, obstacles: 0, scenarios: 100}
+    - {vehicles: 1, obstacles: 1, scenarios: 120}
+    - {vehicles: 1, obstacles: 2, scenarios: 180}
+    - {vehicles: 1, obstacles: 3, scenarios: 270}
+    - {vehicles: 1, obstacles: 4, scenarios: 329}
+    - {vehicles: 2, obstacles: 0, scenarios: 200}
+    - {vehicles: 2, obstacles: 1, scenarios: 60}
+    - {vehicles: 2, obstacles: 2, scenarios: 120}
+    - {vehicles: 2, obstacles: 3, scenarios: 179}
+    - {vehicles: 2, obstacles: 4, scenarios: 238}
+    - {vehicles: 3, obstacles: 0, scenarios: 300}
   test:           # paper: 25 combinations x 4000 scenarios
-    - {vehicles: 1, obstacles: 0, scenarios: 20}
-    - {vehicles: 1, obstacles: 1, scenarios: 20}
-    - {vehicles: 1, obstacles: 2, scenarios: 20}
-    - {vehicles: 1, obstacles: 3, scenarios: 20}
-    - {vehicles: 1, obstacles: 4, scenarios: 20}
-    - {vehicles: 2, obstacles: 0, scenarios: 20}
-    - {vehicles: 2, obstacles: 1, scenarios: 20}
-    - {vehicles: 2, obstacles: 2, scenarios: 20}
-    - {vehicles: 2, obstacles: 3, scenarios: 20}
-    - {vehicles: 2, obstacles: 4, scenarios: 20}
-    - {vehicles: 3, obstacles: 0, scenarios: 20}
-    - {vehicles: 3, obstacles: 1, scenarios: 20}
-    - {vehicles: 3, obstacles: 2, scenarios: 20}
-    - {vehicles: 3, obstacles: 3, scenarios: 20}
-    - {vehicles: 3, obstacles: 4, scenarios: 20}
-    - {vehicles: 4, obstacles: 0, scenarios: 20}
-    - {vehicles: 4, obstacles: 1, scenarios: 20}
-    - {vehicles: 4, obstacles: 2, scenarios: 20}
-    - {vehicles: 4, obstacles: 3, scenarios: 20}
-    - {vehicles: 5, obstacles: 0, scenarios: 20}
-    - {vehicles: 5, obstacles: 1, scenarios: 20}
-    - {vehicles: 5, obstacles: 2, scenarios: 20}
-    - {vehicles: 6, obstacles: 0, scenarios: 20}
-    - {vehicles: 6, obstacles: 1, scenarios: 20}
-    - {vehicles: 6, obstacles: 2, scenarios: 20}
+    - {vehicles: 1, obstacles: 0, scenarios: 500}
+    - {vehicles: 1, obstacles: 1, scenarios: 500}
+    - {vehicles: 1, obstacles: 2, scenarios: 500}
+    - {vehicles: 1, obstacles: 3, scenarios: 500}
+    - {vehicles: 1, obstacles: 4, scenarios: 500}
+    - {vehicles: 2, obstacles: 0, scenarios: 500}
+    - {vehicles: 2, obstacles: 1, scenarios: 500}
+    - {vehicles: 2, obstacles: 2, scenarios: 500}
+    - {vehicles: 2, obstacles: 3, scenarios: 500}
+    - {vehicles: 2, obstacles: 4, scenarios: 500}
+    - {vehicles: 3, obstacles: 0, scenarios: 500}
+    - {vehicles: 3, obstacles: 1, scenarios: 500}
+    - {vehicles: 3, obstacles: 2, scenarios: 500}
+    - {vehicles: 3, obstacles: 3, scenarios: 500}
+    - {vehicles: 3, obstacles: 4, scenarios: 500}
+    - {vehicles: 4, obstacles: 0, scenarios: 500}
+    - {vehicles: 4, obstacles: 1, scenarios: 500}
+    - {vehicles: 4, obstacles: 2, scenarios: 500}
+    - {vehicles: 4, obstacles: 3, scenarios: 500}
+    - {vehicles: 5, obstacles: 0, scenarios: 500}
+    - {vehicles: 5, obstacles: 1, scenarios: 500}
+    - {vehicles: 5, obstacles: 2, scenarios: 500}
+    - {vehicles: 6, obstacles: 0, scenarios: 500}
+    - {vehicles: 6, obstacles: 1, scenarios: 500}
+    - {vehicles: 6, obstacles: 2, scenarios: 500}
 
 expert:
   horizon: 20
@@ -74,10 +74,10 @@ expert:
 
 label:
   seed: 0
-  steps: 60       # paper: 120
+  steps: 120      # paper: 120
   n_jobs: -1
   backend: joblib
-  trajectories_per_shard: 16
+  trajectories_per_shard: 32
   noise:
     enabled: true
     sigma: [0.25, 0.25, 0.17453292519943295, 0.25]
@@ -86,14 +86,14 @@ label:
 
 train:            # imitation training, one run per architecture (train@{arch})
   seed: 0
-  max_epochs: 30  # paper: 500
-  batch_size: 256  # samples per step (paper code: 4096)
+  max_epochs: 10  # paper: 500
+  batch_size: 1024 # samples per step (paper code: 4096)
   lr: 0.01
   weight_decay: 1.0e-6
   lr_factor: 0.2
-  lr_patience: 5  # paper: 15
+  lr_patience: 3  # paper: 15
   min_lr: 1.0e-8
-  early_stop: 10  # paper: 50
+  early_stop: 6   # paper: 50
   obstacle_weight: 0.1
   val_fraction: 0.2
   split: trajectory   # trajectory (no leakage) | step (the original's leaky split)
@@ -130,8 +130,8 @@ evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 
   n_jobs: -1                # worker processes for batches (joblib; -1 = every CPU); same results, same order
 
 runtime:          # per-step wall time of the expert and every model (batch 1)
-  scenarios_per_combination: 2
-  steps: 20
+  scenarios_per_combination: 10
+  steps: 30
   warmup: 5
   expert_max_vehicles: 3
   threads: 1
