@@ -1,7 +1,7 @@
 # Profile `medium`: a tenth of the paper's training mix, 500 test scenarios per
-# combination; sized for about two hours on 2 cores. Measured here: labels 52 min (251,448
-# samples), one epoch of the A-GNN 50 s; 10 epochs of the seven models about 37 min,
-# evaluation of the nine controllers about 25-40 min.
+# combination; sized for about two hours on 2 cores. Measured here: 2 h 05 min in all (labels
+# 52 min for 251,520 samples, training of the seven models 45 min at 10 epochs, evaluation of the
+# nine controllers 21 min, runtime 4 min, report 2 min).
 # Apply with `multinav profile medium` (rewrites the keys below in params.yaml), then `dvc repro`.
 # Every profile sets the same keys, so any profile can be switched back.
 
