@@ -2,12 +2,10 @@ import os
 from pathlib import Path
 
 import pytest
-from default_params import default_params_file
+from default_params import REPO, default_params_file
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture

@@ -51,7 +51,6 @@ def test_a_success_tie_fails_but_a_collision_tie_at_zero_passes():
     assert fails == [("v3_o0", "gain", 0.5, 0.5)]
     _, fails = best_in_rows(ours, "agnn", ["gain"], "collision_rate", higher_is_better=False, strict=False)
     assert fails == []
-    ours["gain"]["v3_o0"]["collision_rate"] = -1e-9 + 1e-9  # still a tie
     ours["agnn"]["v3_o0"]["collision_rate"] = 1e-3
     _, fails = best_in_rows(ours, "agnn", ["gain"], "collision_rate", higher_is_better=False, strict=False)
     assert fails == [("v3_o0", "gain", 1e-3, 0.0)]

@@ -15,13 +15,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from multinav.reporting.paper import ABLATION_VARIANTS, DISPLAY, TABLE1_MODELS, combination_order, paper_results
+from multinav.reporting.paper import (
+    ABLATION_VARIANTS,
+    DISPLAY,
+    TABLE1_MODELS,
+    combination_counts,
+    combination_order,
+    paper_results,
+)
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]
-
-
-def _vehicles(key: str) -> int:
-    return int(key.split("_")[0][1:])
 
 
 def _value(ours: Metrics, arch: str, key: str, metric: str) -> float | None:
@@ -30,7 +33,7 @@ def _value(ours: Metrics, arch: str, key: str, metric: str) -> float | None:
 
 def _rows(ours: Metrics, models: Sequence[str], metric: str) -> list[str]:
     """Combinations where every one of ``models`` has a value of ``metric``."""
-    keys = set.intersection(*(set(ours.get(m, {})) for m in models)) if models else set()
+    keys = set.intersection(*(set(ours.get(m, {})) for m in models))
     return combination_order(k for k in keys if all(_value(ours, m, k, metric) is not None for m in models))
 
 
@@ -52,7 +55,7 @@ def best_in_rows(
     rivals = [r for r in rivals if r in ours]
     if not rivals:
         return [], []
-    rows = [k for k in _rows(ours, [arch, *rivals], metric) if _vehicles(k) >= min_vehicles]
+    rows = [k for k in _rows(ours, [arch, *rivals], metric) if combination_counts(k)[0] >= min_vehicles]
     failures = []
     for key in rows:
         mine = _value(ours, arch, key, metric)
@@ -119,8 +122,8 @@ def claims_section(ours: Metrics) -> str:
         f"{_verdict(rows, fails)}{_failure_list(fails, 'collision_rate')}."
     )
 
-    seen = [k for k in ours["agnn"] if _vehicles(k) <= 3]
-    unseen = [k for k in ours["agnn"] if 4 <= _vehicles(k) <= 6]
+    seen = [k for k in ours["agnn"] if combination_counts(k)[0] <= 3]
+    unseen = [k for k in ours["agnn"] if 4 <= combination_counts(k)[0] <= 6]
     if seen and unseen:
         paper = paper_results()["table1"]
         mine_seen = _mean(ours, "agnn", seen, "success_to_goal")

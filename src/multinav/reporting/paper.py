@@ -36,9 +36,15 @@ def paper_results() -> dict[str, Any]:
     return json.loads(text)
 
 
+def combination_counts(key: str) -> tuple[int, int]:
+    """(vehicles, obstacles) of a ``v{N}_o{M}`` key."""
+    vehicles, obstacles = (int(part[1:]) for part in key.split("_"))
+    return vehicles, obstacles
+
+
 def combination_order(keys) -> list[str]:
     """``v{N}_o{M}`` keys sorted by vehicles, then obstacles."""
-    return sorted(keys, key=lambda k: tuple(int(p[1:]) for p in k.split("_")))
+    return sorted(keys, key=combination_counts)
 
 
 def is_unseen(key: str) -> bool:

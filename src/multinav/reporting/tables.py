@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from multinav.reporting.paper import DISPLAY, combination_order, is_unseen, paper_results
+from multinav.reporting.paper import DISPLAY, combination_counts, combination_order, is_unseen, paper_results
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]  # arch -> combination -> metric -> value
 
@@ -23,7 +23,7 @@ def _fmt(value: float | None, metric: str) -> str:
 
 
 def _row_label(key: str) -> str:
-    v, o = (int(p[1:]) for p in key.split("_"))
+    v, o = combination_counts(key)
     star = "*" if is_unseen(key) else ""
     return f"{v}{star} | {o}{star}"
 
