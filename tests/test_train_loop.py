@@ -143,3 +143,25 @@ def test_non_finite_labels_are_refused():
     controls[0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="controls: non-finite"):
         ImitationSet(**{**data.__dict__, "controls": controls})
+
+
+def test_data_fraction_keeps_whole_trajectories_in_the_same_mix():
+    data = synthetic_set(n_trajectories=60, steps=3)  # 20 trajectories of each of 3 combinations
+    combo = data.vehicle_mask.sum(1) * 10 + data.obstacle_mask.sum(1)
+
+    def per_combination(subset, mask):
+        return {c: len(np.unique(subset.trajectory[mask == c])) for c in np.unique(mask)}
+
+    half = data.keep_trajectories(0.5, seed=0)
+    half_combo = half.vehicle_mask.sum(1) * 10 + half.obstacle_mask.sum(1)
+    assert per_combination(half, half_combo) == {10: 10, 21: 10, 32: 10}
+    assert len(half) == 30 * 3  # every kept trajectory keeps all of its steps
+    assert set(half.trajectory) <= set(data.trajectory)
+    assert np.array_equal(data.keep_trajectories(0.5, seed=0).trajectory, half.trajectory)
+    assert not np.array_equal(data.keep_trajectories(0.5, seed=1).trajectory, half.trajectory)
+    assert data.keep_trajectories(1.0, seed=0) is data
+    tiny = data.keep_trajectories(0.01, seed=0)
+    assert per_combination(tiny, tiny.vehicle_mask.sum(1)) == {1: 1, 2: 1, 3: 1}
+    assert per_combination(data, combo) == {10: 20, 21: 20, 32: 20}
+    with pytest.raises(ValueError, match="fraction must be in"):
+        data.keep_trajectories(0.0, seed=0)

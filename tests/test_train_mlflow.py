@@ -52,3 +52,22 @@ def test_default_store_is_sqlite_in_the_working_directory(tmp_path, monkeypatch)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     monkeypatch.chdir(tmp_path)
     assert tracking.tracking_uri() == f"sqlite:///{tmp_path / 'mlflow.db'}"
+
+
+def test_data_fraction_thins_the_training_split_only(params, tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(tmp_path)
+    data = synthetic_set(n_trajectories=30, steps=4)
+    half = params.model_copy(update={"train": params.train.model_copy(update={"data_fraction": 0.5})})
+    for name, p in (("full", params), ("half", half)):
+        run_training("mlp", p, data, "abc", tmp_path / name, experiment=f"exp-{name}", log=lambda _: None)
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    logged = {
+        name: client.search_runs([client.get_experiment_by_name(f"exp-{name}").experiment_id])[0].data.params
+        for name in ("full", "half")
+    }
+    assert logged["half"]["data.samples_val"] == logged["full"]["data.samples_val"]
+    assert int(logged["full"]["data.trajectories_train"]) == 24
+    assert int(logged["half"]["data.trajectories_train"]) == 12
+    assert logged["half"]["train.data_fraction"] == "0.5"

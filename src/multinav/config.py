@@ -247,6 +247,10 @@ class TrainParams(Block):
     """Share of *trajectories* held out for validation (4:1 split)."""
     split: Literal["trajectory", "step"] = "trajectory"
     """``step`` reproduces the original's leaky split of single time steps."""
+    data_fraction: Annotated[float, Field(gt=0, le=1)] = 1.0
+    """Share of the training split's trajectories kept, drawn per (vehicles, obstacles)
+    combination; the validation split is unchanged. Below 1 only for learning curves
+    (experiments/data_scaling.py)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
 

@@ -88,6 +88,22 @@ class ImitationSet:
             raise ValueError(f"unknown split {by!r}; expected 'trajectory' or 'step'")
         return self.subset(np.nonzero(~is_val)[0]), self.subset(np.nonzero(is_val)[0])
 
+    def keep_trajectories(self, fraction: float, seed: int) -> ImitationSet:
+        """A seeded share ``fraction`` of the whole trajectories, drawn within each
+        (vehicles, obstacles) combination so the mix stays the same; at least one per combination."""
+        if not 0 < fraction <= 1:
+            raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+        if fraction == 1:
+            return self
+        rng = np.random.default_rng([seed, 0xF4AC])
+        ids, first = np.unique(self.trajectory, return_index=True)
+        combo = self.vehicle_mask[first].sum(1) * 1000 + self.obstacle_mask[first].sum(1)
+        kept = [
+            rng.choice(ids[combo == c], max(1, round(fraction * (combo == c).sum())), replace=False)
+            for c in np.unique(combo)
+        ]
+        return self.subset(np.nonzero(np.isin(self.trajectory, np.concatenate(kept)))[0])
+
     @classmethod
     def concatenate(cls, parts: list[ImitationSet]) -> ImitationSet:
         """Join sets with different padding into one, padded to the largest counts."""

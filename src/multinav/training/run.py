@@ -43,6 +43,7 @@ def run_training(
     out_dir: str | Path,
     *,
     labels_path: str = "data/labels",
+    experiment: str = EXPERIMENT,
     log=print,
 ) -> TrainState:
     """Split ``data`` by trajectory, train ``arch`` and track it; writes best.pt, last.pt,
@@ -54,6 +55,7 @@ def run_training(
     cfg, model_cfg = params.train, params.model_for(arch)
     out_dir = Path(out_dir)
     train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
+    train_set = train_set.keep_trajectories(cfg.data_fraction, cfg.seed)
     log(
         f"{arch}: {len(train_set)} training samples from {train_set.n_trajectories} trajectories, "
         f"{len(val_set)} validation samples from {val_set.n_trajectories}"
@@ -63,7 +65,7 @@ def run_training(
     model = build_model(arch, model_cfg, bounds=bounds)
 
     mlflow.set_tracking_uri(tracking.tracking_uri())
-    mlflow.set_experiment(EXPERIMENT)
+    mlflow.set_experiment(experiment)
 
     def on_start(state: TrainState) -> None:
         if state.mlflow_run_id:
