@@ -29,7 +29,7 @@ test: env
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest
 
 lint: env
-	$(BIN)/ruff check src pipeline tests bench
+	$(BIN)/ruff check src pipeline tests bench experiments
 
 clean-env:
 	rm -rf $(VENV)
