@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 from default_params import default_params_file, default_params_raw
 
@@ -129,3 +130,54 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
     assert "- evaluation: 7 test scenarios per combination" in text
     assert "## Imitation" not in text  # no labels, no checkpoints: nothing to compare
     assert "| 3* | 2* | **0.930** / 0.930 |" in text
+
+
+def test_nearest_vehicle_distance_by_brute_force():
+    from synthetic_labels import synthetic_set
+
+    from multinav.reporting.imitation_fit import nearest_vehicle_distance
+
+    data = synthetic_set(n_trajectories=9, steps=4)
+    nearest = nearest_vehicle_distance(data)
+    for s in range(len(data)):
+        real = np.flatnonzero(data.vehicle_mask[s])
+        for i in real:
+            others = [np.hypot(*(data.states[s, i, :2] - data.states[s, j, :2])) for j in real if j != i]
+            assert nearest[s, i] == (pytest.approx(min(others)) if others else np.inf)
+        assert np.isinf(nearest[s, ~data.vehicle_mask[s]]).all()
+
+
+def test_control_errors_add_up_to_the_vehicle_part_of_the_loss():
+    import torch
+    from synthetic_labels import synthetic_set
+
+    from multinav.config import ModelParams, TrainParams
+    from multinav.models.registry import build_model
+    from multinav.reporting.imitation_fit import control_errors
+    from multinav.training.loop import evaluate_loss
+
+    data = synthetic_set(n_trajectories=12, steps=5)
+    torch.manual_seed(0)
+    model = build_model("agnn", ModelParams(hidden=8)).eval()
+    errors = control_errors(model, data, batch_size=7)
+    assert np.isnan(errors[~data.vehicle_mask]).all() and np.isfinite(errors[data.vehicle_mask]).all()
+    loss = evaluate_loss(model, data, TrainParams(batch_size=1000, obstacle_weight=0.0), torch.device("cpu"))
+    assert errors[data.vehicle_mask].sum(-1).mean() == pytest.approx(loss, rel=1e-5)
+
+    class Zero(torch.nn.Module):
+        def forward(self, x, edge_index):
+            return torch.zeros(len(x), 2)
+
+    assert np.allclose(control_errors(Zero(), data)[data.vehicle_mask], data.controls[data.vehicle_mask] ** 2)
+
+
+def test_proximity_table_puts_bands_in_rows_and_models_in_columns():
+    from multinav.reporting.imitation_fit import proximity_table
+
+    entry = [{"band": [0.0, 5.0], "vehicles": 1200, "pedal": 0.25, "steer": 0.5},
+             {"band": [20.0, np.inf], "vehicles": 3, "pedal": None, "steer": None}]  # fmt: skip
+    table = proximity_table({"original": entry, "agnn": entry})
+    lines = table.splitlines()
+    assert lines[0] == "| nearest vehicle | vehicles | A-GNN | released checkpoint |"
+    assert lines[2] == "| 0–5 m | 1,200 | 0.500 / 0.250 | 0.500 / 0.250 |"
+    assert lines[3] == "| ≥ 20 m | 3 | – | – |"

@@ -11,12 +11,93 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from multinav.config import Params
+from multinav.models.graph import graph_from_batch
 from multinav.reporting.paper import DISPLAY
 from multinav.training.dataset import ImitationSet
 from multinav.training.loop import evaluate_loss
+
+PROXIMITY_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, np.inf))
+"""Distance to the nearest other vehicle, in m; the first band is inside the expert's 5 m vehicle
+margin, where its collision term acts."""
+
+
+def _models(params: Params, models_dir: Path) -> dict[str, torch.nn.Module]:
+    """Every trained ``models_dir/{arch}/best.pt`` and ``original``, on the CPU."""
+    from multinav.models.checkpoint import load_checkpoint, load_original
+
+    models = {path.parent.name: load_checkpoint(path)[0] for path in sorted(models_dir.glob("*/best.pt"))}
+    if models:
+        models["original"] = load_original(bounds=(params.world.pedal_max, params.world.steer_max))
+    return {arch: model.to(torch.device("cpu")) for arch, model in models.items()}
+
+
+def nearest_vehicle_distance(data: ImitationSet) -> np.ndarray:
+    """(S, N) distance from each vehicle to the nearest other vehicle of its scene; inf where it
+    is alone and on padding."""
+    pos = data.states[..., :2]
+    dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+    pair = data.vehicle_mask[:, :, None] & data.vehicle_mask[:, None] & ~np.eye(pos.shape[1], dtype=bool)
+    return np.where(pair, dist, np.inf).min(-1)
+
+
+@torch.no_grad()
+def control_errors(model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096) -> np.ndarray:
+    """(S, N, 2) squared error of ``model``'s controls against the labels; NaN on padding."""
+    model.eval()
+    out = np.full(data.controls.shape, np.nan)
+    for start in range(0, len(data), batch_size):
+        index = np.arange(start, min(start + batch_size, len(data)))
+        omask = data.obstacle_mask[index]
+        graph = graph_from_batch(data.scenes(index), obstacle_heading=data.obstacle_heading[index][omask])
+        controls = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()
+        vmask = data.vehicle_mask[index]
+        block = out[index]
+        block[vmask] = (controls - data.controls[index][vmask]) ** 2
+        out[index] = block
+    return out
+
+
+def proximity_errors(params: Params, data: ImitationSet, models_dir: Path) -> dict[str, list[dict]]:
+    """Per model, the mean squared pedal and steering error on the validation split in each band of
+    :data:`PROXIMITY_BANDS` (vehicles of multi-vehicle scenes only), with the vehicle count."""
+    _, val_set = data.split(params.train.val_fraction, params.train.seed, by=params.train.split)
+    nearest = nearest_vehicle_distance(val_set)
+    bands = [(lo, hi, (nearest >= lo) & (nearest < hi)) for lo, hi in PROXIMITY_BANDS]
+    result = {}
+    for arch, model in _models(params, models_dir).items():
+        errors = control_errors(model, val_set, params.train.batch_size)
+        result[arch] = [
+            {"band": [lo, hi], "vehicles": int(sel.sum()), "pedal": float(errors[sel, 0].mean()) if sel.any() else None,
+             "steer": float(errors[sel, 1].mean()) if sel.any() else None}
+            for lo, hi, sel in bands
+        ]  # fmt: skip
+    return result
+
+
+def proximity_table(errors: dict[str, list[dict]]) -> str:
+    """Markdown: steering and pedal error by distance to the nearest vehicle, one column per model."""
+    archs = sorted(errors, key=lambda a: (a == "original", a))
+    first = errors[archs[0]]
+
+    def band(entry: dict) -> str:
+        lo, hi = entry["band"]
+        return f"≥ {lo:g} m" if hi == np.inf else f"{lo:g}–{hi:g} m"
+
+    lines = [
+        "| nearest vehicle | vehicles | " + " | ".join(DISPLAY.get(a, a) for a in archs) + " |",
+        "|---|---:|" + "---:|" * len(archs),
+    ]
+    for i, entry in enumerate(first):
+        cells = []
+        for arch in archs:
+            e = errors[arch][i]
+            cells.append("–" if e["steer"] is None else f"{e['steer']:.3f} / {e['pedal']:.3f}")
+        lines.append(f"| {band(entry)} | {entry['vehicles']:,} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def validation_losses(params: Params, data: ImitationSet, models_dir: Path) -> dict[str, float]:
@@ -26,17 +107,10 @@ def validation_losses(params: Params, data: ImitationSet, models_dir: Path) -> d
     The split, the obstacle headings and the loss are the training stage's own, so a trained
     model's value here is the validation loss recorded in its best checkpoint.
     """
-    from multinav.models.checkpoint import load_checkpoint, load_original
-
-    checkpoints = sorted(models_dir.glob("*/best.pt"))
-    if not checkpoints:
-        return {}
     cfg = params.train
     _, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
     cpu = torch.device("cpu")
-    models = {path.parent.name: load_checkpoint(path)[0] for path in checkpoints}
-    models["original"] = load_original(bounds=(params.world.pedal_max, params.world.steer_max))
-    return {arch: evaluate_loss(model.to(cpu), val_set, cfg, cpu) for arch, model in models.items()}
+    return {arch: evaluate_loss(model, val_set, cfg, cpu) for arch, model in _models(params, models_dir).items()}
 
 
 def fit_table(losses: dict[str, float], histories: dict[str, dict]) -> str:

@@ -17,7 +17,7 @@ from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section
-from multinav.reporting.imitation_fit import fit_table, validation_losses
+from multinav.reporting.imitation_fit import fit_table, proximity_errors, proximity_table, validation_losses
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
 
 
@@ -99,11 +99,13 @@ def build_report(
         "\n## The paper's claims, checked on this run\n",
         claims_section(metrics),
     ]
-    losses = {}
+    losses, proximity = {}, {}
     if labels and any(models_dir.glob("*/best.pt")):
         from multinav.training.labels import load_imitation_set
 
-        losses = validation_losses(params, load_imitation_set(labels_dir, seed=params.train.seed)[0], models_dir)
+        data = load_imitation_set(labels_dir, seed=params.train.seed)[0]
+        losses = validation_losses(params, data, models_dir)
+        proximity = proximity_errors(params, data, models_dir)
     if losses:
         sections += [
             "\n## Imitation: each model's validation loss beside the released checkpoint's\n",
@@ -114,6 +116,15 @@ def build_report(
             "what a model does in the states it drives itself into, so read this table beside "
             "Table I, not alone.\n",
             fit_table(losses, histories),
+        ]
+    if proximity:
+        sections += [
+            "\n### Where the fit differs: error by distance to the nearest vehicle\n",
+            "Mean squared error of the steering / pedal label on the same validation vehicles, "
+            "grouped by the distance from each vehicle to the nearest other vehicle of its scene "
+            "(scenes with one vehicle are left out). Below 5 m the expert's vehicle-avoidance term "
+            "acts, so this band is where a model has to have learnt to avoid the others.\n",
+            proximity_table(proximity),
         ]
     sections += [
         "\n## Table I: the five models\n",
