@@ -135,7 +135,7 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
 def test_nearest_vehicle_distance_by_brute_force():
     from synthetic_labels import synthetic_set
 
-    from multinav.reporting.imitation_fit import nearest_vehicle_distance
+    from multinav.training.dataset import nearest_vehicle_distance
 
     data = synthetic_set(n_trajectories=9, steps=4)
     nearest = nearest_vehicle_distance(data)

@@ -165,3 +165,27 @@ def test_data_fraction_keeps_whole_trajectories_in_the_same_mix():
     assert per_combination(data, combo) == {10: 20, 21: 20, 32: 20}
     with pytest.raises(ValueError, match="fraction must be in"):
         data.keep_trajectories(0.0, seed=0)
+
+
+def test_proximity_weight_is_a_weighted_mean_of_the_vehicle_errors():
+    from multinav.training.dataset import nearest_vehicle_distance
+    from multinav.training.loop import imitation_loss
+
+    data = synthetic_set(n_trajectories=12, steps=4)
+    torch.manual_seed(0)
+    model = build_model("agnn", SMALL).eval()
+    index = np.arange(len(data))
+    cpu = torch.device("cpu")
+    with torch.no_grad():
+        plain, _ = imitation_loss(model, data, index, 0.0, cpu)
+        weighted, _ = imitation_loss(model, data, index, 0.0, cpu, proximity=(3.0, 6.0))
+        unit, _ = imitation_loss(model, data, index, 0.0, cpu, proximity=(0.0, 6.0))
+        from multinav.reporting.imitation_fit import control_errors
+
+        errors = control_errors(model, data)[data.vehicle_mask].sum(-1)
+    near = nearest_vehicle_distance(data)[data.vehicle_mask] < 6.0
+    assert 0 < near.sum() < len(near)  # both kinds of vehicle are present
+    w = 1 + 3.0 * near
+    assert weighted.item() == pytest.approx((w * errors).sum() / w.sum(), rel=1e-5)
+    assert unit.item() == pytest.approx(plain.item(), rel=1e-6)
+    assert weighted.item() != pytest.approx(plain.item(), rel=1e-3)

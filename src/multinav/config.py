@@ -247,6 +247,11 @@ class TrainParams(Block):
     """Share of *trajectories* held out for validation (4:1 split)."""
     split: Literal["trajectory", "step"] = "trajectory"
     """``step`` reproduces the original's leaky split of single time steps."""
+    proximity_weight: NonNegFloat = 0.0
+    """Deviation, off by default: a vehicle's error counts (1 + this) times in the training loss
+    while another vehicle is within ``proximity_radius`` (the validation loss stays unweighted)."""
+    proximity_radius: PositiveFloat = 10.0
+    """Distance in m (vehicle centres) below which ``proximity_weight`` applies."""
     data_fraction: Annotated[float, Field(gt=0, le=1)] = 1.0
     """Share of the training split's trajectories kept, drawn per (vehicles, obstacles)
     combination; the validation split is unchanged. Below 1 only for learning curves

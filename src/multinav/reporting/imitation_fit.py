@@ -17,7 +17,7 @@ import torch
 from multinav.config import Params
 from multinav.models.graph import graph_from_batch
 from multinav.reporting.paper import DISPLAY
-from multinav.training.dataset import ImitationSet
+from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
 from multinav.training.loop import evaluate_loss
 
 PROXIMITY_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, np.inf))
@@ -33,15 +33,6 @@ def _models(params: Params, models_dir: Path) -> dict[str, torch.nn.Module]:
     if models:
         models["original"] = load_original(bounds=(params.world.pedal_max, params.world.steer_max))
     return {arch: model.to(torch.device("cpu")) for arch, model in models.items()}
-
-
-def nearest_vehicle_distance(data: ImitationSet) -> np.ndarray:
-    """(S, N) distance from each vehicle to the nearest other vehicle of its scene; inf where it
-    is alone and on padding."""
-    pos = data.states[..., :2]
-    dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
-    pair = data.vehicle_mask[:, :, None] & data.vehicle_mask[:, None] & ~np.eye(pos.shape[1], dtype=bool)
-    return np.where(pair, dist, np.inf).min(-1)
 
 
 @torch.no_grad()

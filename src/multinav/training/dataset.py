@@ -130,3 +130,12 @@ class ImitationSet:
 def random_obstacle_headings(rng: np.random.Generator, obstacle_mask: np.ndarray) -> np.ndarray:
     """Uniform headings in [-pi, pi) on real obstacle slots, 0 on padding."""
     return np.where(obstacle_mask, rng.uniform(-np.pi, np.pi, obstacle_mask.shape), 0.0)
+
+
+def nearest_vehicle_distance(data: ImitationSet) -> np.ndarray:
+    """(S, N) distance from each vehicle to the nearest other vehicle of its scene; inf where it
+    is alone and on padding."""
+    pos = data.states[..., :2]
+    dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+    pair = data.vehicle_mask[:, :, None] & data.vehicle_mask[:, None] & ~np.eye(pos.shape[1], dtype=bool)
+    return np.where(pair, dist, np.inf).min(-1)

@@ -4,7 +4,10 @@ Loss over a minibatch, with y the expert's first control and y_hat the network o
 
     L = mean_{vehicle nodes} sum_c (y_hat_c - y_c)^2  +  w_obs * mean_{obstacle nodes} sum_c y_hat_c^2
 
-(w_obs = 0.1; the obstacle term is dropped for a batch without obstacles). Adam (lr 0.01, weight
+(w_obs = 0.1; the obstacle term is dropped for a batch without obstacles). With
+``train.proximity_weight`` = k > 0 (a deviation, off by default) the vehicle term of the training
+loss is a weighted mean, weight 1 + k for a vehicle with another vehicle closer than
+``train.proximity_radius``, 1 otherwise; the validation loss stays unweighted. Adam (lr 0.01, weight
 decay 1e-6), ReduceLROnPlateau on the validation loss (factor 0.2, patience 15, floor 1e-8), early
 stop after 50 epochs without improvement, at most 500 epochs.
 
@@ -29,7 +32,7 @@ from multinav.config import ModelParams, TrainParams
 from multinav.models.backbone import GraphController
 from multinav.models.graph import graph_from_batch
 from multinav.training.checkpoint import load_training_checkpoint, save_training_checkpoint
-from multinav.training.dataset import ImitationSet
+from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
 
 
 def pick_device(name: str) -> torch.device:
@@ -46,14 +49,24 @@ def imitation_loss(
     index: np.ndarray,
     obstacle_weight: float,
     device: torch.device,
+    proximity: tuple[float, float] | None = None,
 ) -> tuple[torch.Tensor, int]:
-    """The loss of the module docstring on samples ``index``, and its number of vehicle nodes."""
+    """The loss of the module docstring on samples ``index``, and its number of vehicle nodes;
+    ``proximity`` = (weight k, radius) weights the vehicle term as described there."""
     omask = data.obstacle_mask[index]
     graph = graph_from_batch(data.scenes(index), obstacle_heading=data.obstacle_heading[index][omask])
     graph = graph.to(device)
     out = model(graph.x, graph.edge_index)
-    labels = torch.as_tensor(data.controls[index][data.vehicle_mask[index]], dtype=out.dtype, device=device)
-    loss = ((out[graph.is_vehicle] - labels) ** 2).sum(-1).mean()
+    vmask = data.vehicle_mask[index]
+    labels = torch.as_tensor(data.controls[index][vmask], dtype=out.dtype, device=device)
+    errors = ((out[graph.is_vehicle] - labels) ** 2).sum(-1)
+    if proximity is None:
+        loss = errors.mean()
+    else:
+        weight, radius = proximity
+        near = nearest_vehicle_distance(data.subset(index))[vmask] < radius
+        w = torch.as_tensor(1.0 + weight * near, dtype=out.dtype, device=device)
+        loss = (w * errors).sum() / w.sum()
     obstacle_out = out[~graph.is_vehicle]
     if obstacle_out.numel():
         loss = loss + obstacle_weight * (obstacle_out**2).sum(-1).mean()
@@ -165,6 +178,7 @@ def train_model(
         }
         save_training_checkpoint(path, model, arch, model_params, extra)
 
+    proximity = (cfg.proximity_weight, cfg.proximity_radius) if cfg.proximity_weight else None
     while not state.finished:
         tic = time.perf_counter()
         model.train()
@@ -174,7 +188,7 @@ def train_model(
             index = np.sort(order[start : start + cfg.batch_size])
             if len(index) < 2:  # BatchNorm cannot normalise a single sample
                 continue
-            loss, n = imitation_loss(model, train_set, index, cfg.obstacle_weight, device)
+            loss, n = imitation_loss(model, train_set, index, cfg.obstacle_weight, device, proximity)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
