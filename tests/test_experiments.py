@@ -1,0 +1,42 @@
+"""experiments/data_scaling.py: the same optimiser steps at every data share, and its summary."""
+
+import importlib.util
+
+import pytest
+from default_params import REPO, default_params_raw
+
+from multinav.config import ConfigError
+
+
+@pytest.fixture(scope="module")
+def scaling():
+    spec = importlib.util.spec_from_file_location("data_scaling", REPO / "experiments" / "data_scaling.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_smaller_share_runs_proportionally_more_epochs(scaling, tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["train"] = {**raw.get("train", {}), "max_epochs": 10, "lr_patience": 3, "early_stop": 6}
+    quarter = scaling.scaled_params(raw, 0.25).train
+    assert (quarter.data_fraction, quarter.max_epochs, quarter.lr_patience, quarter.early_stop) == (0.25, 40, 12, 24)
+    whole = scaling.scaled_params(raw, 1.0).train
+    assert (whole.data_fraction, whole.max_epochs, whole.lr_patience, whole.early_stop) == (1.0, 10, 3, 6)
+    assert scaling.scaled_params(raw, 0.3).train.max_epochs == 34  # ceil(10 / 0.3)
+    with pytest.raises(ConfigError, match="data_fraction"):
+        scaling.scaled_params(raw, 1.5)
+
+
+def test_summary_means_over_the_right_rows(scaling):
+    rows = {
+        "v1_o0": {"success_to_goal": 1.0, "collision_rate": None},
+        "v3_o1": {"success_to_goal": 0.5, "collision_rate": 0.02},
+        "v4_o0": {"success_to_goal": 0.2, "collision_rate": 0.04},
+        "v6_o2": {"success_to_goal": 0.0, "collision_rate": 0.06},
+    }
+    s = scaling.summarise({"agnn": rows}, "agnn")
+    assert s["success_all"] == pytest.approx(0.425)
+    assert s["success_3plus"] == pytest.approx(0.7 / 3)
+    assert s["success_4to6"] == pytest.approx(0.1)
+    assert s["collision_rate"] == pytest.approx(0.04)  # rows without a rate are left out
