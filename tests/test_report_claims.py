@@ -174,10 +174,33 @@ def test_control_errors_add_up_to_the_vehicle_part_of_the_loss():
 def test_proximity_table_puts_bands_in_rows_and_models_in_columns():
     from multinav.reporting.imitation_fit import proximity_table
 
-    entry = [{"band": [0.0, 5.0], "vehicles": 1200, "pedal": 0.25, "steer": 0.5},
-             {"band": [20.0, np.inf], "vehicles": 3, "pedal": None, "steer": None}]  # fmt: skip
+    entry = [{"band": [0.0, 5.0], "vehicles": 1200, "pedal": 0.25, "steer": 0.5, "response_pedal": 0.1,
+              "response_steer": 0.2},
+             {"band": [20.0, np.inf], "vehicles": 3, "pedal": None, "steer": None, "response_pedal": None,
+              "response_steer": None}]  # fmt: skip
     table = proximity_table({"original": entry, "agnn": entry})
     lines = table.splitlines()
     assert lines[0] == "| nearest vehicle | vehicles | A-GNN | released checkpoint |"
     assert lines[2] == "| 0–5 m | 1,200 | 0.500 / 0.250 | 0.500 / 0.250 |"
     assert lines[3] == "| ≥ 20 m | 3 | – | – |"
+    assert proximity_table({"agnn": entry}, prefix="response_").splitlines()[2] == "| 0–5 m | 1,200 | 0.200 / 0.100 |"
+
+
+def test_interaction_response_is_zero_without_vehicle_edges_to_remove():
+    import torch
+    from synthetic_labels import synthetic_set
+
+    from multinav.config import ModelParams
+    from multinav.models.registry import build_model
+    from multinav.reporting.imitation_fit import interaction_response
+
+    data = synthetic_set(n_trajectories=9, steps=3)  # 1, 2 and 3 vehicles
+    alone = data.vehicle_mask.sum(1) == 1
+    torch.manual_seed(0)
+    agnn = build_model("agnn", ModelParams(hidden=8)).eval()
+    response = interaction_response(agnn, data, batch_size=5)
+    assert np.isnan(response[~data.vehicle_mask]).all()
+    assert np.allclose(response[alone][data.vehicle_mask[alone]], 0.0, atol=1e-6)  # nothing to remove
+    assert response[~alone][data.vehicle_mask[~alone]].mean() > 1e-3  # the others do change its output
+    mlp = build_model("mlp", ModelParams(hidden=8)).eval()  # no edges at all
+    assert np.allclose(interaction_response(mlp, data)[data.vehicle_mask], 0.0, atol=1e-6)

@@ -36,43 +36,65 @@ def _models(params: Params, models_dir: Path) -> dict[str, torch.nn.Module]:
 
 
 @torch.no_grad()
-def control_errors(model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096) -> np.ndarray:
-    """(S, N, 2) squared error of ``model``'s controls against the labels; NaN on padding."""
+def vehicle_controls(
+    model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096, *, vehicle_edges: bool = True
+) -> np.ndarray:
+    """(S, N, 2) controls ``model`` gives every vehicle of ``data``; NaN on padding.
+    ``vehicle_edges=False`` removes the vehicle-vehicle edges (each vehicle sees only obstacles)."""
     model.eval()
     out = np.full(data.controls.shape, np.nan)
     for start in range(0, len(data), batch_size):
         index = np.arange(start, min(start + batch_size, len(data)))
         omask = data.obstacle_mask[index]
-        graph = graph_from_batch(data.scenes(index), obstacle_heading=data.obstacle_heading[index][omask])
-        controls = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()
-        vmask = data.vehicle_mask[index]
+        graph = graph_from_batch(
+            data.scenes(index), vehicle_edges=vehicle_edges, obstacle_heading=data.obstacle_heading[index][omask]
+        )
         block = out[index]
-        block[vmask] = (controls - data.controls[index][vmask]) ** 2
+        block[data.vehicle_mask[index]] = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()
         out[index] = block
     return out
 
 
-def proximity_errors(params: Params, data: ImitationSet, models_dir: Path) -> dict[str, list[dict]]:
-    """Per model, the mean squared pedal and steering error on the validation split in each band of
-    :data:`PROXIMITY_BANDS` (vehicles of multi-vehicle scenes only), with the vehicle count."""
+def control_errors(model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096) -> np.ndarray:
+    """(S, N, 2) squared error of ``model``'s controls against the labels; NaN on padding."""
+    return (vehicle_controls(model, data, batch_size) - data.controls) ** 2
+
+
+def interaction_response(model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096) -> np.ndarray:
+    """(S, N, 2) how much the other vehicles change each vehicle's control: |u(scene) - u(scene
+    without vehicle-vehicle edges)|; 0 for a model that ignores them, NaN on padding."""
+    joint = vehicle_controls(model, data, batch_size)
+    return np.abs(joint - vehicle_controls(model, data, batch_size, vehicle_edges=False))
+
+
+def proximity_breakdown(params: Params, data: ImitationSet, models_dir: Path) -> dict[str, list[dict]]:
+    """Per model and band of :data:`PROXIMITY_BANDS`, on the validation split's vehicles of
+    multi-vehicle scenes: the mean squared pedal and steering error (``pedal``, ``steer``) and the
+    mean response to the other vehicles (``response_pedal``, ``response_steer``), with the count."""
     _, val_set = data.split(params.train.val_fraction, params.train.seed, by=params.train.split)
     nearest = nearest_vehicle_distance(val_set)
     bands = [(lo, hi, (nearest >= lo) & (nearest < hi)) for lo, hi in PROXIMITY_BANDS]
     result = {}
     for arch, model in _models(params, models_dir).items():
-        errors = control_errors(model, val_set, params.train.batch_size)
-        result[arch] = [
-            {"band": [lo, hi], "vehicles": int(sel.sum()), "pedal": float(errors[sel, 0].mean()) if sel.any() else None,
-             "steer": float(errors[sel, 1].mean()) if sel.any() else None}
-            for lo, hi, sel in bands
-        ]  # fmt: skip
+        measures = {
+            "": control_errors(model, val_set, params.train.batch_size),
+            "response_": interaction_response(model, val_set, params.train.batch_size),
+        }
+        result[arch] = []
+        for lo, hi, sel in bands:
+            entry = {"band": [lo, hi], "vehicles": int(sel.sum())}
+            for prefix, values in measures.items():
+                for column, name in enumerate(("pedal", "steer")):
+                    entry[prefix + name] = float(values[sel, column].mean()) if sel.any() else None
+            result[arch].append(entry)
     return result
 
 
-def proximity_table(errors: dict[str, list[dict]]) -> str:
-    """Markdown: steering and pedal error by distance to the nearest vehicle, one column per model."""
-    archs = sorted(errors, key=lambda a: (a == "original", a))
-    first = errors[archs[0]]
+def proximity_table(breakdown: dict[str, list[dict]], prefix: str = "") -> str:
+    """Markdown: ``{prefix}steer / {prefix}pedal`` of :func:`proximity_breakdown` by distance to
+    the nearest vehicle, one column per model, the released checkpoint last."""
+    archs = sorted(breakdown, key=lambda a: (a == "original", a))
+    first = breakdown[archs[0]]
 
     def band(entry: dict) -> str:
         lo, hi = entry["band"]
@@ -85,8 +107,9 @@ def proximity_table(errors: dict[str, list[dict]]) -> str:
     for i, entry in enumerate(first):
         cells = []
         for arch in archs:
-            e = errors[arch][i]
-            cells.append("–" if e["steer"] is None else f"{e['steer']:.3f} / {e['pedal']:.3f}")
+            e = breakdown[arch][i]
+            steer, pedal = e[prefix + "steer"], e[prefix + "pedal"]
+            cells.append("–" if steer is None else f"{steer:.3f} / {pedal:.3f}")
         lines.append(f"| {band(entry)} | {entry['vehicles']:,} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -17,7 +17,7 @@ from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section
-from multinav.reporting.imitation_fit import fit_table, proximity_errors, proximity_table, validation_losses
+from multinav.reporting.imitation_fit import fit_table, proximity_breakdown, proximity_table, validation_losses
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
 
 
@@ -105,7 +105,7 @@ def build_report(
 
         data = load_imitation_set(labels_dir, seed=params.train.seed)[0]
         losses = validation_losses(params, data, models_dir)
-        proximity = proximity_errors(params, data, models_dir)
+        proximity = proximity_breakdown(params, data, models_dir)
     if losses:
         sections += [
             "\n## Imitation: each model's validation loss beside the released checkpoint's\n",
@@ -125,6 +125,12 @@ def build_report(
             "(scenes with one vehicle are left out). Below 5 m the expert's vehicle-avoidance term "
             "acts, so this band is where a model has to have learnt to avoid the others.\n",
             proximity_table(proximity),
+            "\n### Response to the other vehicles\n",
+            "Mean absolute change of each vehicle's steering / pedal when the vehicle–vehicle edges "
+            "are removed (the vehicle then sees only the obstacles), on the same vehicles and bands. "
+            "A controller that avoids the others reacts most to the nearest ones; 0 means the other "
+            "vehicles are ignored (the MLP has no edges).\n",
+            proximity_table(proximity, prefix="response_"),
         ]
     sections += [
         "\n## Table I: the five models\n",
