@@ -14,8 +14,9 @@ stop after 50 epochs without improvement, at most 500 epochs.
 Reproducibility: the weights are initialised under ``torch.manual_seed(seed)`` and the sample
 order of epoch e is ``default_rng([seed, e]).permutation``, so a run resumed from its last
 checkpoint continues where an uninterrupted run would, and the same seed gives the same
-weights on one CPU thread. With 2+ threads the backward pass is not bitwise repeatable (the
-A-GNN's gradients vary by ~1e-7 between identical calls), so runs drift apart in the last digits.
+weights on one CPU thread. With 2+ threads on a CPU shared with other work the backward pass is
+not bitwise repeatable (the A-GNN's gradients vary by ~1e-7 between identical calls), so such runs
+drift apart in the last digits.
 """
 
 from __future__ import annotations
