@@ -133,10 +133,10 @@ def main() -> None:
     results: dict[str, dict] = {}
     for share, params in runs.items():
         folder = args.out / f"f{share:g}"
-        metrics, samples = {}, {}
+        metrics = {}
         train_set = data.split(params.train.val_fraction, params.train.seed, by=params.train.split)[0]
+        samples = dict.fromkeys(args.archs, len(train_set.keep_trajectories(share, params.train.seed)))
         for arch in args.archs:
-            samples[arch] = len(train_set.keep_trajectories(share, params.train.seed))
             checkpoint = folder / arch
             if share == 1.0 and args.models is not None:
                 checkpoint = args.models / arch
@@ -147,8 +147,8 @@ def main() -> None:
             metrics_file = folder / f"{arch}.json"
             if not metrics_file.is_file():
                 torch.manual_seed(evaluate_cfg.seed)
-                policy, _ = load_controller(arch, checkpoint, params.world)
                 world = params.world
+                policy, _ = load_controller(arch, checkpoint, world)
                 rows = evaluate_policy(policy, scenarios, evaluate_cfg, world.bicycle(), world.footprint())
                 folder.mkdir(parents=True, exist_ok=True)
                 metrics_file.write_text(json.dumps({r.key: r.summary for r in rows}, indent=2) + "\n")

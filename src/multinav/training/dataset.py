@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from multinav.world.batch import SceneBatch
+from multinav.world.scenarios import pairwise_distances
 
 
 @dataclass(frozen=True)
@@ -135,7 +136,5 @@ def random_obstacle_headings(rng: np.random.Generator, obstacle_mask: np.ndarray
 def nearest_vehicle_distance(data: ImitationSet) -> np.ndarray:
     """(S, N) distance from each vehicle to the nearest other vehicle of its scene; inf where it
     is alone and on padding."""
-    pos = data.states[..., :2]
-    dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
-    pair = data.vehicle_mask[:, :, None] & data.vehicle_mask[:, None] & ~np.eye(pos.shape[1], dtype=bool)
-    return np.where(pair, dist, np.inf).min(-1)
+    pair = data.vehicle_mask[:, :, None] & data.vehicle_mask[:, None]
+    return np.where(pair, pairwise_distances(data.states[..., :2]), np.inf).min(-1)

@@ -54,9 +54,10 @@ class Scenario:
 
 
 def pairwise_distances(points: np.ndarray) -> np.ndarray:
-    """Distances (N, N) between the rows of ``points`` (N, 2), +inf on the diagonal."""
-    d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
-    np.fill_diagonal(d, np.inf)
+    """Distances (..., N, N) between the rows of ``points`` (..., N, 2), +inf on the diagonal."""
+    d = np.linalg.norm(points[..., :, None, :] - points[..., None, :, :], axis=-1)
+    n = points.shape[-2]
+    d[..., np.arange(n), np.arange(n)] = np.inf
     return d
 
 
