@@ -11,7 +11,8 @@ gap between a reduced-scale run and the paper. Outputs, under ``--out``:
 
 - ``f{share}/{arch}/``: the training run (best.pt, last.pt, history.json; resumable),
 - ``f{share}/{arch}.json``: the evaluate metrics per combination (a finished pair is not redone),
-- ``results.json`` and ``README.md``: the summary table.
+- ``results.json`` and ``README.md``: the summary table, and with two or more shares
+  ``learning_curve.png`` (success against training samples, one line per architecture).
 
 MLflow: the trainings go to the experiment ``multinav-data-scaling`` of the usual store.
 
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
+from tqdm import tqdm
 
 from multinav.config import TRAINABLE_ARCHITECTURES, Params, parse_params
 from multinav.data.scenarios import read_scenarios
@@ -90,6 +92,30 @@ def summary_table(results: dict[str, dict[str, dict]], archs: list[str]) -> str:
     return "\n".join(lines)
 
 
+def plot_learning_curve(results: dict[str, dict], archs: list[str], path: Path) -> Path:
+    """Success over all rows and over the rows with 3+ vehicles against the training samples."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.8), dpi=120, sharey=True)
+    for ax, (metric, title) in zip(axes, (("success_all", "all rows"), ("success_3plus", "rows with 3+ vehicles"))):
+        for arch in archs:
+            samples = [entry["samples"][arch] for entry in results.values()]
+            ax.plot(samples, [entry["summary"][arch][metric] for entry in results.values()], "o-",
+                    label=DISPLAY.get(arch, arch))  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_xlabel("training samples (same optimiser steps)")
+        ax.set_title(title)
+    axes[0].set_ylabel("mean success-to-goal")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
@@ -124,7 +150,8 @@ def main() -> None:
     evaluate_cfg = base.evaluate.model_copy(
         update={"scenarios_per_combination": args.per_combination, "step_efficiency": False}
     )
-    select_scenarios(scenarios, evaluate_cfg.combinations, evaluate_cfg.scenarios_per_combination)
+    groups = select_scenarios(scenarios, evaluate_cfg.combinations, evaluate_cfg.scenarios_per_combination)
+    total = sum(len(group) for group in groups.values())
 
     from multinav.training.labels import load_imitation_set
     from multinav.training.run import run_training
@@ -149,9 +176,13 @@ def main() -> None:
                 torch.manual_seed(evaluate_cfg.seed)
                 world = params.world
                 policy, _ = load_controller(arch, checkpoint, world)
-                rows = evaluate_policy(policy, scenarios, evaluate_cfg, world.bicycle(), world.footprint())
+                with tqdm(total=total, desc=f"evaluate {arch} at share {share:g}", unit="ep") as bar:
+                    rows = evaluate_policy(
+                        policy, scenarios, evaluate_cfg, world.bicycle(), world.footprint(), progress=bar.update
+                    )
+                    summaries = {r.key: r.summary for r in rows}
                 folder.mkdir(parents=True, exist_ok=True)
-                metrics_file.write_text(json.dumps({r.key: r.summary for r in rows}, indent=2) + "\n")
+                metrics_file.write_text(json.dumps(summaries, indent=2) + "\n")
             metrics[arch] = json.loads(metrics_file.read_text())
             print(f"share {share:g} {arch}: {summarise(metrics, arch)}", flush=True)
         entry = {"samples": samples, "summary": {a: summarise(metrics, a) for a in args.archs}}
@@ -166,10 +197,14 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     table = summary_table(results, args.archs)
+    figure = ""
+    if len(results) > 1:
+        plot = plot_learning_curve(results, args.archs, args.out / "learning_curve.png")
+        figure = f"![learning curve]({plot.name})\n\n"
     (args.out / "README.md").write_text(
         "# Learning curve (experiments/data_scaling.py)\n\n"
         f"Labels: `{args.labels}`; {args.per_combination} test scenarios per combination; the same "
-        "number of optimiser steps at every data share.\n\n" + table + "\n"
+        "number of optimiser steps at every data share.\n\n" + figure + table + "\n"
     )
     print(table)
 

@@ -40,3 +40,13 @@ def test_summary_means_over_the_right_rows(scaling):
     assert s["success_3plus"] == pytest.approx(0.7 / 3)
     assert s["success_4to6"] == pytest.approx(0.1)
     assert s["collision_rate"] == pytest.approx(0.04)  # rows without a rate are left out
+
+
+def test_learning_curve_figure_is_written(scaling, tmp_path):
+    summary = {"success_all": 0.4, "success_3plus": 0.3, "success_4to6": 0.2, "collision_rate": 0.01}
+    results = {
+        share: {"samples": {"agnn": n, "mlp": n}, "summary": {"agnn": summary, "mlp": summary}}
+        for share, n in (("0.5", 100), ("1", 200))
+    }
+    path = scaling.plot_learning_curve(results, ["agnn", "mlp"], tmp_path / "curve.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
