@@ -55,6 +55,24 @@ def scaled_params(raw: dict, share: float) -> Params:
     return parse_params({**raw, "train": train}, source=f"params at data share {share}")
 
 
+def evaluate_once(arch, checkpoint, params, scenarios, evaluate_cfg, metrics_file: Path, desc: str) -> dict:
+    """The evaluate metrics per combination of ``checkpoint`` on the selected test scenarios,
+    cached in ``metrics_file`` (a finished evaluation is read back, not redone)."""
+    if not metrics_file.is_file():
+        groups = select_scenarios(scenarios, evaluate_cfg.combinations, evaluate_cfg.scenarios_per_combination)
+        torch.manual_seed(evaluate_cfg.seed)
+        world = params.world
+        policy, _ = load_controller(arch, checkpoint, world)
+        with tqdm(total=sum(len(g) for g in groups.values()), desc=desc, unit="ep") as bar:
+            rows = evaluate_policy(
+                policy, scenarios, evaluate_cfg, world.bicycle(), world.footprint(), progress=bar.update
+            )
+            summaries = {r.key: r.summary for r in rows}
+        metrics_file.parent.mkdir(parents=True, exist_ok=True)
+        metrics_file.write_text(json.dumps(summaries, indent=2) + "\n")
+    return json.loads(metrics_file.read_text())
+
+
 def summarise(metrics: dict[str, dict], arch: str) -> dict[str, float]:
     """Mean success over all rows, rows with 3+ vehicles and rows with 4-6; mean collision rate."""
     rows = metrics[arch]
@@ -150,8 +168,7 @@ def main() -> None:
     evaluate_cfg = base.evaluate.model_copy(
         update={"scenarios_per_combination": args.per_combination, "step_efficiency": False}
     )
-    groups = select_scenarios(scenarios, evaluate_cfg.combinations, evaluate_cfg.scenarios_per_combination)
-    total = sum(len(group) for group in groups.values())
+    select_scenarios(scenarios, evaluate_cfg.combinations, evaluate_cfg.scenarios_per_combination)  # fails early
 
     from multinav.training.labels import load_imitation_set
     from multinav.training.run import run_training
@@ -171,19 +188,10 @@ def main() -> None:
                 run_training(
                     arch, params, data, data_hash, checkpoint, labels_path=str(args.labels), experiment=EXPERIMENT
                 )
-            metrics_file = folder / f"{arch}.json"
-            if not metrics_file.is_file():
-                torch.manual_seed(evaluate_cfg.seed)
-                world = params.world
-                policy, _ = load_controller(arch, checkpoint, world)
-                with tqdm(total=total, desc=f"evaluate {arch} at share {share:g}", unit="ep") as bar:
-                    rows = evaluate_policy(
-                        policy, scenarios, evaluate_cfg, world.bicycle(), world.footprint(), progress=bar.update
-                    )
-                    summaries = {r.key: r.summary for r in rows}
-                folder.mkdir(parents=True, exist_ok=True)
-                metrics_file.write_text(json.dumps(summaries, indent=2) + "\n")
-            metrics[arch] = json.loads(metrics_file.read_text())
+            metrics[arch] = evaluate_once(
+                arch, checkpoint, params, scenarios, evaluate_cfg, folder / f"{arch}.json",
+                desc=f"evaluate {arch} at share {share:g}",
+            )  # fmt: skip
             print(f"share {share:g} {arch}: {summarise(metrics, arch)}", flush=True)
         entry = {"samples": samples, "summary": {a: summarise(metrics, a) for a in args.archs}}
         if "agnn" in args.archs and len(args.archs) > 1:

@@ -6,7 +6,7 @@ Schema (``SCENARIO_SCHEMA``):
 column        type                        meaning
 ============  ==========================  =================================================
 id            string                      ``{split}-v{N}_o{M}-{index:06d}``, unique per file
-split         string                      ``train`` or ``test``
+split         string                      ``train``, ``test`` or ``mine``
 n_vehicles    int32                       N
 n_obstacles   int32                       M
 starts        list<list<float64>[4]>      N rows ``[x, y, psi, v]`` (v = 0)
@@ -33,7 +33,7 @@ import pyarrow.parquet as pq
 from multinav.config import Combination, LayoutParams
 from multinav.world.scenarios import Placement, Scenario, sample_scenario
 
-SPLIT_CODES = {"train": 0, "test": 1}
+SPLIT_CODES = {"train": 0, "test": 1, "mine": 2}  # mine: collision mining (training placement)
 
 SCENARIO_SCHEMA = pa.schema(
     [

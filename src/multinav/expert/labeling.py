@@ -80,7 +80,9 @@ def _cached_solver(params: Params):
     return _SOLVERS[key]
 
 
-def _run_joblib(fn: Callable, jobs: list[tuple], n_jobs: int) -> Iterator:
+def run_joblib(fn: Callable, jobs: list[tuple], n_jobs: int) -> Iterator:
+    """``((tag, position), fn(*job[2:]))`` for every job, in completion order, on ``n_jobs`` loky
+    processes (in order, in this process, when ``n_jobs`` is 1)."""
     from joblib import Parallel, delayed
 
     if n_jobs == 1:
@@ -158,7 +160,7 @@ def _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress) -> None:
     if params.label.backend == "dask":
         results: Iterable = _run_dask(label_one, jobs, params.label.scheduler_address)
     else:
-        results = _run_joblib(label_one, jobs, n_jobs)
+        results = run_joblib(label_one, jobs, n_jobs)
     bar = tqdm(total=len(jobs), desc="label", unit="traj", disable=not progress)
     samples = 0
     try:

@@ -8,6 +8,7 @@ and tags with the git commit and the hashes of the label data.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -44,10 +45,14 @@ def run_training(
     *,
     labels_path: str = "data/labels",
     experiment: str = EXPERIMENT,
+    extra: ImitationSet | None = None,
     log=print,
 ) -> TrainState:
     """Split ``data`` by trajectory, train ``arch`` and track it; writes best.pt, last.pt,
-    loss_curve.png and history.json into ``out_dir``."""
+    loss_curve.png and history.json into ``out_dir``.
+
+    ``extra`` samples (collision mining's, :mod:`multinav.training.mining`) join the training
+    side after the split and the data share; the validation split stays that of ``data``."""
     import mlflow
 
     from multinav.models.registry import build_model
@@ -56,9 +61,15 @@ def run_training(
     out_dir = Path(out_dir)
     train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
     train_set = train_set.keep_trajectories(cfg.data_fraction, cfg.seed)
+    extra_samples = 0
+    if extra is not None and len(extra):
+        offset = int(train_set.trajectory.max()) + 1 if len(train_set) else 0
+        extra = dataclasses.replace(extra, trajectory=extra.trajectory + offset)
+        train_set, extra_samples = ImitationSet.concatenate([train_set, extra]), len(extra)
     log(
         f"{arch}: {len(train_set)} training samples from {train_set.n_trajectories} trajectories, "
         f"{len(val_set)} validation samples from {val_set.n_trajectories}"
+        + (f" ({extra_samples} of the training samples are extra)" if extra_samples else "")
     )
     torch.manual_seed(cfg.seed)
     bounds = (params.world.pedal_max, params.world.steer_max)
@@ -81,6 +92,7 @@ def run_training(
                 "model": model_cfg.model_dump(mode="json"),
                 "data": {
                     "samples_train": len(train_set),
+                    "samples_extra": extra_samples,
                     "samples_val": len(val_set),
                     "trajectories_train": train_set.n_trajectories,
                     "trajectories_val": val_set.n_trajectories,

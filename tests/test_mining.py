@@ -1,0 +1,136 @@
+"""Collision mining: first contacts in closed form, the new starts, fresh scenarios, the expert's
+runs from them, and the mined samples in training."""
+
+import math
+
+import mlflow
+import numpy as np
+import pytest
+from default_params import default_params_raw
+from synthetic_labels import synthetic_set
+
+from multinav.config import parse_params
+from multinav.data.scenarios import draw_split
+from multinav.evaluation.closed_loop import Rollouts
+from multinav.expert.rollout import ExpertPolicy
+from multinav.training.mining import (
+    first_contact_steps,
+    label_starts,
+    mining_scenarios,
+    mining_starts,
+    run_policy,
+)
+from multinav.training.run import run_training
+from multinav.world.batch import SceneBatch
+from multinav.world.geometry import Footprint
+from multinav.world.scenarios import Scenario
+
+FP = Footprint()  # 2.5 m x 1 m, centred on the state's position
+
+
+def _rollouts(paths, speed, targets, obstacles):
+    """Episodes from poses ``paths`` (E, T + 1, N, 3) with the constant speed ``speed``."""
+    paths = np.asarray(paths, float)
+    e, t1, n, _ = paths.shape
+    states = np.concatenate([paths, np.full((e, t1, n, 1), speed)], -1)
+    obstacles = np.asarray(obstacles, float).reshape(e, -1, 3)
+    scenes = SceneBatch(states[:, 0].copy(), np.asarray(targets, float), np.ones((e, n), bool), obstacles,
+                        np.ones(obstacles.shape[:2], bool))  # fmt: skip
+    return Rollouts(states, np.zeros((e, t1 - 1, n, 2)), np.full(e, t1 - 1), np.ones(e, bool), scenes)
+
+
+def _straight(x0, dx, y, psi, t1=41):
+    x = x0 + dx * np.arange(t1)
+    return np.column_stack([x, np.full(t1, y), np.full(t1, psi)])
+
+
+@pytest.fixture
+def episodes():
+    """Three 2-vehicle episodes with one disc each: a head-on meeting, a drive into the disc, and
+    two cars that pass far apart and far from their disc."""
+    head_on = np.stack([_straight(-10, 0.5, 0, 0), _straight(10, -0.5, 0, math.pi)], 1)
+    into_disc = np.stack([_straight(0, 0.5, 0, 0), _straight(0, 0.0, 30, 0)], 1)
+    apart = np.stack([_straight(0, 0.5, 0, 0), _straight(0, 0.5, 20, 0)], 1)
+    targets = np.zeros((3, 2, 3))
+    discs = [[[0, 50, 1]], [[10, 0, 1]], [[0, -50, 1]]]
+    return _rollouts(np.stack([head_on, into_disc, apart]), 2.5, targets, discs)
+
+
+def test_first_contacts_match_the_closed_form(episodes):
+    # Head on: the gap 20 - t (centres 0.5 m/step each) first reaches the car length 2.5 at t = 17.5.
+    # Into the disc: the nose 0.5 t + 1.25 first reaches the disc's edge at 9 at t = 15.5.
+    assert first_contact_steps(episodes, FP).tolist() == [18, 16, -1]
+
+
+def test_mining_starts_go_back_from_the_contact_and_keep_the_scene(episodes):
+    starts = mining_starts(episodes, FP, before=5)
+    assert [(e, step) for e, step, _ in starts] == [(0, 13), (1, 11)]
+    scenario = starts[0][2]
+    np.testing.assert_array_equal(scenario.starts, [[-3.5, 0, 0, 2.5], [3.5, 0, math.pi, 2.5]])
+    np.testing.assert_array_equal(scenario.obstacles, [[0, 50, 1]])
+    assert [step for _, step, _ in mining_starts(episodes, FP, before=17)] == [1, 0]  # clamped to s_0
+    with pytest.raises(ValueError, match="before"):
+        mining_starts(episodes, FP, before=-1)
+
+
+@pytest.fixture
+def params(tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["train"] = {"max_epochs": 2, "batch_size": 32, "seed": 0}
+    raw["model"] = {"hidden": 16}
+    return parse_params(raw)
+
+
+def test_mining_scenarios_are_fresh_per_round_and_drawn_like_training(params):
+    combos = params.sample.train
+    first, second = mining_scenarios(params, 3, 0), mining_scenarios(params, 3, 1)
+    assert len(first) == len(second) == 3 * len(combos)
+    assert not {sid for sid, _, _ in first} & {sid for sid, _, _ in second}
+    assert first[0][0] == f"mine-{combos[0].key}-000000" and second[0][0] == f"mine-{combos[0].key}-000003"
+    assert [sid for sid, _, _ in mining_scenarios(params, 3, 1)] == [sid for sid, _, _ in second]
+    train_seeds = {seed for _, seed, _ in draw_split("train", combos, params.sample.seed, params.sample.layout)}
+    assert not train_seeds & {seed for _, seed, _ in first + second}
+    with pytest.raises(ValueError, match="per_combination"):
+        mining_scenarios(params, 0, 0)
+
+
+def test_run_policy_keeps_the_order_of_one_combination(params):
+    rows = [s for _, _, s in mining_scenarios(params, 5, 0) if s.n_vehicles == 2][:5]
+    cfg = params.evaluate.model_copy(update={"batch_size": 2, "max_steps": 3})
+    p = params.model_copy(update={"evaluate": cfg})
+    parts = run_policy(lambda batch: np.zeros((batch.size, batch.states.shape[1], 2)), rows, p)
+    assert [len(r.steps) for r in parts] == [2, 2, 1]
+    starts = np.concatenate([r.states[:, 0] for r in parts])
+    np.testing.assert_array_equal(starts, np.stack([s.starts for s in rows]))
+
+
+def test_label_starts_run_the_noise_free_expert_from_the_new_start(params):
+    start = Scenario(starts=np.array([[1.0, -2.0, 0.3, 1.5]]), targets=np.array([[12.0, 4.0, 0.0]]),
+                     obstacles=np.array([[6.0, 1.0, 1.0]]))  # fmt: skip
+    (traj,) = label_starts(params, [("s@7", start)], steps=3, n_jobs=1)
+    assert traj.scenario_id == "s@7" and traj.n_samples == 3
+    np.testing.assert_array_equal(traj.states[0], start.starts)
+    expert = ExpertPolicy.from_params(params.expert, params.world)
+    first = expert.act(start.starts, start.targets, start.obstacles)
+    np.testing.assert_allclose(traj.controls[0], first.controls, atol=1e-9)
+    model = params.world.bicycle()
+    np.testing.assert_allclose(traj.states[1], model.step(start.starts, traj.controls[0][0]), atol=1e-12)
+
+
+def test_extra_samples_join_the_training_split_only(params, tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(tmp_path)
+    data, extra = synthetic_set(n_trajectories=30, steps=4), synthetic_set(n_trajectories=5, steps=3)
+    for name, more in (("plain", None), ("mined", extra)):
+        run_training("mlp", params, data, "abc", tmp_path / name, experiment=f"exp-{name}", extra=more,
+                     log=lambda _: None)  # fmt: skip
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    logged = {
+        name: client.search_runs([client.get_experiment_by_name(f"exp-{name}").experiment_id])[0].data.params
+        for name in ("plain", "mined")
+    }
+    assert logged["mined"]["data.samples_val"] == logged["plain"]["data.samples_val"]
+    assert int(logged["mined"]["data.samples_train"]) == int(logged["plain"]["data.samples_train"]) + len(extra)
+    assert int(logged["mined"]["data.trajectories_train"]) == int(logged["plain"]["data.trajectories_train"]) + 5
+    assert logged["mined"]["data.samples_extra"] == str(len(extra))
