@@ -17,6 +17,7 @@ from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section
+from multinav.reporting.failures import failure_breakdown, failure_table
 from multinav.reporting.imitation_fit import fit_table, proximity_breakdown, proximity_table, validation_losses
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
 
@@ -135,6 +136,17 @@ def build_report(
     sections += [
         "\n## Table I: the five models\n",
         tables.table1(metrics),
+    ]
+    breakdown = failure_breakdown(eval_dir, (*TABLE1_MODELS, "original"))
+    if breakdown:
+        sections += [
+            "\n### Why vehicles fail: reached the goal / ever collided\n",
+            "Shares of all evaluated vehicles, by vehicle count (every obstacle count pooled). A "
+            "vehicle succeeds when it reached its goal and never collided; where a model's reached "
+            "share is high and its success low, collisions are what it misses.\n",
+            failure_table(breakdown),
+        ]
+    sections += [
         "\n## Ablations of U-Attention (supplementary Table II)\n",
         tables.ablation_table(metrics),
         "\n## Step efficiency of the A-GNN\n",
