@@ -256,6 +256,9 @@ class TrainParams(Block):
     """Share of the training split's trajectories kept, drawn per (vehicles, obstacles)
     combination; the validation split is unchanged. Below 1 only for learning curves
     (experiments/data_scaling.py)."""
+    augment: bool = False
+    """Deviation, off by default (the original has it, switched off): every training minibatch is
+    moved rigidly, scene by scene, by a random rotation and shift (the validation set is not)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
 

@@ -12,11 +12,12 @@ drawn once per obstacle per sample from the dataset's generator and kept in ``ob
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from multinav.world.batch import SceneBatch
+from multinav.world.dynamics import wrap_angle
 from multinav.world.scenarios import pairwise_distances
 
 
@@ -104,6 +105,50 @@ class ImitationSet:
             for c in np.unique(combo)
         ]
         return self.subset(np.nonzero(np.isin(self.trajectory, np.concatenate(kept)))[0])
+
+    def rigidly_moved(self, angle: np.ndarray, pivot: np.ndarray, shift: np.ndarray) -> ImitationSet:
+        """Every sample s rotated by ``angle[s]`` about ``pivot[s]`` (S, 2), then shifted by
+        ``shift[s]`` (S, 2): positions of vehicles, targets and obstacles, and both headings
+        (wrapped). Speeds, radii and the controls stay: the dynamics and the expert's cost see only
+        distances and heading differences, so the expert's control of the moved scene is the same."""
+        c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+
+        def move(points: np.ndarray) -> np.ndarray:  # (S, K, 2)
+            x, y = points[..., 0] - pivot[:, :1], points[..., 1] - pivot[:, 1:]
+            return np.stack([c * x - s * y, s * x + c * y], -1) + (pivot + shift)[:, None]
+
+        states, targets, obstacles = self.states.copy(), self.targets.copy(), self.obstacles.copy()
+        states[..., :2], targets[..., :2] = move(self.states[..., :2]), move(self.targets[..., :2])
+        states[..., 2] = wrap_angle(self.states[..., 2] + angle[:, None])
+        targets[..., 2] = wrap_angle(self.targets[..., 2] + angle[:, None])
+        obstacles[..., :2] = move(self.obstacles[..., :2])
+        real_v, real_o = self.vehicle_mask[..., None], self.obstacle_mask[..., None]
+        return replace(
+            self,
+            states=np.where(real_v, states, self.states),
+            targets=np.where(real_v, targets, self.targets),
+            obstacles=np.where(real_o, obstacles, self.obstacles),
+        )
+
+    def augmented(self, rng: np.random.Generator, half_size: float = 25.0, min_shift: float = 10.0) -> ImitationSet:
+        """A random rigid motion per sample, as in the original's (disabled) augmentation: a
+        rotation by U(-pi, pi) about the centre of the bounding box of the vehicles and targets,
+        then per axis a shift U(min(-min_shift, -half_size - lo), max(min_shift, half_size - hi)),
+        where [lo, hi] is the rotated scene's extent: it stays on the map where it fits and moves
+        at least ``min_shift`` m either way."""
+        s = len(self)
+        points = np.concatenate([self.states[..., :2], self.targets[..., :2]], 1)
+        real = np.concatenate([self.vehicle_mask, self.vehicle_mask], 1)[..., None]
+        lo = np.where(real, points, np.inf).min(1)
+        hi = np.where(real, points, -np.inf).max(1)
+        angle = rng.uniform(-np.pi, np.pi, s)
+        turned = self.rigidly_moved(angle, (lo + hi) / 2, np.zeros((s, 2)))
+        points = np.concatenate([turned.states[..., :2], turned.targets[..., :2], turned.obstacles[..., :2]], 1)
+        real = np.concatenate([self.vehicle_mask, self.vehicle_mask, self.obstacle_mask], 1)[..., None]
+        lo = np.where(real, points, np.inf).min(1)
+        hi = np.where(real, points, -np.inf).max(1)
+        shift = rng.uniform(np.minimum(-min_shift, -half_size - lo), np.maximum(min_shift, half_size - hi))
+        return turned.rigidly_moved(np.zeros(s), np.zeros((s, 2)), shift)
 
     @classmethod
     def concatenate(cls, parts: list[ImitationSet]) -> ImitationSet:

@@ -7,7 +7,9 @@ Loss over a minibatch, with y the expert's first control and y_hat the network o
 (w_obs = 0.1; the obstacle term is dropped for a batch without obstacles). With
 ``train.proximity_weight`` = k > 0 (a deviation, off by default) the vehicle term of the training
 loss is a weighted mean, weight 1 + k for a vehicle with another vehicle closer than
-``train.proximity_radius``, 1 otherwise; the validation loss stays unweighted. Adam (lr 0.01, weight
+``train.proximity_radius``, 1 otherwise; the validation loss stays unweighted. With
+``train.augment`` (a deviation, off by default as in the original) every training minibatch is
+moved rigidly scene by scene (:meth:`ImitationSet.augmented`). Adam (lr 0.01, weight
 decay 1e-6), ReduceLROnPlateau on the validation loss (factor 0.2, patience 15, floor 1e-8), early
 stop after 50 epochs without improvement, at most 500 epochs.
 
@@ -185,12 +187,16 @@ def train_model(
         tic = time.perf_counter()
         model.train()
         order = np.random.default_rng([cfg.seed, state.epoch]).permutation(len(train_set))
+        moves = np.random.default_rng([cfg.seed, state.epoch, 0xA6])
         total, weight = 0.0, 0
         for start in range(0, len(order), cfg.batch_size):
             index = np.sort(order[start : start + cfg.batch_size])
             if len(index) < 2:  # BatchNorm cannot normalise a single sample
                 continue
-            loss, n = imitation_loss(model, train_set, index, cfg.obstacle_weight, device, proximity)
+            batch = train_set
+            if cfg.augment:  # the rigid motions of epoch e come from their own generator: resumable
+                batch, index = train_set.subset(index).augmented(moves), np.arange(len(index))
+            loss, n = imitation_loss(model, batch, index, cfg.obstacle_weight, device, proximity)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
