@@ -74,7 +74,7 @@ def mine_round(arch, checkpoint, params, args, round_: int, folder: Path) -> dic
         starts += found
         print(f"mine r{round_} {arch} {key}: contact in {len(found)} of {len(group)} episodes", flush=True)
     rolled = time.perf_counter() - started
-    trajectories = label_starts(params, starts, args.steps, args.n_jobs)
+    trajectories = label_starts(params, starts, args.steps, args.n_jobs, progress=True)
     table = trajectories_to_table(trajectories)
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / f".{arch}_mined.parquet.tmp"

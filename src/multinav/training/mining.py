@@ -105,13 +105,17 @@ def mined_label_params(params: Params, steps: int) -> Params:
 
 
 def label_starts(
-    params: Params, starts: Sequence[tuple[str, Scenario]], steps: int, n_jobs: int
+    params: Params, starts: Sequence[tuple[str, Scenario]], steps: int, n_jobs: int, progress: bool = False
 ) -> list[ExpertTrajectory]:
     """The expert's closed-loop run of ``steps`` steps from each ``(id, scenario)``, in order,
     on ``n_jobs`` worker processes (the label stage's engine)."""
+    from tqdm import tqdm
+
     from multinav.expert.labeling import label_one, run_joblib
 
     mined = mined_label_params(params, steps)
     jobs = [(i, 0, mined, sid, 0, scenario) for i, (sid, scenario) in enumerate(starts)]
-    done = {tag[0]: traj for tag, traj in run_joblib(label_one, jobs, n_jobs)}
+    results = tqdm(run_joblib(label_one, jobs, n_jobs), total=len(jobs), desc="expert", unit="traj",
+                   disable=not progress)  # fmt: skip
+    done = {tag[0]: traj for tag, traj in results}
     return [done[i] for i in range(len(jobs))]
