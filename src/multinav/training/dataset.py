@@ -137,18 +137,22 @@ class ImitationSet:
         where [lo, hi] is the rotated scene's extent: it stays on the map where it fits and moves
         at least ``min_shift`` m either way."""
         s = len(self)
-        points = np.concatenate([self.states[..., :2], self.targets[..., :2]], 1)
-        real = np.concatenate([self.vehicle_mask, self.vehicle_mask], 1)[..., None]
-        lo = np.where(real, points, np.inf).min(1)
-        hi = np.where(real, points, -np.inf).max(1)
-        angle = rng.uniform(-np.pi, np.pi, s)
-        turned = self.rigidly_moved(angle, (lo + hi) / 2, np.zeros((s, 2)))
-        points = np.concatenate([turned.states[..., :2], turned.targets[..., :2], turned.obstacles[..., :2]], 1)
-        real = np.concatenate([self.vehicle_mask, self.vehicle_mask, self.obstacle_mask], 1)[..., None]
-        lo = np.where(real, points, np.inf).min(1)
-        hi = np.where(real, points, -np.inf).max(1)
+        lo, hi = self._extent(with_obstacles=False)
+        turned = self.rigidly_moved(rng.uniform(-np.pi, np.pi, s), (lo + hi) / 2, np.zeros((s, 2)))
+        lo, hi = turned._extent(with_obstacles=True)
         shift = rng.uniform(np.minimum(-min_shift, -half_size - lo), np.maximum(min_shift, half_size - hi))
         return turned.rigidly_moved(np.zeros(s), np.zeros((s, 2)), shift)
+
+    def _extent(self, with_obstacles: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Per sample, the (S, 2) lower and upper corners of the bounding box of the vehicles'
+        positions and targets (and the obstacle centres)."""
+        points = [self.states[..., :2], self.targets[..., :2]]
+        real = [self.vehicle_mask, self.vehicle_mask]
+        if with_obstacles:
+            points.append(self.obstacles[..., :2])
+            real.append(self.obstacle_mask)
+        points, real = np.concatenate(points, 1), np.concatenate(real, 1)[..., None]
+        return np.where(real, points, np.inf).min(1), np.where(real, points, -np.inf).max(1)
 
     @classmethod
     def concatenate(cls, parts: list[ImitationSet]) -> ImitationSet:
