@@ -1,7 +1,8 @@
-"""experiments/data_scaling.py: the same optimiser steps at every data share, and its summary."""
+"""experiments/: data_scaling.py runs the same optimiser steps at every data share; obstacle_fit.py's bands."""
 
 import importlib.util
 
+import numpy as np
 import pytest
 from default_params import REPO, default_params_raw
 
@@ -50,3 +51,15 @@ def test_learning_curve_figure_is_written(scaling, tmp_path):
     }
     path = scaling.plot_learning_curve(results, ["agnn", "mlp"], tmp_path / "curve.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_obstacle_breakdown_means_each_band():
+    spec = importlib.util.spec_from_file_location("obstacle_fit", REPO / "experiments" / "obstacle_fit.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    gap = np.array([0.5, 1.5, 3.0, 9.0, 20.0])
+    err = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0], [7.0, 8.0], [9.0, 10.0]])
+    (bands,) = module.obstacle_breakdown({"m": err}, gap).values()
+    assert [b["vehicles"] for b in bands] == [2, 1, 0, 2]
+    assert (bands[0]["pedal"], bands[0]["steer"]) == (2.0, 3.0)
+    assert bands[2]["steer"] is None and bands[3]["steer"] == 9.0

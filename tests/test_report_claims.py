@@ -147,6 +147,21 @@ def test_nearest_vehicle_distance_by_brute_force():
         assert np.isinf(nearest[s, ~data.vehicle_mask[s]]).all()
 
 
+def test_nearest_obstacle_gap_by_brute_force():
+    from synthetic_labels import synthetic_set
+
+    from multinav.training.dataset import nearest_obstacle_gap
+
+    data = synthetic_set(n_trajectories=9, steps=4)  # 0, 1 and 2 discs
+    gap = nearest_obstacle_gap(data)
+    for s in range(len(data)):
+        discs = data.obstacles[s][data.obstacle_mask[s]]
+        for i in np.flatnonzero(data.vehicle_mask[s]):
+            edges = [np.hypot(*(data.states[s, i, :2] - d[:2])) - d[2] for d in discs]
+            assert gap[s, i] == (pytest.approx(min(edges)) if edges else np.inf)
+        assert np.isinf(gap[s, ~data.vehicle_mask[s]]).all()
+
+
 def test_control_errors_add_up_to_the_vehicle_part_of_the_loss():
     import torch
     from synthetic_labels import synthetic_set

@@ -90,9 +90,9 @@ def proximity_breakdown(params: Params, data: ImitationSet, models_dir: Path) ->
     return result
 
 
-def proximity_table(breakdown: dict[str, list[dict]], prefix: str = "") -> str:
+def proximity_table(breakdown: dict[str, list[dict]], prefix: str = "", nearest: str = "nearest vehicle") -> str:
     """Markdown: ``{prefix}steer / {prefix}pedal`` of :func:`proximity_breakdown` by distance to
-    the nearest vehicle, one column per model, the released checkpoint last."""
+    the ``nearest`` (the first column's title), one column per model, the released checkpoint last."""
     archs = sorted(breakdown, key=lambda a: (a == "original", a))
     first = breakdown[archs[0]]
 
@@ -101,7 +101,7 @@ def proximity_table(breakdown: dict[str, list[dict]], prefix: str = "") -> str:
         return f"≥ {lo:g} m" if hi == np.inf else f"{lo:g}–{hi:g} m"
 
     lines = [
-        "| nearest vehicle | vehicles | " + " | ".join(DISPLAY.get(a, a) for a in archs) + " |",
+        f"| {nearest} | vehicles | " + " | ".join(DISPLAY.get(a, a) for a in archs) + " |",
         "|---|---:|" + "---:|" * len(archs),
     ]
     for i, entry in enumerate(first):

@@ -182,6 +182,15 @@ def random_obstacle_headings(rng: np.random.Generator, obstacle_mask: np.ndarray
     return np.where(obstacle_mask, rng.uniform(-np.pi, np.pi, obstacle_mask.shape), 0.0)
 
 
+def nearest_obstacle_gap(data: ImitationSet) -> np.ndarray:
+    """(S, N) distance from each vehicle's centre to the edge of the nearest obstacle of its scene
+    (centre distance minus radius); inf without obstacles and on padding."""
+    centres = np.linalg.norm(data.states[:, :, None, :2] - data.obstacles[:, None, :, :2], axis=-1)
+    gap = centres - data.obstacles[:, None, :, 2]
+    real = data.vehicle_mask[:, :, None] & data.obstacle_mask[:, None]
+    return np.where(real, gap, np.inf).min(-1, initial=np.inf)
+
+
 def nearest_vehicle_distance(data: ImitationSet) -> np.ndarray:
     """(S, N) distance from each vehicle to the nearest other vehicle of its scene; inf where it
     is alone and on padding."""
