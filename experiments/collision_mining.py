@@ -41,7 +41,7 @@ from multinav.evaluation.runner import select_scenarios
 from multinav.reporting.paper import DISPLAY
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from data_scaling import evaluate_once, summarise  # noqa: E402
+from data_scaling import evaluate_once, summarise, summary_cells  # noqa: E402
 
 EXPERIMENT = "multinav-collision-mining"
 
@@ -95,6 +95,7 @@ def mine_round(arch, checkpoint, params, args, round_: int, folder: Path) -> dic
 
 
 def summary_table(results: dict[str, list[dict]]) -> str:
+    """Markdown: one line per (architecture, round)."""
     lines = [
         "| model | round | mined samples (total) | contact share when mined | success, all rows "
         "| rows with 3+ vehicles | 4–6 vehicles | collisions / m |",
@@ -106,8 +107,7 @@ def summary_table(results: dict[str, list[dict]]) -> str:
             share = f"{entry['contact_share']:.3f}" if entry.get("contact_share") is not None else "–"
             lines.append(
                 f"| {DISPLAY.get(arch, arch)} | {entry['round']} | {entry['mined_samples']:,} | {share} "
-                f"| {s['success_all']:.3f} | {s['success_3plus']:.3f} | {s['success_4to6']:.3f} "
-                f"| {s['collision_rate']:.2e} |"
+                f"| {summary_cells(s)} |"
             )
     return "\n".join(lines)
 

@@ -92,6 +92,11 @@ def summarise(metrics: dict[str, dict], arch: str) -> dict[str, float]:
     }
 
 
+def summary_cells(s: dict[str, float]) -> str:
+    """The four columns of :func:`summarise` as markdown cells."""
+    return f"{s['success_all']:.3f} | {s['success_3plus']:.3f} | {s['success_4to6']:.3f} | {s['collision_rate']:.2e}"
+
+
 def summary_table(results: dict[str, dict[str, dict]], archs: list[str]) -> str:
     """Markdown: one line per (share, architecture)."""
     lines = [
@@ -104,8 +109,7 @@ def summary_table(results: dict[str, dict[str, dict]], archs: list[str]) -> str:
             s = entry["summary"][arch]
             best = entry.get("agnn_best_3plus", "–") if arch == "agnn" else ""
             lines.append(
-                f"| {share} | {entry['samples'][arch]:,} | {DISPLAY.get(arch, arch)} | {s['success_all']:.3f} "
-                f"| {s['success_3plus']:.3f} | {s['success_4to6']:.3f} | {s['collision_rate']:.2e} | {best} |"
+                f"| {share} | {entry['samples'][arch]:,} | {DISPLAY.get(arch, arch)} | {summary_cells(s)} | {best} |"
             )
     return "\n".join(lines)
 
