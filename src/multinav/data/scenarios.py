@@ -61,11 +61,13 @@ def draw_split(
     root_seed: int,
     layout: LayoutParams,
     collision_mode: bool = True,
+    first: int = 0,
 ) -> Iterator[tuple[str, int, Scenario]]:
-    """Yield ``(id, seed, scenario)`` for every scenario of ``split``, combination by combination."""
+    """Yield ``(id, seed, scenario)`` for every scenario of ``split``, combination by combination:
+    ``combo.scenarios`` of each, from scenario index ``first`` on."""
     placement: Placement = "test" if split == "test" else "train"
     for combo in combinations:
-        for index in range(combo.scenarios):
+        for index in range(first, first + combo.scenarios):
             seed = scenario_seed(root_seed, split, combo.vehicles, combo.obstacles, index)
             scenario = sample_scenario(
                 np.random.default_rng(seed),

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from multinav.config import Combination, Params
+from multinav.config import Params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
@@ -69,13 +69,8 @@ def mining_scenarios(params: Params, per_combination: int, round_: int) -> list[
     if per_combination < 1:
         raise ValueError(f"per_combination must be at least 1, got {per_combination}")
     cfg = params.sample
-    combos = [Combination(vehicles=c.vehicles, obstacles=c.obstacles, scenarios=(round_ + 1) * per_combination)
-              for c in cfg.train]  # fmt: skip
-    rows = draw_split("mine", combos, cfg.seed, cfg.layout, cfg.collision_mode)
-    per_combo: dict[str, list] = {}
-    for sid, seed, scenario in rows:
-        per_combo.setdefault(sid.rsplit("-", 1)[0], []).append((sid, seed, scenario))
-    return [row for group in per_combo.values() for row in group[round_ * per_combination :]]
+    combos = [c.model_copy(update={"scenarios": per_combination}) for c in cfg.train]
+    return list(draw_split("mine", combos, cfg.seed, cfg.layout, cfg.collision_mode, first=round_ * per_combination))
 
 
 def run_policy(policy: Policy, scenarios: Sequence[Scenario], params: Params) -> list[Rollouts]:
