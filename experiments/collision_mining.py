@@ -11,6 +11,12 @@ A deviation from the paper (:mod:`multinav.training.mining` has the method). Rou
 4. evaluate it on the first ``--per-combination`` test scenarios of every combination, without
    the step-efficiency rerun.
 
+With ``--mined-by ARCH --mined-in DIR`` no architecture mines for itself: every ``--archs`` model
+trains, round by round, on the samples that ARCH mined in an earlier run whose ``--out`` was DIR, so
+all of them see the same training set (the paper's comparison: one data set, five architectures).
+ARCH's own rounds are read back from DIR and listed first, and ``results.json`` gains ``agnn_lead``:
+the rows with 3+ vehicles where the A-GNN has the best success, and those with its lowest collision rate.
+
 Outputs, under ``--out``: ``r0/{arch}.json`` (the starting checkpoint's metrics),
 ``r{r}/{arch}_mined.parquet`` (label rows, the label stage's schema), ``r{r}/{arch}_mined.json``
 (what mining found), ``r{r}/{arch}/`` (the training run) and ``r{r}/{arch}.json``; then
@@ -38,6 +44,7 @@ from multinav.config import TRAINABLE_ARCHITECTURES, load_params
 from multinav.data.labels import combination_key, trajectories_to_table
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.runner import select_scenarios
+from multinav.reporting.claims import best_in_rows
 from multinav.reporting.paper import DISPLAY
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -94,6 +101,23 @@ def mine_round(arch, checkpoint, params, args, round_: int, folder: Path) -> dic
     return stats
 
 
+def shared_round(arch: str, folder: Path) -> dict:
+    """The stats of a round that ``arch`` mined in an earlier run (``--mined-by``)."""
+    return json.loads((folder / f"{arch}_mined.json").read_text())
+
+
+def agnn_lead(final: dict[str, dict]) -> dict[str, str]:
+    """In how many rows with 3+ vehicles the A-GNN has the best success and the lowest collision rate."""
+    rivals = [a for a in final if a != "agnn"]
+    rows, behind = best_in_rows(final, "agnn", rivals, "success_to_goal", higher_is_better=True, min_vehicles=3)
+    lowest, above = best_in_rows(final, "agnn", rivals, "collision_rate", higher_is_better=False, strict=False)
+    return {
+        "success_best_3plus": f"{len(rows) - len(behind)} of {len(rows)}",
+        "collisions_lowest": f"{len(lowest) - len(above)} of {len(lowest)}",
+        "behind": [list(b) for b in behind],
+    }
+
+
 def summary_table(results: dict[str, list[dict]]) -> str:
     """Markdown: one line per (architecture, round)."""
     lines = [
@@ -112,6 +136,14 @@ def summary_table(results: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
+def read_back(arch: str, folder: Path, rounds: int) -> list[dict] | None:
+    """``arch``'s rounds 0..``rounds`` from an earlier run's ``results.json``; None when it lacks them."""
+    entries = (
+        json.loads((folder / "results.json").read_text()).get(arch, []) if (folder / "results.json").is_file() else []
+    )
+    return entries[: rounds + 1] if len(entries) > rounds else None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
@@ -126,6 +158,18 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=40, help="expert steps from each new start")
     parser.add_argument("--per-combination", type=int, default=100, help="test scenarios per combination")
     parser.add_argument("--n-jobs", type=int, default=-1, help="expert worker processes (-1: every core)")
+    parser.add_argument(
+        "--mined-by",
+        choices=TRAINABLE_ARCHITECTURES,
+        default=None,
+        help="train every --archs model on the samples this architecture mined (no new mining)",
+    )
+    parser.add_argument(
+        "--mined-in",
+        type=Path,
+        default=None,
+        help="the earlier run's --out that holds the --mined-by samples (not --out)",
+    )
     args = parser.parse_args()
 
     # everything that can be wrong is checked before the first rollout
@@ -147,6 +191,19 @@ def main() -> None:
     missing = [a for a in args.archs if not (args.models / a / "best.pt").is_file()]
     if missing:
         parser.error(f"{args.models}: no best.pt for {', '.join(missing)} (run `dvc repro train@ARCH` first)")
+    if args.mined_by is not None:
+        if args.mined_in is None or args.mined_in.resolve() == args.out.resolve():
+            parser.error("--mined-by needs --mined-in, the earlier run's folder, and an --out of its own")
+        source_rounds = read_back(args.mined_by, args.mined_in, args.rounds)
+        absent = [str(args.mined_in / f"r{r}" / f"{args.mined_by}_mined.parquet") for r in range(1, args.rounds + 1)]
+        absent = [f for f in absent if not Path(f).is_file()]
+        if source_rounds is None or absent:
+            what = ", ".join(absent) or "results.json"
+            parser.error(f"--mined-by {args.mined_by}: {args.mined_in} lacks rounds 1-{args.rounds} ({what})")
+        if args.mined_by in args.archs:
+            parser.error(f"--mined-by {args.mined_by} is read back from {args.mined_in}; leave it out of --archs")
+    elif args.mined_in is not None:
+        parser.error("--mined-in needs --mined-by")
     scenarios = read_scenarios(args.scenarios)
     evaluate_cfg = params.evaluate.model_copy(
         update={"scenarios_per_combination": args.per_combination, "step_efficiency": False}
@@ -162,6 +219,7 @@ def main() -> None:
 
     data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
     results: dict[str, list[dict]] = {}
+    final: dict[str, dict] = {}  # each architecture's metrics after the last round
     for arch in args.archs:
         checkpoint = args.models / arch
         metrics = evaluate_once(arch, checkpoint, params, scenarios, evaluate_cfg, args.out / "r0" / f"{arch}.json",
@@ -170,8 +228,12 @@ def main() -> None:
         mined_tables = []
         for r in range(1, args.rounds + 1):
             folder = args.out / f"r{r}"
-            stats = mine_round(arch, checkpoint, params, args, r, folder)
-            mined_tables.append(pq.read_table(folder / f"{arch}_mined.parquet"))
+            if args.mined_by is None:
+                stats = mine_round(arch, checkpoint, params, args, r, folder)
+                mined_tables.append(pq.read_table(folder / f"{arch}_mined.parquet"))
+            else:
+                stats = shared_round(args.mined_by, args.mined_in / f"r{r}")
+                mined_tables.append(pq.read_table(args.mined_in / f"r{r}" / f"{args.mined_by}_mined.parquet"))
             extra, _ = imitation_set_from_table(pa.concat_tables(mined_tables), seed=params.train.seed + r)
             checkpoint = folder / arch
             if not (checkpoint / "history.json").is_file():
@@ -183,18 +245,35 @@ def main() -> None:
                            "mined": stats, "summary": summarise({arch: metrics}, arch)})  # fmt: skip
             print(f"{arch} r{r}: {rounds[-1]['summary']}", flush=True)
         results[arch] = rounds
+        final[arch] = metrics
+
+    lead, source = {}, ""
+    if args.mined_by is not None:
+        results = {args.mined_by: source_rounds, **results}
+        final[args.mined_by] = json.loads((args.mined_in / f"r{args.rounds}" / f"{args.mined_by}.json").read_text())
+        source = (f" Every model here trains on the samples that the {DISPLAY[args.mined_by]} mined "
+                  f"(`{args.mined_in}`), whose rounds come first.")  # fmt: skip
+    if "agnn" in final and len(final) > 1:
+        lead = agnn_lead(final)
+        source += (f" After round {args.rounds} the A-GNN has the best success in {lead['success_best_3plus']} rows "
+                   f"with 3+ vehicles and the lowest collision rate in {lead['collisions_lowest']} rows.")  # fmt: skip
 
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (args.out / "results.json").write_text(
+        json.dumps({**results, "agnn_lead": lead} if lead else results, indent=2) + "\n"
+    )
     table = summary_table(results)
     (args.out / "README.md").write_text(
         "# Collision mining (experiments/collision_mining.py)\n\n"
         f"Labels: `{args.labels}` plus, per round, the expert's {args.steps}-step runs from {args.before} steps "
         f"before each contact of the previous model on {args.mine} fresh scenarios per training combination; "
         f"{args.per_combination} test scenarios per combination. The contact share is that of the model the "
-        "round mined with (round r mines with round r − 1's model).\n\n" + table + "\n"
+        f"round mined with (round r mines with round r − 1's model).{source}\n\n" + table + "\n"
     )
     print(table)
+    if lead:
+        print(f"A-GNN: best success in {lead['success_best_3plus']} rows with 3+ vehicles, "
+              f"lowest collision rate in {lead['collisions_lowest']}")  # fmt: skip
 
 
 if __name__ == "__main__":
