@@ -12,10 +12,12 @@ A deviation from the paper (:mod:`multinav.training.mining` has the method). Rou
    the step-efficiency rerun.
 
 With ``--mined-by ARCH --mined-in DIR`` no architecture mines for itself: every ``--archs`` model
-trains, round by round, on the samples that ARCH mined in an earlier run whose ``--out`` was DIR, so
-all of them see the same training set (the paper's comparison: one data set, five architectures).
-ARCH's own rounds are read back from DIR and listed first, and ``results.json`` gains ``agnn_lead``:
-the rows with 3+ vehicles where the A-GNN has the best success, and those with its lowest collision rate.
+trains on the samples of rounds 1..``--rounds`` that ARCH mined in an earlier run whose ``--out``
+was DIR, so all of them see the same training set (the paper's comparison: one data set, five
+architectures). Only the last round is trained; with no mining in between, earlier rounds would be
+for show. ARCH's own rounds are read back from DIR and listed first, and ``results.json`` gains
+``agnn_lead``: the rows with 3+ vehicles where the A-GNN has the best success, and the rows where its
+collision rate is the lowest.
 
 Outputs, under ``--out``: ``r0/{arch}.json`` (the starting checkpoint's metrics),
 ``r{r}/{arch}_mined.parquet`` (label rows, the label stage's schema), ``r{r}/{arch}_mined.json``
@@ -234,6 +236,8 @@ def main() -> None:
             else:
                 stats = shared_round(args.mined_by, args.mined_in / f"r{r}")
                 mined_tables.append(pq.read_table(args.mined_in / f"r{r}" / f"{args.mined_by}_mined.parquet"))
+                if r < args.rounds:
+                    continue  # nothing mines with the models in between: only the last round's is trained
             extra, _ = imitation_set_from_table(pa.concat_tables(mined_tables), seed=params.train.seed + r)
             checkpoint = folder / arch
             if not (checkpoint / "history.json").is_file():
