@@ -282,6 +282,11 @@ class ModelParams(Block):
     radius: PositiveFloat | None = None
     """Distance gate in metres: keep an edge j -> i only if ||p_j - p_i|| - r_j <= radius.
     ``null`` is the paper's dense graph."""
+    edge_geometry: bool = False
+    """A deviation (U-Attention models only, so set it under ``architectures``): every edge input
+    also gets the pair's geometry in the receiving vehicle's frame (offset, gap to the edge,
+    relative velocity; :func:`multinav.models.graph.edge_geometry`). The paper's edges see raw
+    global coordinates only."""
 
 
 TRAINABLE_ARCHITECTURES = (
@@ -305,6 +310,11 @@ class ModelOverrides(Block):
     latent: Annotated[int, Field(ge=2)] | None = None
     norm: Literal["batch", "layer", "none"] | None = None
     radius: PositiveFloat | None = None
+    edge_geometry: bool | None = None
+
+
+U_ATTENTION_ARCHITECTURES = ("agnn", "agnn_no_concat", "agnn_no_unet")
+"""The architectures whose graph layer is U-Attention (the only one that takes edge geometry)."""
 
 
 # -------------------------------------------------------------------------------------- evaluate
@@ -414,6 +424,18 @@ class Params(Block):
         if overrides is None:
             return self.model
         return self.model.model_copy(update=overrides.model_dump(exclude_unset=True))
+
+    @model_validator(mode="after")
+    def _edge_geometry_on_u_attention_only(self) -> Params:
+        wrong = [a for a in TRAINABLE_ARCHITECTURES
+                 if a not in U_ATTENTION_ARCHITECTURES and self.model_for(a).edge_geometry]  # fmt: skip
+        if wrong:
+            where = "model.edge_geometry" if self.model.edge_geometry else f"architectures.{wrong[0]}.edge_geometry"
+            raise ValueError(
+                f"{where}: edge geometry is for the U-Attention models only ({', '.join(U_ATTENTION_ARCHITECTURES)}), "
+                f"not {', '.join(wrong)}; set it under architectures.agnn"
+            )
+        return self
 
 
 def _format(err: ValidationError, source: str) -> str:

@@ -11,7 +11,9 @@ With node width :math:`d` (80) and two graph layers per residual block widening 
 so the outputs respect the control box by construction (pedal in [-1, 1], steering in
 [-0.8, 0.8] rad). The graph layers (``conv``) are the only thing that differs between the
 architectures; the backbone decodes every node, vehicles and obstacles (the loss pushes the
-obstacle outputs to 0, section 6).
+obstacle outputs to 0, section 6). With ``edge_geometry`` (a deviation) every graph layer also
+gets each edge's geometry in the receiving vehicle's frame, computed once from the raw node
+features (:func:`multinav.models.graph.edge_geometry`).
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
+from multinav.models import graph
 from multinav.models.layers import Dense, Norm, make_norm
 from multinav.models.u_attention import Attention
 
 ConvFactory = Callable[[int, int], nn.Module]
-"""``factory(in_channels, out_channels)`` -> a layer called as ``layer(x, edge_index)``."""
+"""``factory(in_channels, out_channels)`` -> a layer called as ``layer(x, edge_index)`` (and, in
+a controller with ``edge_geometry``, with ``edge_attr=``)."""
 
 
 class ResidualGraphBlock(nn.Module):
@@ -39,17 +43,22 @@ class ResidualGraphBlock(nn.Module):
         self.norm2 = make_norm(norm, width)
 
     def forward(
-        self, x: torch.Tensor, edge_index: torch.Tensor, attention: list[Attention] | None = None
+        self,
+        x: torch.Tensor,
+        edge_index: torch.Tensor,
+        attention: list[Attention] | None = None,
+        edge_attr: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        h = torch.relu(self.norm1(_call(self.conv1, x, edge_index, attention)))
-        h = self.norm2(_call(self.conv2, h, edge_index, attention))
+        h = torch.relu(self.norm1(_call(self.conv1, x, edge_index, attention, edge_attr)))
+        h = self.norm2(_call(self.conv2, h, edge_index, attention, edge_attr))
         return torch.relu(h + x)
 
 
-def _call(conv: nn.Module, x, edge_index, attention: list[Attention] | None) -> torch.Tensor:
+def _call(conv: nn.Module, x, edge_index, attention: list[Attention] | None, edge_attr) -> torch.Tensor:
+    kwargs = {} if edge_attr is None else {"edge_attr": edge_attr}
     if attention is None:
-        return conv(x, edge_index)
-    out, att = conv(x, edge_index, return_attention=True)
+        return conv(x, edge_index, **kwargs)
+    out, att = conv(x, edge_index, return_attention=True, **kwargs)
     attention.append(att)
     return out
 
@@ -64,6 +73,8 @@ class GraphController(nn.Module):
         norm: normalisation of the backbone (the graph layers get theirs from ``conv``).
         bounds: control bounds [pedal_max, steer_max] scaling the tanh.
         in_channels: node feature width (8).
+        edge_geometry: feed every graph layer the edge geometry (the factory's layers must take
+            ``edge_attr`` of width :data:`~multinav.models.graph.EDGE_GEOMETRY_FEATURES`).
 
     Shapes:
         x (num_nodes, 8), edge_index (2, E) -> controls (num_nodes, 2) for every node; with
@@ -79,8 +90,10 @@ class GraphController(nn.Module):
         norm: Norm = "batch",
         bounds: tuple[float, float] = (1.0, 0.8),
         in_channels: int = 8,
+        edge_geometry: bool = False,
     ):
         super().__init__()
+        self.edge_geometry = edge_geometry
         if hidden < 1 or blocks < 0:
             raise ValueError(f"hidden must be >= 1 and blocks >= 0, got {hidden}, {blocks}")
         self.encoder = Dense(in_channels, hidden, norm)
@@ -102,9 +115,10 @@ class GraphController(nn.Module):
         if return_attention and not self.supports_attention:
             raise ValueError(f"{type(self.blocks[0].conv1).__name__} returns no attention")
         attention: list[Attention] | None = [] if return_attention else None
+        geometry = graph.edge_geometry(x, edge_index) if self.edge_geometry else None
         h = self.encoder(x)
         for block in self.blocks:
-            h = block(h, edge_index, attention)
+            h = block(h, edge_index, attention, geometry)
         controls = torch.tanh(self.decoder(h)) * self.bounds
         return (controls, attention) if return_attention else controls
 

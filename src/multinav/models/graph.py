@@ -290,3 +290,36 @@ def graph_from_batch(
         slots=n,
     )
 
+
+EDGE_GEOMETRY_FEATURES = 5
+
+
+def edge_geometry(x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
+    r"""Each edge's geometry in the frame of its receiving vehicle, from raw node features.
+
+    For an edge :math:`j \to i`, with positions :math:`p`, headings :math:`\theta`, speeds
+    :math:`v` and radii :math:`r` (0 for a vehicle), :math:`R_i` the rotation by
+    :math:`-\theta_i`:
+
+    .. math::
+        g_{ij} = \bigl[\, R_i (p_j - p_i),\;\; \lVert p_j - p_i \rVert - r_j,\;\;
+            v_j\,(\cos(\theta_j - \theta_i), \sin(\theta_j - \theta_i)) - (v_i, 0) \,\bigr]
+
+    the offset (ahead, left), the distance to the neighbour's centre or an obstacle's edge, and the
+    neighbour's velocity relative to the receiver. An obstacle's heading never enters (its speed
+    is 0), so its random training heading leaks nothing. Every entry is invariant under a rigid
+    motion of the whole scene.
+
+    Shapes: x (num_nodes, 8), edge_index (2, E) [source; target] -> (E, 5).
+    """
+    source, target = edge_index
+    x_i, x_j = x[target], x[source]
+    offset = x_j[:, :2] - x_i[:, :2]
+    cos_i, sin_i = torch.cos(x_i[:, 2]), torch.sin(x_i[:, 2])
+    ahead = cos_i * offset[:, 0] + sin_i * offset[:, 1]
+    left = cos_i * offset[:, 1] - sin_i * offset[:, 0]
+    gap = torch.linalg.vector_norm(offset, dim=1) - x_j[:, 7]
+    turn = x_j[:, 2] - x_i[:, 2]
+    closing_ahead = x_j[:, 3] * torch.cos(turn) - x_i[:, 3]
+    closing_left = x_j[:, 3] * torch.sin(turn)
+    return torch.stack([ahead, left, gap, closing_ahead, closing_left], 1)

@@ -29,7 +29,8 @@ units that weight decay drove towards 0), and subnormal arithmetic is many times
 CPUs: the unfolded module runs the checkpoint about 5x slower than the same network with normal
 weights unless ``torch.set_flush_denormal(True)`` is set.
 
-Other architectures (and LayerNorm) fall back to the module itself under ``torch.inference_mode``.
+Other architectures (and LayerNorm, and the ``edge_geometry`` option) fall back to the module
+itself under ``torch.inference_mode``.
 """
 
 from __future__ import annotations
@@ -152,6 +153,8 @@ class _FusedUAttention:
 
 
 def _fused_controller(model: GraphController) -> Forward:
+    if model.edge_geometry:
+        raise NotFoldable("edge geometry is not folded")
     enc_w, enc_b = (_to_float32(t) for t in _fold(model.encoder))
     dec_w, dec_b = (_to_float32(t) for t in _fold(model.decoder))
     enc_w_t, dec_w_t = enc_w.T.contiguous(), dec_w.T.contiguous()

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from multinav.config import TRAINABLE_ARCHITECTURES, ModelParams
+from multinav.config import TRAINABLE_ARCHITECTURES, U_ATTENTION_ARCHITECTURES, ModelParams
 from multinav.models.backbone import ConvFactory, GraphController
 from multinav.models.layers import Norm
 
@@ -52,10 +52,16 @@ def _baseline(name: str) -> ConvFactory:
     }[name]
 
 
+def _edge_channels(p: ModelParams) -> int:
+    from multinav.models.graph import EDGE_GEOMETRY_FEATURES
+
+    return EDGE_GEOMETRY_FEATURES if p.edge_geometry else 0
+
+
 _CONVS: dict[str, Callable[[ModelParams], ConvFactory]] = {
-    "agnn": lambda p: _u_attention(p.latent, p.norm),
-    "agnn_no_concat": lambda p: _u_attention(p.latent, p.norm, concat=False),
-    "agnn_no_unet": lambda p: _u_attention(p.latent, p.norm, unet=False),
+    "agnn": lambda p: _u_attention(p.latent, p.norm, edge_channels=_edge_channels(p)),
+    "agnn_no_concat": lambda p: _u_attention(p.latent, p.norm, concat=False, edge_channels=_edge_channels(p)),
+    "agnn_no_unet": lambda p: _u_attention(p.latent, p.norm, unet=False, edge_channels=_edge_channels(p)),
     "gain": lambda p: _gain(p.norm),
     "transformer": lambda p: _baseline("transformer"),
     "edgeconv": lambda p: _baseline("edgeconv"),
@@ -83,12 +89,17 @@ def build_model(
 
         return load_original(bounds=bounds)
     params = params or ModelParams()
+    if params.edge_geometry and name not in U_ATTENTION_ARCHITECTURES:
+        raise ValueError(
+            f"edge_geometry is for the U-Attention models ({', '.join(U_ATTENTION_ARCHITECTURES)}), not {name}"
+        )
     return GraphController(
         _CONVS[name](params),
         hidden=params.hidden,
         blocks=params.blocks,
         norm=params.norm,
         bounds=bounds,
+        edge_geometry=params.edge_geometry,
     )
 
 

@@ -96,10 +96,13 @@ class UAttention(nn.Module):
             code asks for 512, but an operator-precedence slip drops it; section 10 item 1).
         norm: normalisation inside the layer (``"batch"`` in the original, over edges).
         concat, unet: the ablation switches above.
+        edge_channels: width of per-edge attributes ``edge_attr`` appended to the edge input
+            (and, without ``concat``, to both the query and the key input); 0, the paper's layer,
+            takes none. The backbone's ``edge_geometry`` option uses it.
 
     Shapes:
-        x (num_nodes, C_in), edge_index (2, E) [source; target] -> (num_nodes, C_out), and with
-        ``return_attention=True`` also an :class:`Attention`.
+        x (num_nodes, C_in), edge_index (2, E) [source; target], edge_attr (E, edge_channels)
+        -> (num_nodes, C_out), and with ``return_attention=True`` also an :class:`Attention`.
     """
 
     supports_attention = True
@@ -113,14 +116,15 @@ class UAttention(nn.Module):
         norm: Norm = "batch",
         concat: bool = True,
         unet: bool = True,
+        edge_channels: int = 0,
     ):
         super().__init__()
         latent = out_channels if latent_channels is None else latent_channels
         if latent < 2 or out_channels < 2:
             raise ValueError(f"latent and output widths must be >= 2, got {latent}, {out_channels}")
         self.in_channels, self.out_channels, self.latent = in_channels, out_channels, latent
-        self.concat, self.use_unet = concat, unet
-        edge_width = 2 * in_channels if concat else in_channels
+        self.concat, self.use_unet, self.edge_channels = concat, unet, edge_channels
+        edge_width = (2 * in_channels if concat else in_channels) + edge_channels
         if unet:
             self.query_norm = make_norm(norm, edge_width)
             self.unet = UNet(edge_width, latent, out_channels, norm)
@@ -131,16 +135,20 @@ class UAttention(nn.Module):
         self.lin_root = nn.Linear(in_channels, out_channels)
 
     def edge_terms(
-        self, x: torch.Tensor, edge_index: torch.Tensor
+        self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-edge logits (E,) and values (E, C_out)."""
         source, target = edge_index
         x_i, x_j = x[target], x[source]
+        if (edge_attr is None) != (self.edge_channels == 0):
+            raise ValueError(f"this layer takes {self.edge_channels} edge attribute(s); got "
+                             f"{'none' if edge_attr is None else edge_attr.shape[1]}")  # fmt: skip
+        extra = [] if edge_attr is None else [edge_attr]
         if self.concat:
-            z = torch.cat([x_i, x_j - x_i], 1)
+            z = torch.cat([x_i, x_j - x_i, *extra], 1)
             query_in, key_in = z, z
         else:
-            query_in, key_in = x_i, x_j
+            query_in, key_in = torch.cat([x_i, *extra], 1), torch.cat([x_j, *extra], 1)
         if self.use_unet:
             query = self.query_norm(query_in)
             key, value = self.unet(key_in)
@@ -150,13 +158,17 @@ class UAttention(nn.Module):
         return logits, value
 
     def forward(
-        self, x: torch.Tensor, edge_index: torch.Tensor, return_attention: bool = False
+        self,
+        x: torch.Tensor,
+        edge_index: torch.Tensor,
+        return_attention: bool = False,
+        edge_attr: torch.Tensor | None = None,
     ) -> torch.Tensor | tuple[torch.Tensor, Attention]:
         out = self.lin_root(x)
         if edge_index.shape[1] == 0:
             empty = x.new_zeros(0)
             return (out, Attention(edge_index, empty, empty)) if return_attention else out
-        logits, value = self.edge_terms(x, edge_index)
+        logits, value = self.edge_terms(x, edge_index, edge_attr)
         target = edge_index[1]
         weights = segment_softmax(logits, target, x.shape[0])
         out = out.index_add(0, target, weights[:, None] * value)
@@ -166,4 +178,5 @@ class UAttention(nn.Module):
         return (
             f"{self.in_channels}, {self.out_channels}, latent={self.latent}, "
             f"concat={self.concat}, unet={self.use_unet}"
+            + (f", edge_channels={self.edge_channels}" if self.edge_channels else "")
         )
