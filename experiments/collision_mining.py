@@ -15,9 +15,10 @@ With ``--mined-by ARCH --mined-in DIR`` no architecture mines for itself: every 
 trains on the samples of rounds 1..``--rounds`` that ARCH mined in an earlier run whose ``--out``
 was DIR, so all of them see the same training set (the paper's comparison: one data set, five
 architectures). Only the last round is trained; with no mining in between, earlier rounds would be
-for show. ARCH's own rounds are read back from DIR and listed first, and ``results.json`` gains
-``agnn_lead``: the rows with 3+ vehicles where the A-GNN has the best success, and the rows where its
-collision rate is the lowest.
+for show. ARCH's own rounds are read back from DIR and listed first (named "ARCH (DIR's name)"
+when ``--archs`` retrains ARCH itself under other ``--params``), and ``results.json`` gains
+``agnn_lead``: the rows with 3+ vehicles where the A-GNN has the best success, and the rows where
+its collision rate is the lowest.
 
 Outputs, under ``--out``: ``r0/{arch}.json`` (the starting checkpoint's metrics),
 ``r{r}/{arch}_mined.parquet`` (label rows, the label stage's schema), ``r{r}/{arch}_mined.json``
@@ -202,8 +203,6 @@ def main() -> None:
         if source_rounds is None or absent:
             what = ", ".join(absent) or "results.json"
             parser.error(f"--mined-by {args.mined_by}: {args.mined_in} lacks rounds 1-{args.rounds} ({what})")
-        if args.mined_by in args.archs:
-            parser.error(f"--mined-by {args.mined_by} is read back from {args.mined_in}; leave it out of --archs")
     elif args.mined_in is not None:
         parser.error("--mined-in needs --mined-by")
     scenarios = read_scenarios(args.scenarios)
@@ -253,10 +252,12 @@ def main() -> None:
 
     lead, source = {}, ""
     if args.mined_by is not None:
-        results = {args.mined_by: source_rounds, **results}
-        final[args.mined_by] = json.loads((args.mined_in / f"r{args.rounds}" / f"{args.mined_by}.json").read_text())
+        # the same architecture retrained here (other params) keeps its name; the source is renamed
+        name = args.mined_by if args.mined_by not in args.archs else f"{args.mined_by} ({args.mined_in.name})"
+        results = {name: source_rounds, **results}
+        final[name] = json.loads((args.mined_in / f"r{args.rounds}" / f"{args.mined_by}.json").read_text())
         source = (f" Every model here trains on the samples that the {DISPLAY[args.mined_by]} mined "
-                  f"(`{args.mined_in}`), whose rounds come first.")  # fmt: skip
+                  f"(`{args.mined_in}`), whose rounds come first as `{name}`.")  # fmt: skip
     if "agnn" in final and len(final) > 1:
         lead = agnn_lead(final)
         source += (f" After round {args.rounds} the A-GNN has the best success in {lead['success_best_3plus']} rows "

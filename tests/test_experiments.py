@@ -109,7 +109,6 @@ def test_read_back_needs_every_round(mining, tmp_path):
         (["--mined-by", "agnn"], "--mined-by needs --mined-in"),
         (["--mined-by", "agnn", "--mined-in", "OUT"], "--mined-by needs --mined-in"),
         (["--mined-by", "agnn", "--mined-in", "SOURCE", "--rounds", "3"], "lacks rounds 1-3"),
-        (["--mined-by", "agnn", "--mined-in", "SOURCE", "--archs", "agnn", "mlp"], "leave it out of --archs"),
         (["--mined-in", "SOURCE"], "--mined-in needs --mined-by"),
     ],
 )
@@ -127,8 +126,6 @@ def test_shared_samples_mode_refuses_bad_arguments_before_any_work(
     paths = {"OUT": str(tmp_path / "out"), "SOURCE": str(source)}
     argv = ["collision_mining.py", "--params", str(default_params_file(tmp_path)), "--labels", str(tmp_path / "labels"),
             "--models", str(tmp_path / "models"), "--out", paths["OUT"], "--archs", "mlp"]  # fmt: skip
-    if "--archs" in extra:
-        argv = argv[:-2]
     argv += [paths.get(a, a) for a in extra]
     monkeypatch.setattr("sys.argv", argv)
     with pytest.raises(SystemExit) as exit_:
