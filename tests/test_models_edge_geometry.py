@@ -1,6 +1,6 @@
 """The ``edge_geometry`` option: closed-form edge features in the receiver's frame, invariant
-under rigid motions; U-Attention models take them end to end; other models and bad settings are
-refused."""
+under rigid motions; U-Attention models and TransformerConv take them end to end; other models and
+bad settings are refused."""
 
 import copy
 import math
@@ -103,7 +103,7 @@ def test_checkpoint_round_trip_and_the_unfolded_eval_forward(tmp_path):
 
 
 def test_other_architectures_refuse_it():
-    with pytest.raises(ValueError, match="U-Attention models .* not gain"):
+    with pytest.raises(ValueError, match="edge_geometry is for .* only, not gain"):
         build_model("gain", GEOMETRY)
 
 
@@ -115,9 +115,28 @@ def test_config_allows_it_per_u_attention_architecture_only(tmp_path):
     assert params.model_for("agnn").edge_geometry and not params.model_for("mlp").edge_geometry
     shared = copy.deepcopy(raw)
     shared["model"] = {**shared.get("model", {}), "edge_geometry": True}
-    with pytest.raises(ConfigError, match="model.edge_geometry: edge geometry is for the U-Attention"):
+    with pytest.raises(ConfigError, match="model.edge_geometry: edge geometry is for agnn, .*transformer only"):
         parse_params(shared, "params.yaml")
     wrong = copy.deepcopy(raw)
     wrong["architectures"] = {"edgeconv": {"edge_geometry": True}}
     with pytest.raises(ConfigError, match="architectures.edgeconv.edge_geometry"):
         parse_params(wrong, "params.yaml")
+
+
+def test_transformer_conv_adds_the_geometry_to_key_and_value():
+    torch.manual_seed(0)
+    plain, model = build_model("transformer"), build_model("transformer", GEOMETRY)
+    conv = model.blocks[0].conv1
+    assert conv.lin_edge is not None and conv.lin_edge.in_channels == EDGE_GEOMETRY_FEATURES
+    # one bias-free 5 -> C_out map per layer: two blocks of 80 -> 160 -> 80
+    assert model.num_parameters() - plain.num_parameters() == 2 * EDGE_GEOMETRY_FEATURES * (160 + 80)
+    _, g = mixed_graph(2)
+    out = model(g.x, g.edge_index)
+    out.pow(2).sum().backward()
+    assert all(p.grad is not None for p in model.parameters())
+    h = torch.randn(g.num_nodes, conv.in_channels)
+    geometry = edge_geometry(g.x, g.edge_index)
+    with torch.no_grad():
+        assert not torch.allclose(
+            conv(h, g.edge_index, edge_attr=geometry), conv(h, g.edge_index, edge_attr=geometry + 1)
+        )

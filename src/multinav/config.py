@@ -283,7 +283,7 @@ class ModelParams(Block):
     """Distance gate in metres: keep an edge j -> i only if ||p_j - p_i|| - r_j <= radius.
     ``null`` is the paper's dense graph."""
     edge_geometry: bool = False
-    """A deviation (U-Attention models only, so set it under ``architectures``): every edge input
+    """A deviation (U-Attention models and TransformerConv only, so set it under ``architectures``): every edge input
     also gets the pair's geometry in the receiving vehicle's frame (offset, gap to the edge,
     relative velocity; :func:`multinav.models.graph.edge_geometry`). The paper's edges see raw
     global coordinates only."""
@@ -313,8 +313,8 @@ class ModelOverrides(Block):
     edge_geometry: bool | None = None
 
 
-U_ATTENTION_ARCHITECTURES = ("agnn", "agnn_no_concat", "agnn_no_unet")
-"""The architectures whose graph layer is U-Attention (the only one that takes edge geometry)."""
+EDGE_GEOMETRY_ARCHITECTURES = ("agnn", "agnn_no_concat", "agnn_no_unet", "transformer")
+"""The architectures whose graph layer takes edge attributes: U-Attention and TransformerConv."""
 
 
 # -------------------------------------------------------------------------------------- evaluate
@@ -428,11 +428,11 @@ class Params(Block):
     @model_validator(mode="after")
     def _edge_geometry_on_u_attention_only(self) -> Params:
         wrong = [a for a in TRAINABLE_ARCHITECTURES
-                 if a not in U_ATTENTION_ARCHITECTURES and self.model_for(a).edge_geometry]  # fmt: skip
+                 if a not in EDGE_GEOMETRY_ARCHITECTURES and self.model_for(a).edge_geometry]  # fmt: skip
         if wrong:
             where = "model.edge_geometry" if self.model.edge_geometry else f"architectures.{wrong[0]}.edge_geometry"
             raise ValueError(
-                f"{where}: edge geometry is for the U-Attention models only ({', '.join(U_ATTENTION_ARCHITECTURES)}), "
+                f"{where}: edge geometry is for {', '.join(EDGE_GEOMETRY_ARCHITECTURES)} only, "
                 f"not {', '.join(wrong)}; set it under architectures.agnn"
             )
         return self

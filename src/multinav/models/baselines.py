@@ -28,10 +28,11 @@ class NodeLinear(nn.Module):
         return self.lin_root(x)
 
 
-def transformer_conv(in_channels: int, out_channels: int) -> nn.Module:
+def transformer_conv(in_channels: int, out_channels: int, edge_dim: int | None = None) -> nn.Module:
+    """With ``edge_dim`` (the ``edge_geometry`` option) PyG adds W_e e_ij to the key and the value."""
     from torch_geometric.nn import TransformerConv
 
-    return TransformerConv(in_channels, out_channels, heads=1, concat=False)
+    return TransformerConv(in_channels, out_channels, heads=1, concat=False, edge_dim=edge_dim)
 
 
 def edge_conv(in_channels: int, out_channels: int) -> nn.Module:

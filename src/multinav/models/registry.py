@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from multinav.config import TRAINABLE_ARCHITECTURES, U_ATTENTION_ARCHITECTURES, ModelParams
+from multinav.config import EDGE_GEOMETRY_ARCHITECTURES, TRAINABLE_ARCHITECTURES, ModelParams
 from multinav.models.backbone import ConvFactory, GraphController
 from multinav.models.layers import Norm
 
@@ -42,9 +42,11 @@ def _gain(norm: Norm) -> ConvFactory:
     return lambda c_in, c_out: GAINConv(c_in, c_out, norm)
 
 
-def _baseline(name: str) -> ConvFactory:
+def _baseline(name: str, edge_channels: int = 0) -> ConvFactory:
     from multinav.models import baselines
 
+    if name == "transformer" and edge_channels:
+        return lambda c_in, c_out: baselines.transformer_conv(c_in, c_out, edge_dim=edge_channels)
     return {
         "transformer": baselines.transformer_conv,
         "edgeconv": baselines.edge_conv,
@@ -63,7 +65,7 @@ _CONVS: dict[str, Callable[[ModelParams], ConvFactory]] = {
     "agnn_no_concat": lambda p: _u_attention(p.latent, p.norm, concat=False, edge_channels=_edge_channels(p)),
     "agnn_no_unet": lambda p: _u_attention(p.latent, p.norm, unet=False, edge_channels=_edge_channels(p)),
     "gain": lambda p: _gain(p.norm),
-    "transformer": lambda p: _baseline("transformer"),
+    "transformer": lambda p: _baseline("transformer", _edge_channels(p)),
     "edgeconv": lambda p: _baseline("edgeconv"),
     "mlp": lambda p: _baseline("mlp"),
 }
@@ -89,9 +91,9 @@ def build_model(
 
         return load_original(bounds=bounds)
     params = params or ModelParams()
-    if params.edge_geometry and name not in U_ATTENTION_ARCHITECTURES:
+    if params.edge_geometry and name not in EDGE_GEOMETRY_ARCHITECTURES:
         raise ValueError(
-            f"edge_geometry is for the U-Attention models ({', '.join(U_ATTENTION_ARCHITECTURES)}), not {name}"
+            f"edge_geometry is for {', '.join(EDGE_GEOMETRY_ARCHITECTURES)} only, not {name}"
         )
     return GraphController(
         _CONVS[name](params),
