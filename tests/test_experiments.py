@@ -12,20 +12,22 @@ from default_params import REPO, default_params_file, default_params_raw
 from multinav.config import ConfigError
 
 
-@pytest.fixture(scope="module")
-def scaling():
-    spec = importlib.util.spec_from_file_location("data_scaling", REPO / "experiments" / "data_scaling.py")
+def script(name: str):
+    """The module of ``experiments/{name}.py`` (the folder is not a package)."""
+    spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="module")
+def scaling():
+    return script("data_scaling")
 
 
 @pytest.fixture(scope="module")
 def mining():
-    spec = importlib.util.spec_from_file_location("collision_mining", REPO / "experiments" / "collision_mining.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script("collision_mining")
 
 
 def test_a_smaller_share_runs_proportionally_more_epochs(scaling, tmp_path):
@@ -65,9 +67,7 @@ def test_learning_curve_figure_is_written(scaling, tmp_path):
 
 
 def test_obstacle_breakdown_means_each_band():
-    spec = importlib.util.spec_from_file_location("obstacle_fit", REPO / "experiments" / "obstacle_fit.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = script("obstacle_fit")
     gap = np.array([0.5, 1.5, 3.0, 9.0, 20.0])
     err = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0], [7.0, 8.0], [9.0, 10.0]])
     (bands,) = module.obstacle_breakdown({"m": err}, gap).values()
@@ -138,10 +138,7 @@ def test_shared_samples_mode_refuses_bad_arguments_before_any_work(
 
 @pytest.fixture(scope="module")
 def compare():
-    spec = importlib.util.spec_from_file_location("compare_rows", REPO / "experiments" / "compare_rows.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script("compare_rows")
 
 
 def test_compare_rows_pairs_lead_and_table(compare, tmp_path):
