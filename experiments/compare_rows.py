@@ -6,6 +6,8 @@ Each ``--metrics NAME=FILE`` is a per-combination metrics JSON as the experiment
 model named ``--lead`` (default ``agnn``) is checked against all the others with the report's
 claim test (:func:`multinav.reporting.claims.best_in_rows`): best success in every row with 3+
 vehicles (a tie is not a win), lowest collision rate in every row that has one (ties pass).
+``--paper agnn ...`` adds the paper's Table I columns of those models (``paper agnn``, ...) for
+reading beside ours; they take no part in the lead count.
 
     python experiments/compare_rows.py --metrics agnn=runs/geo/f1/agnn.json \\
         transformer=runs/shared3/r0/transformer.json mlp=runs/shared3/r0/mlp.json --out rows.md
@@ -18,6 +20,7 @@ import json
 from pathlib import Path
 
 from multinav.reporting.claims import best_in_rows
+from multinav.reporting.paper import TABLE1_MODELS, paper_results
 
 
 def parse_pairs(pairs: list[str]) -> dict[str, Path]:
@@ -31,6 +34,12 @@ def parse_pairs(pairs: list[str]) -> dict[str, Path]:
             raise ValueError(f"{name!r} is given twice")
         out[name] = Path(file)
     return out
+
+
+def paper_columns(models: list[str], rows: list[str]) -> dict[str, dict]:
+    """The paper's Table I metrics of ``models`` in our layout, as ``paper {model}`` columns."""
+    table = paper_results()["table1"]
+    return {f"paper {m}": {k: table[k][m] for k in rows} for m in models}
 
 
 def lead(metrics: dict[str, dict], leader: str) -> dict:
@@ -65,6 +74,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--metrics", nargs="+", required=True, help="NAME=FILE pairs")
     parser.add_argument("--lead", default="agnn", help="the model checked against all the others")
+    parser.add_argument("--paper", nargs="*", default=[], choices=TABLE1_MODELS, help="the paper's columns to add")
     parser.add_argument("--out", type=Path, default=None, help="write the markdown here too")
     args = parser.parse_args()
     try:
@@ -82,7 +92,10 @@ def main() -> None:
     if any(r != first for r in rows.values()):
         parser.error("the metrics files cover different combinations")
 
+    if args.paper and not set(first) <= set(paper_results()["table1"]):
+        parser.error("--paper: the paper's Table I lacks some of these combinations")
     result = lead(metrics, args.lead)
+    metrics |= paper_columns(args.paper, list(next(iter(metrics.values()))))
     won, rows3 = result["success_best_3plus"]
     low, rated = result["collisions_lowest"]
     text = (

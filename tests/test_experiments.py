@@ -176,3 +176,10 @@ def test_compare_rows_refuses_mismatched_files(compare, tmp_path, monkeypatch, c
         with pytest.raises(SystemExit):
             compare.main()
         assert message in capsys.readouterr().err
+
+
+def test_compare_rows_paper_columns_are_table_one(compare):
+    columns = compare.paper_columns(["agnn", "mlp"], ["v3_o1", "v6_o2"])
+    assert list(columns) == ["paper agnn", "paper mlp"]
+    assert columns["paper agnn"]["v3_o1"]["success_to_goal"] == 0.9706  # Table I, 3 vehicles 1 obstacle
+    assert columns["paper mlp"]["v3_o1"]["collision_rate"] == 0.018927
