@@ -283,10 +283,10 @@ class ModelParams(Block):
     """Distance gate in metres: keep an edge j -> i only if ||p_j - p_i|| - r_j <= radius.
     ``null`` is the paper's dense graph."""
     edge_geometry: bool = False
-    """A deviation (U-Attention models and TransformerConv only, so set it under ``architectures``): every edge input
-    also gets the pair's geometry in the receiving vehicle's frame (offset, gap to the edge,
-    relative velocity; :func:`multinav.models.graph.edge_geometry`). The paper's edges see raw
-    global coordinates only."""
+    """A deviation, for the U-Attention models and TransformerConv only (so set it under
+    ``architectures``): every edge input also gets the pair's geometry in the receiving vehicle's
+    frame (offset, gap to the edge, relative velocity; :func:`multinav.models.graph.edge_geometry`).
+    The paper's edges see raw global coordinates only."""
 
 
 TRAINABLE_ARCHITECTURES = (
@@ -426,7 +426,7 @@ class Params(Block):
         return self.model.model_copy(update=overrides.model_dump(exclude_unset=True))
 
     @model_validator(mode="after")
-    def _edge_geometry_on_u_attention_only(self) -> Params:
+    def _edge_geometry_only_where_supported(self) -> Params:
         wrong = [a for a in TRAINABLE_ARCHITECTURES
                  if a not in EDGE_GEOMETRY_ARCHITECTURES and self.model_for(a).edge_geometry]  # fmt: skip
         if wrong:
