@@ -47,10 +47,10 @@ from multinav.config import TRAINABLE_ARCHITECTURES, load_params
 from multinav.data.labels import combination_key, trajectories_to_table
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.runner import select_scenarios
-from multinav.reporting.claims import best_in_rows
 from multinav.reporting.paper import DISPLAY
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compare_rows import lead  # noqa: E402
 from data_scaling import evaluate_once, summarise, summary_cells  # noqa: E402
 
 EXPERIMENT = "multinav-collision-mining"
@@ -111,13 +111,13 @@ def shared_round(arch: str, folder: Path) -> dict:
 
 def agnn_lead(final: dict[str, dict]) -> dict[str, str]:
     """In how many rows with 3+ vehicles the A-GNN has the best success and the lowest collision rate."""
-    rivals = [a for a in final if a != "agnn"]
-    rows, behind = best_in_rows(final, "agnn", rivals, "success_to_goal", higher_is_better=True, min_vehicles=3)
-    lowest, above = best_in_rows(final, "agnn", rivals, "collision_rate", higher_is_better=False, strict=False)
+    counts = lead(final, "agnn")
+    won, rows = counts["success_best_3plus"]
+    low, rated = counts["collisions_lowest"]
     return {
-        "success_best_3plus": f"{len(rows) - len(behind)} of {len(rows)}",
-        "collisions_lowest": f"{len(lowest) - len(above)} of {len(lowest)}",
-        "behind": [list(b) for b in behind],
+        "success_best_3plus": f"{won} of {rows}",
+        "collisions_lowest": f"{low} of {rated}",
+        "behind": counts["success_behind"],
     }
 
 
@@ -141,9 +141,8 @@ def summary_table(results: dict[str, list[dict]]) -> str:
 
 def read_back(arch: str, folder: Path, rounds: int) -> list[dict] | None:
     """``arch``'s rounds 0..``rounds`` from an earlier run's ``results.json``; None when it lacks them."""
-    entries = (
-        json.loads((folder / "results.json").read_text()).get(arch, []) if (folder / "results.json").is_file() else []
-    )
+    file = folder / "results.json"
+    entries = json.loads(file.read_text()).get(arch, []) if file.is_file() else []
     return entries[: rounds + 1] if len(entries) > rounds else None
 
 
@@ -198,8 +197,8 @@ def main() -> None:
         if args.mined_in is None or args.mined_in.resolve() == args.out.resolve():
             parser.error("--mined-by needs --mined-in, the earlier run's folder, and an --out of its own")
         source_rounds = read_back(args.mined_by, args.mined_in, args.rounds)
-        absent = [str(args.mined_in / f"r{r}" / f"{args.mined_by}_mined.parquet") for r in range(1, args.rounds + 1)]
-        absent = [f for f in absent if not Path(f).is_file()]
+        samples = [args.mined_in / f"r{r}" / f"{args.mined_by}_mined.parquet" for r in range(1, args.rounds + 1)]
+        absent = [str(f) for f in samples if not f.is_file()]
         if source_rounds is None or absent:
             what = ", ".join(absent) or "results.json"
             parser.error(f"--mined-by {args.mined_by}: {args.mined_in} lacks rounds 1-{args.rounds} ({what})")
