@@ -6,6 +6,7 @@ import copy
 
 import numpy as np
 import pytest
+import yaml
 from default_params import default_params_file, default_params_raw
 
 from multinav.reporting.claims import best_in_rows, claims_section, gap_to_paper
@@ -219,3 +220,27 @@ def test_interaction_response_is_zero_without_vehicle_edges_to_remove():
     assert response[~alone][data.vehicle_mask[~alone]].mean() > 1e-3  # the others do change its output
     mlp = build_model("mlp", ModelParams(hidden=8)).eval()  # no edges at all
     assert np.allclose(interaction_response(mlp, data)[data.vehicle_mask], 0.0, atol=1e-6)
+
+
+def test_report_names_each_changed_option_and_the_models_it_applies_to(tmp_path):
+    from multinav.config import load_params
+    from multinav.reporting.report import deviations
+
+    raw = default_params_raw(tmp_path)
+    assert deviations(load_params(default_params_file(tmp_path))) == (
+        "- options: every one at its default (README, Deviations)"
+    )
+    raw["architectures"] = {"agnn": {"edge_geometry": True}, "agnn_no_unet": {"edge_geometry": True}}
+    raw["model"]["norm"] = "layer"
+    raw["train"]["augment"] = True
+    path = tmp_path / "changed.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    lines = deviations(load_params(path)).splitlines()
+    assert lines[0] == "- options changed from their defaults (README, Deviations):"
+    assert sorted(lines[1:]) == sorted([
+        "  - `model.norm: layer` for " + ", ".join(
+            ["A-GNN", "GAIN", "TransformerConv", "EdgeConv", "No Graph (MLP)", "no concatenation", "no U-Net"]
+        ),
+        "  - `model.edge_geometry: True` for A-GNN, no U-Net",
+        "  - `train.augment: True` for every model",
+    ])

@@ -20,7 +20,9 @@ from ruamel.yaml import YAML
 from multinav.config import ConfigError, parse_params
 
 
-def _yaml() -> YAML:
+def round_trip_yaml() -> YAML:
+    """The YAML reader and writer of params files: comments, key order and layout survive a load
+    and a dump."""
     y = YAML()
     y.preserve_quotes = True
     y.width = 120
@@ -55,7 +57,7 @@ def apply_profile(
     source = profiles_dir / f"{name}.yaml"
     if not source.is_file():
         raise ConfigError(f"unknown profile {name!r}; available: {', '.join(available(profiles_dir)) or 'none'}")
-    y = _yaml()
+    y = round_trip_yaml()
     overlay = y.load(source.read_text()) or {}
     if not isinstance(overlay, Mapping):
         raise ConfigError(f"{source}: a profile must be a mapping of params blocks")

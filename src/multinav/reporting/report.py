@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multinav.config import Params
+from multinav.config import TRAINABLE_ARCHITECTURES, ModelParams, Params, TrainParams
 from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
@@ -67,6 +67,31 @@ def _scale(params: Params, labels: dict | None, histories: dict[str, dict], metr
     return "\n".join(lines)
 
 
+TRAIN_DEVIATIONS = ("split", "proximity_weight", "augment", "data_fraction")
+"""The ``train`` keys that are options beyond the paper (the others set its scale or optimiser)."""
+
+
+def deviations(params: Params) -> str:
+    """The run's options that differ from their defaults (README, Deviations): each model key, with
+    the models it applies to, and each ``train`` option (which applies to every model)."""
+    faithful = ModelParams().model_dump()
+    models: dict[str, list[str]] = {}
+    for arch in TRAINABLE_ARCHITECTURES:
+        for key, value in params.model_for(arch).model_dump().items():
+            if value != faithful[key]:
+                models.setdefault(f"`model.{key}: {value}`", []).append(DISPLAY[arch])
+    lines = [f"- {setting} for {', '.join(archs)}" for setting, archs in models.items()]
+    default_train = TrainParams()
+    lines += [
+        f"- `train.{key}: {getattr(params.train, key)}` for every model"
+        for key in TRAIN_DEVIATIONS
+        if getattr(params.train, key) != getattr(default_train, key)
+    ]
+    if not lines:
+        return "- options: every one at its default (README, Deviations)"
+    return "\n".join(["- options changed from their defaults (README, Deviations):", *(f"  {x}" for x in lines)])
+
+
 def build_report(
     params: Params,
     metrics_dir: Path,
@@ -97,6 +122,7 @@ def build_report(
         "row is in bold.\n",
         "## Scale of this run\n",
         _scale(params, labels, histories, metrics),
+        deviations(params),
         "\n## The paper's claims, checked on this run\n",
         claims_section(metrics),
     ]
