@@ -86,7 +86,7 @@ label:
 
 train:            # imitation training, one run per architecture (train@{arch})
   seed: 0
-  max_epochs: 10  # paper: 500
+  max_epochs: 25  # paper: 500
   batch_size: 1024 # samples per step (paper code: 4096)
   lr: 0.01
   weight_decay: 1.0e-6
@@ -100,13 +100,15 @@ train:            # imitation training, one run per architecture (train@{arch})
   device: auto        # auto | cpu | cuda
 
 architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own
-  agnn: {}
+                  # edge_geometry (a deviation, README): on for the four models that take it, as in the
+                  # committed report; {} everywhere gives the paper's models (reports/experiments/faithful_medium)
+  agnn: {edge_geometry: true}
   gain: {}
-  transformer: {}
+  transformer: {edge_geometry: true}
   edgeconv: {}
   mlp: {}
-  agnn_no_concat: {}
-  agnn_no_unet: {}
+  agnn_no_concat: {edge_geometry: true}
+  agnn_no_unet: {edge_geometry: true}
 
 model:            # graph controllers; `original` (the released checkpoint) keeps its own shape
   hidden: 80      # node width d (blocks widen to 2d)

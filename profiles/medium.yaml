@@ -1,7 +1,8 @@
 # Profile `medium`: a tenth of the paper's training mix, 500 test scenarios per
-# combination; sized for about two hours on 2 cores. Measured here: 2 h 05 min in all (labels
-# 52 min for 251,520 samples, training of the seven models 45 min at 10 epochs, evaluation of the
-# nine controllers 21 min, runtime 4 min, report 2 min).
+# combination, 25 epochs. Measured here for the committed run: labels 52 min for 251,520 samples,
+# training of the seven models 1 h 16 min (two one-thread processes side by side), evaluation of
+# the nine controllers 39 min, runtime 5 min, report 3 min (2 h 52 min in all; about 3 h 15 min
+# estimated for one plain `dvc repro`). At 10 epochs it took 2 h 05 min.
 # Apply with `multinav profile medium` (rewrites the keys below in params.yaml), then `dvc repro`.
 # Every profile sets the same keys, so any profile can be switched back.
 
@@ -50,7 +51,7 @@ label:
   trajectories_per_shard: 32
 
 train:
-  max_epochs: 10
+  max_epochs: 25
   batch_size: 1024
   lr_patience: 3
   early_stop: 6
