@@ -241,6 +241,6 @@ def test_report_names_each_changed_option_and_the_models_it_applies_to(tmp_path)
         "  - `model.norm: layer` for " + ", ".join(
             ["A-GNN", "GAIN", "TransformerConv", "EdgeConv", "No Graph (MLP)", "no concatenation", "no U-Net"]
         ),
-        "  - `model.edge_geometry: True` for A-GNN, no U-Net",
-        "  - `train.augment: True` for every model",
+        "  - `model.edge_geometry: true` for A-GNN, no U-Net",
+        "  - `train.augment: true` for every model",
     ])

@@ -71,6 +71,11 @@ TRAIN_DEVIATIONS = ("split", "proximity_weight", "augment", "data_fraction")
 """The ``train`` keys that are options beyond the paper (the others set its scale or optimiser)."""
 
 
+def _yaml_value(value) -> str:
+    """``value`` as params.yaml spells it (``true``, ``null``)."""
+    return json.dumps(value) if value is None or isinstance(value, bool) else str(value)
+
+
 def deviations(params: Params) -> str:
     """The run's options that differ from their defaults (README, Deviations): each model key, with
     the models it applies to, and each ``train`` option (which applies to every model)."""
@@ -79,11 +84,11 @@ def deviations(params: Params) -> str:
     for arch in TRAINABLE_ARCHITECTURES:
         for key, value in params.model_for(arch).model_dump().items():
             if value != faithful[key]:
-                models.setdefault(f"`model.{key}: {value}`", []).append(DISPLAY[arch])
+                models.setdefault(f"`model.{key}: {_yaml_value(value)}`", []).append(DISPLAY[arch])
     lines = [f"- {setting} for {', '.join(archs)}" for setting, archs in models.items()]
     default_train = TrainParams()
     lines += [
-        f"- `train.{key}: {getattr(params.train, key)}` for every model"
+        f"- `train.{key}: {_yaml_value(getattr(params.train, key))}` for every model"
         for key in TRAIN_DEVIATIONS
         if getattr(params.train, key) != getattr(default_train, key)
     ]
