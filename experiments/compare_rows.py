@@ -95,7 +95,7 @@ def main() -> None:
     if args.paper and not set(first) <= set(paper_results()["table1"]):
         parser.error("--paper: the paper's Table I lacks some of these combinations")
     result = lead(metrics, args.lead)
-    metrics |= paper_columns(args.paper, list(next(iter(metrics.values()))))
+    metrics |= paper_columns(args.paper, first)
     won, rows3 = result["success_best_3plus"]
     low, rated = result["collisions_lowest"]
     text = (
