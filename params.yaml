@@ -58,7 +58,7 @@ sample:
 
 expert:
   horizon: 20
-  solver: ipopt
+  solver: slsqp_fd
   smoothness_form: linear
   pair_counting: ordered
   tol: 1.0e-5

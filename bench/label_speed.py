@@ -1,20 +1,32 @@
-"""Labeler speed and quality on identical recorded MPC problems, one core.
+"""Labeler speed, cost and label fidelity on identical recorded MPC problems, one core.
 
-For each combination (default 1v0o, 1v2o, 2v0o, 2v2o, 3v0o) the script records closed-loop expert
-problems (state, shifted warm start) on training-like scenarios with the original's noise model,
-then replays every recorded problem through every solver from the same warm start and reports,
-per combination and solver: ms per step (mean CPU time of one solve: one core, and robust to
-other processes on a shared machine), the speed-up over ``legacy`` (the
-original algorithm: SLSQP with finite-difference gradients) and the cost ratio J / J_legacy on
-each problem (mean and 95th percentile). All solvers minimise, and are scored on, the same cost:
-the original's, with its quirks switched on (linear smoothness sum, ordered pairs), whatever
-params.yaml says. The problems are recorded with ``slsqp`` (the same algorithm and labels as
-``legacy``, only faster), so no candidate solver sees warm starts of its own making.
+For each combination (default 1v0o, 1v2o, 2v0o, 2v2o, 3v0o, 3v2o) the script records closed-loop
+expert problems (state, shifted warm start) on training-like scenarios with the original's noise
+model, then replays every recorded problem through every solver from the same warm start and
+reports, per combination and solver:
+
+- ms per step (mean CPU time of one solve: one core, robust to other processes) and the speed-up
+  over ``legacy`` (the original algorithm: SLSQP with finite-difference gradients);
+- the cost ratio J / J_legacy on each problem (mean and 95th percentile);
+- the label's agreement with ``legacy``: the label is the plan's *first control*, so the 95th
+  percentiles of |delta steering| (rad) and |delta pedal| over all vehicles, and the share of
+  vehicles whose steering differs by more than 0.1 rad.
+
+The row ``legacy~`` is ``legacy`` again from the warm start moved by Gaussian noise of 1e-12
+(clipped to the box): how far the original algorithm's own label moves under a rounding-level
+change, the floor of what any solver that is not bit for bit the original can reach. (It runs
+as ``slsqp_fd``, whose plans are ``legacy``'s to the bit; the script checks that on every
+problem it times both.)
+
+All solvers minimise, and are scored on, the same cost: the original's, with its quirks switched
+on (linear smoothness sum, ordered pairs), whatever params.yaml says. The problems are recorded
+with ``slsqp_fd``, i.e. with the original algorithm's own plans, so no candidate solver sees warm
+starts of its own making.
 
 The last line printed is a JSON object: {"v{N}_o{M}": {solver: {ms, speedup, cost_ratio_mean,
-cost_ratio_p95}, ..., "default": {... , "solver": name}}}.
+cost_ratio_p95, steer_p95, pedal_p95, steer_over_0p1}, ..., "default": {..., "solver": name}}}.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/label_speed.py            # a few minutes
+    OMP_NUM_THREADS=1 .venv/bin/python bench/label_speed.py            # about half an hour
     .venv/bin/python bench/label_speed.py --problems 4 --combos v1_o0  # a quick look
 """
 
@@ -44,12 +56,14 @@ from multinav.expert.solvers import (  # noqa: E402
 from multinav.world.dynamics import wrap_angle  # noqa: E402
 from multinav.world.scenarios import sample_scenario  # noqa: E402
 
-COMBOS = ("v1_o0", "v1_o2", "v2_o0", "v2_o2", "v3_o0")
+COMBOS = ("v1_o0", "v1_o2", "v2_o0", "v2_o2", "v3_o0", "v3_o2")
+PERTURBED = "legacy~"
+PERTURBATION = 1e-12
 
 
 def record_problems(spec, lower, upper, tol, maxiter, n, m, args, layout, label, collision_mode):
-    """Closed-loop slsqp runs; returns a list of (Problem, warm start) spread over the runs."""
-    recorder = make_solver("slsqp", spec, lower, upper, tol, maxiter)
+    """Closed-loop runs of the original algorithm; (Problem, warm start) pairs spread over them."""
+    recorder = make_solver("slsqp_fd", spec, lower, upper, tol, maxiter)
     pool = []
     for s in range(args.scenarios):
         seed = int(np.random.SeedSequence([args.seed, n, m, s]).generate_state(1)[0])
@@ -73,9 +87,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--combos", nargs="+", default=list(COMBOS))
-    parser.add_argument("--solvers", nargs="+", default=["legacy", "slsqp", "ipopt", "best"])
-    parser.add_argument("--problems", type=int, default=16, help="problems per combination")
-    parser.add_argument("--scenarios", type=int, default=2, help="recorded runs per combination")
+    parser.add_argument("--solvers", nargs="+",
+                        default=["legacy", PERTURBED, "slsqp_fd", "slsqp", "ipopt", "best"])
+    parser.add_argument("--problems", type=int, default=48, help="problems per combination")
+    parser.add_argument("--scenarios", type=int, default=3, help="recorded runs per combination")
     parser.add_argument("--record-steps", type=int, default=40, help="steps recorded per run")
     parser.add_argument("--horizon", type=int, default=None, help="default: expert.horizon")
     parser.add_argument("--seed", type=int, default=2026)
@@ -93,42 +108,53 @@ def main() -> None:
     table = {}
     print(f"horizon {args.horizon}, {args.problems} problems per combination, default solver "
           f"{default!r}, cost: original (linear smoothness, ordered pairs), one core")
-    header = f"{'combo':7} {'solver':8} {'ms/step':>9} {'speed-up':>9} {'J/J_leg mean':>13} " \
-             f"{'p95':>8} {'max':>8}  statuses"
+    header = f"{'combo':7} {'solver':8} {'ms/step':>8} {'speed-up':>8} {'J/J_leg':>8} " \
+             f"{'p95':>7} {'steer p95':>9} {'pedal p95':>9} {'>0.1 rad':>8}  statuses"
     print(header)
     for key in args.combos:
         n, m = (int(part[1:]) for part in key.split("_"))
         problems = record_problems(spec, lower, upper, expert.tol, expert.maxiter, n, m, args,
                                    params.sample.layout, label, params.sample.collision_mode)
-        chosen = {name: make_solver(name, spec, lower, upper, expert.tol, expert.maxiter)
-                  for name in solvers}
+        chosen = {name: make_solver("slsqp_fd" if name == PERTURBED else name, spec, lower, upper,
+                                    expert.tol, expert.maxiter) for name in solvers}
         for solver in chosen.values():
             solver.solve(*problems[0])  # builds and caches the NLP outside the timing
-        ms = {name: [] for name in solvers}
-        costs = {name: [] for name in solvers}
-        statuses = {name: {} for name in solvers}
+        runs = {name: {"ms": [], "cost": [], "first": [], "status": {}} for name in solvers}
         # solvers take turns on each problem, so a load change on the shared machine hits all
-        for problem, warm in problems:
+        for index, (problem, warm) in enumerate(problems):
+            plans = {}
             for name, solver in chosen.items():
+                start = warm
+                if name == PERTURBED:
+                    noise = np.random.default_rng([args.seed, n, m, index]).normal(size=warm.shape)
+                    start = np.clip(warm + PERTURBATION * noise, lower, upper)
                 started = time.process_time()
-                solution = solver.solve(problem, warm)
-                ms[name].append((time.process_time() - started) * 1e3)
-                costs[name].append(solution.cost)
-                statuses[name][solution.status] = statuses[name].get(solution.status, 0) + 1
-        results = {name: (np.mean(ms[name]), np.asarray(costs[name]), statuses[name])
-                   for name in solvers}
-        legacy_ms, legacy_cost, _ = results["legacy"]
+                solution = solver.solve(problem, start)
+                runs[name]["ms"].append((time.process_time() - started) * 1e3)
+                runs[name]["cost"].append(solution.cost)
+                runs[name]["first"].append(solution.controls[0])
+                statuses = runs[name]["status"]
+                statuses[solution.status] = statuses.get(solution.status, 0) + 1
+                plans[name] = solution.controls
+            if "slsqp_fd" in plans and not np.array_equal(plans["slsqp_fd"], plans["legacy"]):
+                raise SystemExit(f"{key} problem {index}: slsqp_fd's plan differs from legacy's")
+        reference = runs["legacy"]
         table[key] = {}
-        for name, (mean_ms, costs, statuses) in results.items():
-            ratio = costs / legacy_cost
-            row = {"ms": round(float(mean_ms), 2),
-                   "speedup": round(float(legacy_ms / mean_ms), 1),
+        for name, run in runs.items():
+            ratio = np.asarray(run["cost"]) / np.asarray(reference["cost"])
+            delta = np.abs(np.concatenate(run["first"]) - np.concatenate(reference["first"]))
+            row = {"ms": round(float(np.mean(run["ms"])), 2),
+                   "speedup": round(float(np.mean(reference["ms"]) / np.mean(run["ms"])), 1),
                    "cost_ratio_mean": round(float(ratio.mean()), 5),
-                   "cost_ratio_p95": round(float(np.percentile(ratio, 95)), 5)}
+                   "cost_ratio_p95": round(float(np.percentile(ratio, 95)), 5),
+                   "steer_p95": round(float(np.percentile(delta[:, 1], 95)), 4),
+                   "pedal_p95": round(float(np.percentile(delta[:, 0], 95)), 4),
+                   "steer_over_0p1": round(float(np.mean(delta[:, 1] > 0.1)), 4)}
             table[key][name] = row
-            print(f"{key:7} {name:8} {row['ms']:9.2f} {row['speedup']:9.1f} "
-                  f"{row['cost_ratio_mean']:13.5f} {row['cost_ratio_p95']:8.5f} "
-                  f"{ratio.max():8.4f}  {statuses}", flush=True)
+            print(f"{key:7} {name:8} {row['ms']:8.2f} {row['speedup']:8.1f} "
+                  f"{row['cost_ratio_mean']:8.5f} {row['cost_ratio_p95']:7.4f} "
+                  f"{row['steer_p95']:9.4f} {row['pedal_p95']:9.4f} {row['steer_over_0p1']:8.2%}"
+                  f"  {run['status']}", flush=True)
         if default in table[key]:
             table[key]["default"] = {**table[key][default], "solver": default}
     print(json.dumps(table))

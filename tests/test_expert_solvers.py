@@ -82,9 +82,47 @@ def test_slsqp_and_legacy_agree_on_smooth_cases(form):
     assert interior >= 2
 
 
+# ------------------------------------------------- slsqp_fd is legacy, bit for bit
+@pytest.mark.parametrize("n, m, horizon", [(1, 2, 8), (2, 1, 6), (3, 0, 4)])
+def test_slsqp_fd_returns_the_legacy_plan_bit_for_bit(n, m, horizon):
+    # the same SLSQP with the same finite differences: identical plans, statuses and iteration
+    # counts, on problems where the margins bind and the solver runs into its kinks
+    fast = make_solver("slsqp_fd", SPEC, LOWER, UPPER)
+    legacy = make_solver("legacy", SPEC, LOWER, UPPER)
+    moved = 0
+    for problem, warm in problems(11, n, m, horizon, 3):
+        a, b = fast.solve(problem, warm), legacy.solve(problem, warm)
+        np.testing.assert_array_equal(a.controls, b.controls)
+        assert (a.status, a.iterations, a.cost) == (b.status, b.iterations, b.cost)
+        moved += not np.allclose(a.controls, np.clip(warm, LOWER, UPPER))
+    assert moved == 3  # the solver did work: equality is not that of two untouched warm starts
+
+
+def test_a_rounding_level_change_moves_the_original_algorithms_label():
+    # Why "faithful" means bit for bit: from a warm start moved by 1e-12, SLSQP with
+    # finite-difference gradients ends somewhere else, by far more than the perturbation.
+    problem, warm = next(problems(4, 2, 0, 12, 1))
+    solver = make_solver("slsqp_fd", SPEC, LOWER, UPPER)
+    a = solver.solve(problem, warm)
+    nudged = np.clip(warm + 1e-12 * np.random.default_rng(0).normal(size=warm.shape), LOWER, UPPER)
+    b = solver.solve(problem, nudged)
+    assert np.abs(a.controls - b.controls).max() > 1e-6
+
+
+def test_exception_in_the_batched_cost_becomes_an_error_status(monkeypatch):
+    def broken(*args):
+        raise RuntimeError("batched cost failed")
+
+    monkeypatch.setattr(solvers_module, "mpc_cost_sequential", broken)
+    problem, _ = next(problems(4, 1, 0, 5, 1))
+    warm = bad_warm(5, 1)
+    solution = make_solver("slsqp_fd", SPEC, LOWER, UPPER).solve(problem, warm)
+    expect_error_fallback(solution, problem, warm, LOWER, UPPER, "RuntimeError: batched cost failed")
+
+
 # -------------------------------------------------------------------------- bad input
 def test_unknown_solver_name():
-    with pytest.raises(ValueError, match="unknown expert solver 'sqp'.*slsqp, legacy, ipopt, best"):
+    with pytest.raises(ValueError, match="unknown expert solver 'sqp'.*slsqp_fd, slsqp, legacy, ipopt, best"):
         make_solver("sqp", SPEC, LOWER, UPPER)
     with pytest.raises(ValueError):
         ExpertParams(solver="sqp")

@@ -146,7 +146,7 @@ class SampleParams(Block):
 
 
 # ---------------------------------------------------------------------------------------- expert
-Solver = Literal["slsqp", "legacy", "ipopt", "best"]
+Solver = Literal["slsqp_fd", "slsqp", "legacy", "ipopt", "best"]
 
 
 class CostWeights(Block):
@@ -165,7 +165,7 @@ class ExpertParams(Block):
     """The receding-horizon MPC expert."""
 
     horizon: PositiveInt = 20
-    solver: Solver = "ipopt"
+    solver: Solver = "slsqp_fd"
     weights: CostWeights = CostWeights()
     smoothness_form: Literal["linear", "squared"] = "linear"
     """``linear``: the original's signed sum of first differences; ``squared``: sum of squares."""

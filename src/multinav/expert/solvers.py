@@ -10,7 +10,15 @@ name     method
 legacy   the original algorithm: scipy SLSQP, ``tol``, ``maxiter``, gradients by SciPy's
          forward finite differences of the plain-loop cost (2 N H + 1 evaluations each).
          Kept as the benchmark baseline.
-slsqp    the same SLSQP with the analytic (adjoint) gradient: the paper's labels, far faster.
+slsqp_fd the original algorithm, faster (**the default**): the same SLSQP and the same
+         finite differences, with all 2 N H perturbed plans evaluated in one vectorised call
+         (:func:`~multinav.expert.cost.mpc_cost_sequential`, bit for bit the plain-loop
+         cost). Its plans are identical to ``legacy``'s, iterate for iterate.
+slsqp    the same SLSQP with the analytic (adjoint) gradient: faster again, but not the
+         original's plans. The original's finite-difference gradients carry rounding noise
+         that steers SLSQP's path: a warm start moved by 1e-12 changes the first steering of
+         ``legacy`` by more than 0.1 rad for a few per cent of vehicles (``bench/label_speed.py``,
+         row ``legacy~``), and any other gradient changes it as much.
 ipopt    CasADi + IPOPT, multiple shooting, exact Hessian, kinks removed by an exact epigraph
          reformulation (:mod:`multinav.expert.ipopt`), warm-started.
 best     ``slsqp`` and ``ipopt`` from the same warm start; keeps the lower J.
@@ -34,9 +42,15 @@ import numpy as np
 from scipy.optimize import Bounds, minimize
 
 from multinav.config import ExpertParams, WorldParams
-from multinav.expert.cost import CostSpec, check_problem, mpc_cost, mpc_cost_loop
+from multinav.expert.cost import (
+    CostSpec,
+    check_problem,
+    mpc_cost,
+    mpc_cost_loop,
+    mpc_cost_sequential,
+)
 
-SOLVERS = ("slsqp", "legacy", "ipopt", "best")
+SOLVERS = ("slsqp_fd", "slsqp", "legacy", "ipopt", "best")
 STATUSES = ("converged", "acceptable", "iteration_limit", "failed", "error")
 GOOD_STATUSES = frozenset({"converged", "acceptable", "iteration_limit"})
 FAILURE_STATUSES = frozenset({"failed", "error"})
@@ -161,30 +175,46 @@ class _Base:
 class SlsqpSolver(_Base):
     """scipy SLSQP on the flat plan ((k N) + i) 2 + c, as the original orders it.
 
-    ``analytic=True`` passes the adjoint gradient; ``analytic=False`` is the original algorithm
-    (SciPy's finite differences of :func:`mpc_cost_loop`).
+    ``gradient`` picks how SLSQP gets dJ/du: ``analytic`` (the adjoint, :func:`mpc_cost`),
+    ``loop`` (the original algorithm: SciPy's forward differences of :func:`mpc_cost_loop`, one
+    call per perturbed plan) or ``batched`` (SciPy's same differences, its perturbed plans
+    handed over at once through its ``workers`` hook and costed in one
+    :func:`mpc_cost_sequential` call; every value equals the loop's, so SLSQP takes the same
+    path).
     """
 
+    NAMES = {"analytic": "slsqp", "loop": "legacy", "batched": "slsqp_fd"}
+
     def __init__(self, spec: CostSpec, lower, upper, tol: float = 1e-5, maxiter: int = 100,
-                 analytic: bool = True):
+                 gradient: str = "analytic"):
         super().__init__(spec, lower, upper, tol, maxiter)
-        self.analytic = analytic
-        self.name = "slsqp" if analytic else "legacy"
+        if gradient not in self.NAMES:
+            raise ValueError(f"unknown SLSQP gradient {gradient!r}; choose one of {sorted(self.NAMES)}")
+        self.gradient = gradient
+        self.name = self.NAMES[gradient]
 
     def _solve(self, problem, warm, previous, started) -> Solution:
         shape = warm.shape
         args = (self.spec, problem.state, problem.targets, problem.obstacles)
-        if self.analytic:
+        options = {"maxiter": self.maxiter}
+        if self.gradient == "analytic":
             def fun(flat):
                 value, grad = mpc_cost(*args, flat.reshape(shape), grad=True)
                 return value, grad.ravel()
-        else:
+        elif self.gradient == "loop":
             def fun(flat):
                 return mpc_cost_loop(*args, flat.reshape(shape))
+        else:
+            def fun(flat):
+                return float(mpc_cost_sequential(*args, flat.reshape((1, *shape)))[0])
+
+            def evaluate_all(_fun, plans):
+                return mpc_cost_sequential(*args, np.stack(list(plans)).reshape((-1, *shape)))
+            options["workers"] = evaluate_all
         box = Bounds(np.broadcast_to(self.lower, shape).ravel(),
                      np.broadcast_to(self.upper, shape).ravel())
-        res = minimize(fun, self.clip(warm).ravel(), jac=self.analytic or None, method="SLSQP",
-                       bounds=box, tol=self.tol, options={"maxiter": self.maxiter})
+        res = minimize(fun, self.clip(warm).ravel(), jac=self.gradient == "analytic" or None,
+                       method="SLSQP", bounds=box, tol=self.tol, options=options)
         if res.status == 0:
             status = "converged"
         elif res.status == 9:
@@ -220,8 +250,9 @@ def make_solver(name: str, spec: CostSpec, lower, upper, tol: float = 1e-5,
     """The solver called ``name`` (one of :data:`SOLVERS`) for cost ``spec`` and box bounds."""
     if name not in SOLVERS:
         raise ValueError(f"unknown expert solver {name!r}; choose one of {', '.join(SOLVERS)}")
-    if name in ("slsqp", "legacy"):
-        return SlsqpSolver(spec, lower, upper, tol, maxiter, analytic=name == "slsqp")
+    gradients = {solver: gradient for gradient, solver in SlsqpSolver.NAMES.items()}
+    if name in gradients:
+        return SlsqpSolver(spec, lower, upper, tol, maxiter, gradient=gradients[name])
     from multinav.expert.ipopt import IpoptSolver
 
     if name == "ipopt":
