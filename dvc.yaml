@@ -12,7 +12,7 @@ stages:
       - data/scenarios/test.parquet
 
   label:          # resumable: complete shards survive a kill and a rerun (`persist`)
-    cmd: python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels
+    cmd: python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels --timing reports/metrics/label_timing.json
     deps:
       - pipeline/label.py
       - src/multinav/expert
@@ -26,6 +26,9 @@ stages:
     outs:
       - data/labels:
           persist: true
+    metrics:      # wall times: outside data/labels, so equal labels hash equal
+      - reports/metrics/label_timing.json:
+          cache: false
 
   train:          # one stage per architecture: `dvc repro train@agnn`
     foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]

@@ -78,6 +78,7 @@ label:
   n_jobs: -1
   backend: joblib
   trajectories_per_shard: 32
+  max_failure_share: 0.05   # a shard with more failed solves stops the stage, unwritten
   noise:
     enabled: true
     sigma: [0.25, 0.25, 0.17453292519943295, 0.25]

@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from multinav.config import ConfigError, load_params
-from multinav.expert.labeling import run_labeling
+from multinav.expert.labeling import LabelingError, run_labeling
 
 
 def main() -> None:
@@ -19,6 +19,8 @@ def main() -> None:
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--scenarios", type=Path, default=Path("data/scenarios/train.parquet"))
     parser.add_argument("--out", type=Path, default=Path("data/labels"))
+    parser.add_argument("--timing", type=Path, default=None,
+                        help="write the solver's ms per step here (not part of the labels)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
     try:
@@ -27,7 +29,11 @@ def main() -> None:
         parser.exit(2, f"label: {err}\n")
     if not args.scenarios.exists():
         parser.error(f"{args.scenarios} does not exist; run `dvc repro sample` first")
-    summary = run_labeling(params, args.scenarios, args.out, progress=not args.no_progress)
+    try:
+        summary = run_labeling(params, args.scenarios, args.out, progress=not args.no_progress,
+                               timing_path=args.timing)
+    except LabelingError as err:
+        parser.exit(1, f"{err}\n")
     print(json.dumps(summary["total"], indent=1))
 
 

@@ -3,6 +3,7 @@
 import copy
 
 import pytest
+import yaml
 from default_params import default_params_raw
 
 from multinav.config import ConfigError, load_params, parse_params
@@ -94,3 +95,21 @@ def test_missing_file_and_non_mapping(tmp_path):
     (tmp_path / "p.yaml").write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="expected a mapping"):
         load_params(tmp_path / "p.yaml")
+
+
+@pytest.mark.parametrize("path, value", [
+    (("train", "lr"), float("nan")),
+    (("label", "noise", "sigma"), [0.25, float("nan"), 0.1, 0.25]),
+    (("world", "dt"), float("inf")),
+    (("expert", "weights", "distance"), float("-inf")),
+])
+def test_float_params_refuse_nan_and_infinities(tmp_path, path, value):
+    raw = default_params_raw(tmp_path)
+    node = raw
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    params_path = tmp_path / "params.yaml"
+    params_path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match=rf"{'.'.join(path)}.*finite number"):
+        load_params(params_path)

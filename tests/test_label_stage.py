@@ -18,7 +18,7 @@ from multinav.config import Combination, ConfigError, LayoutParams, load_params
 from multinav.data.labels import LABEL_SCHEMA, label_files, labels_digest
 from multinav.data.scenarios import draw_split, read_scenarios, scenarios_to_table, write_scenarios
 from multinav.expert import solvers
-from multinav.expert.labeling import run_labeling
+from multinav.expert.labeling import LabelingError, run_labeling
 from multinav.training.labels import load_imitation_set
 
 REPO = Path(__file__).resolve().parents[1]
@@ -178,7 +178,7 @@ def test_bad_input_fails_before_any_labeling(tmp_path, path, value, needle):
 
 
 def test_an_exception_inside_one_solve_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
-    _, params, scenarios = make_inputs(tmp_path)
+    _, params, scenarios = make_inputs(tmp_path, max_failure_share=0.5)
     calls = {"n": 0}
     real = solvers.SlsqpSolver._solve
 
@@ -222,3 +222,65 @@ def test_the_imitation_set_is_the_first_control_of_every_good_sample(tmp_path):
     table = pq.read_table(first)
     pq.write_table(table.slice(0, table.num_rows - 1), first)
     assert labels_digest(out) != digest
+
+
+def directory_bytes(directory):
+    return {p.name: p.read_bytes() for p in sorted(Path(directory).iterdir())}
+
+
+def test_every_file_of_the_label_set_is_a_function_of_params_and_scenarios(tmp_path):
+    # wall times live beside the set, so a repeat, a resume and a fresh run hash the same
+    _, params, scenarios = make_inputs(tmp_path)
+    first, second = tmp_path / "a" / "labels", tmp_path / "b" / "labels"
+    run_labeling(params, scenarios, first, progress=False, timing_path=tmp_path / "a" / "timing.json")
+    run_labeling(params, scenarios, second, progress=False)
+    assert directory_bytes(first) == directory_bytes(second)
+    before = directory_bytes(first)
+    (first / "v2_o1-0001.json").unlink()  # as if killed before the receipt: the shard is redone
+    run_labeling(params, scenarios, first, progress=False, timing_path=tmp_path / "a" / "timing.json")
+    assert directory_bytes(first) == before
+    timing = json.loads((tmp_path / "a" / "timing.json").read_text())
+    assert timing["total"]["timed_samples"] == sum(pq.read_metadata(p).num_rows for p in label_files(first))
+    assert timing["total"]["ms_per_step"] > 0 and set(timing["combinations"]) == {"v1_o0", "v2_o1"}
+    assert all(p.name.endswith(".json") for p in (tmp_path / "a" / "labels.times").iterdir())
+
+
+def test_a_truncated_shard_is_relabelled_and_the_loader_names_an_unreadable_one(tmp_path):
+    _, params, scenarios = make_inputs(tmp_path)
+    out = tmp_path / "labels"
+    run_labeling(params, scenarios, out, progress=False)
+    good = directory_bytes(out)
+    shard = out / "v2_o1-0000.parquet"
+    with open(shard, "r+b") as handle:
+        handle.truncate(shard.stat().st_size // 2)
+    with pytest.raises(ValueError, match="v2_o1-0000.parquet: unreadable label shard"):
+        load_imitation_set(out, seed=0)
+    run_labeling(params, scenarios, out, progress=False)
+    assert directory_bytes(out) == good
+    # an altered byte that still parses is caught too: the receipt's sha256 no longer matches
+    table = pq.read_table(shard)
+    pq.write_table(table.slice(0, table.num_rows - 1), shard, compression="zstd")
+    run_labeling(params, scenarios, out, progress=False)
+    assert directory_bytes(out) == good
+
+
+def test_too_many_failed_solves_stop_the_stage_and_keep_the_good_shards(tmp_path, monkeypatch):
+    _, params, scenarios = make_inputs(tmp_path)
+    out = tmp_path / "labels"
+    run_labeling(params, scenarios, out, progress=False)
+    good = directory_bytes(out)
+    (out / "v2_o1-0000.json").unlink()  # one shard left to do, the rest complete
+    real = solvers.SlsqpSolver._solve
+
+    def broken_for_two(self, problem, warm, previous, started):
+        if problem.n_vehicles == 2:
+            raise RuntimeError("injected failure")
+        return real(self, problem, warm, previous, started)
+
+    monkeypatch.setattr(solvers.SlsqpSolver, "_solve", broken_for_two)
+    with pytest.raises(LabelingError, match=r"v2_o1-0000: 8 of 8 solves failed.*max_failure_share"):
+        run_labeling(params, scenarios, out, progress=False)
+    left = directory_bytes(out)
+    assert "v2_o1-0000.json" not in left
+    assert {k: v for k, v in good.items() if k not in ("v2_o1-0000.json", "summary.json")} == {
+        k: v for k, v in left.items() if k != "summary.json"}

@@ -26,7 +26,8 @@ class ConfigError(ValueError):
 
 
 class Block(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    # allow_inf_nan=False: every float param refuses NaN and infinities ("finite number")
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 def _ordered(lo: float, hi: float, name: str) -> None:
@@ -215,6 +216,9 @@ class LabelParams(Block):
     scheduler_address: str | None = None
     """Dask scheduler address, required when ``backend`` is ``dask``."""
     trajectories_per_shard: PositiveInt = 64
+    max_failure_share: float = Field(0.05, ge=0.0, le=1.0)
+    """A shard whose share of failed solves (status failed or error) exceeds this stops the
+    stage with an error before the shard is written; complete shards stay."""
 
     @model_validator(mode="after")
     def _backend(self) -> LabelParams:

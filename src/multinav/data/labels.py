@@ -5,9 +5,13 @@ Layout of ``data/labels/``:
 - ``v{N}_o{M}-{chunk:04d}.parquet``: the samples of the training scenarios
   ``chunk * P .. (chunk + 1) * P - 1`` of combination (N, M), P = ``label.trajectories_per_shard``;
 - ``v{N}_o{M}-{chunk:04d}.json``: that shard's receipt, written after the Parquet file: its
-  fingerprint, its scenarios and per-trajectory statistics (wall time included, which is why it is
-  not in the Parquet file: the Parquet files are a pure function of scenarios and params);
+  fingerprint, the sha256 of the Parquet file, its scenarios and per-trajectory statistics;
 - ``summary.json``: the stage's summary (:func:`summarise`).
+
+Every file there is a pure function of the scenarios and params, so a repeated or resumed run
+that computes the same samples leaves the directory, and DVC's hash of it, unchanged. Wall times
+are kept beside it, in ``{labels}.times/{shard}.json`` (not a stage output), and summed into the
+stage's timing metrics (:func:`timing_summary`).
 
 Shard schema (``LABEL_SCHEMA``), rows ordered by trajectory, then step:
 
@@ -30,8 +34,10 @@ message      string                          the solver's message where the solv
 
 Chunking by combination and scenario index means a larger profile keeps a smaller one's complete
 shards: scenario seeds depend only on (seed, split, N, M, index) (:mod:`multinav.data.scenarios`).
-A shard is complete when its receipt exists and its fingerprint (the label-relevant params and the
-shard's scenario ids and seeds) matches; both files are written to a temporary name, then renamed.
+A shard is complete when its receipt exists, its fingerprint (the label-relevant params and the
+shard's scenario ids and seeds) matches and the Parquet file's sha256 is the one the receipt
+recorded: a truncated or altered file is relabelled. Both files are written to a temporary name,
+then renamed.
 """
 
 from __future__ import annotations
@@ -66,7 +72,7 @@ LABEL_SCHEMA = pa.schema(
         ("message", pa.string()),
     ]
 )
-SHARD_FORMAT = "multinav.labels/1"
+SHARD_FORMAT = "multinav.labels/2"
 
 
 @dataclass(frozen=True)
@@ -113,8 +119,16 @@ def plan_shards(
     return plans
 
 
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def read_receipt(directory: Path, plan: ShardPlan) -> dict | None:
-    """The shard's receipt if the shard is complete and current, else ``None``."""
+    """The shard's receipt if the shard is complete, current and intact, else ``None``."""
     receipt, parquet = directory / plan.receipt, directory / plan.parquet
     if not (receipt.exists() and parquet.exists()):
         return None
@@ -122,7 +136,9 @@ def read_receipt(directory: Path, plan: ShardPlan) -> dict | None:
         data = json.loads(receipt.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    return data if data.get("fingerprint") == plan.fingerprint else None
+    if data.get("fingerprint") != plan.fingerprint:
+        return None
+    return data if data.get("sha256") == file_sha256(parquet) else None
 
 
 def _atomic_write_bytes(path: Path, write) -> None:
@@ -170,18 +186,31 @@ def trajectory_stats(traj: ExpertTrajectory) -> dict:
         "iteration_limit": sum(status == "iteration_limit" for status in traj.status),
         "success": traj.success,
         "stopped_early": traj.stopped_early,
-        "seconds": float(traj.seconds.sum()),
         "mean_cost": float(traj.cost.mean()),
     }
 
 
+def times_dir(directory: Path) -> Path:
+    """Where the wall times of the shards in ``directory`` are kept: beside it, not in it."""
+    return directory.with_name(f"{directory.name}.times")
+
+
 def write_shard(directory: Path, plan: ShardPlan, trajectories: list[ExpertTrajectory]) -> dict:
-    """Write the shard's Parquet file, then its receipt (the completion marker); returns the receipt."""
+    """Write the shard's Parquet file, its wall times, then its receipt (the completion marker);
+    returns the receipt."""
     table = trajectories_to_table(trajectories)
-    _atomic_write_bytes(directory / plan.parquet, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    parquet = directory / plan.parquet
+    _atomic_write_bytes(parquet, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    sha = file_sha256(parquet)
+    timing = {"sha256": sha, "samples": [t.n_samples for t in trajectories],
+              "seconds": [float(t.seconds.sum()) for t in trajectories]}
+    times = times_dir(directory)
+    times.mkdir(parents=True, exist_ok=True)
+    _atomic_write_bytes(times / plan.receipt, lambda tmp: tmp.write_text(json.dumps(timing)))
     receipt = {
         "format": SHARD_FORMAT,
         "fingerprint": plan.fingerprint,
+        "sha256": sha,
         "combination": plan.combination,
         "rows": table.num_rows,
         "scenarios": [sid for sid, _, _ in plan.scenarios],
@@ -192,24 +221,21 @@ def write_shard(directory: Path, plan: ShardPlan, trajectories: list[ExpertTraje
     return receipt
 
 
-def summarise(receipts: list[dict], solver: str, n_jobs: int) -> dict:
-    """Per combination and in total: trajectories, samples, failure share, the expert's own
-    goal-reaching rate and solver ms per step; in total also the throughput on ``n_jobs`` workers.
+def summarise(receipts: list[dict], solver: str) -> dict:
+    """Per combination and in total: trajectories, samples, the shares of failed and
+    iteration-limited solves and the expert's own goal-reaching rate.
 
     A function of the receipts alone, so a rerun that finds every shard complete rewrites the same
     summary (and DVC sees an unchanged output)."""
 
     def block(trajs: list[dict]) -> dict:
         samples = sum(t["samples"] for t in trajs)
-        seconds = sum(t["seconds"] for t in trajs)
         return {
             "trajectories": len(trajs),
             "samples": samples,
             "failure_share": sum(t["failures"] for t in trajs) / max(samples, 1),
             "iteration_limit_share": sum(t["iteration_limit"] for t in trajs) / max(samples, 1),
             "goal_rate": sum(t["success"] for t in trajs) / max(len(trajs), 1),
-            "ms_per_step": 1e3 * seconds / max(samples, 1),
-            "solver_seconds": seconds,
         }
 
     by_combo: dict[str, list[dict]] = {}
@@ -218,11 +244,34 @@ def summarise(receipts: list[dict], solver: str, n_jobs: int) -> dict:
     everything = [t for trajs in by_combo.values() for t in trajs]
     total = block(everything)
     total["solver"] = solver
-    total["n_jobs"] = n_jobs
-    # throughput from solver time spread over the workers: independent of how much was resumed
-    if total["solver_seconds"] > 0:
-        total["samples_per_hour"] = 3600 * total["samples"] / total["solver_seconds"] * n_jobs
     return {"total": total, "combinations": {k: block(v) for k, v in sorted(by_combo.items())}}
+
+
+def timing_summary(directory: Path, receipts: list[dict], names: list[str], n_jobs: int) -> dict:
+    """Solver ms per step, per combination and in total, from the wall times kept beside the
+    shards (those of shards whose current file they timed); the total also gives the throughput
+    on ``n_jobs`` workers, independent of how much of the set a run resumed."""
+    spent: dict[str, list[float]] = {}
+    for name, receipt in zip(names, receipts):
+        try:
+            timing = json.loads((times_dir(directory) / f"{name}.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if timing.get("sha256") == receipt["sha256"]:
+            totals = spent.setdefault(receipt["combination"], [0.0, 0.0])
+            totals[0] += sum(timing["seconds"])
+            totals[1] += sum(timing["samples"])
+
+    def block(seconds: float, samples: float) -> dict:
+        return {"ms_per_step": 1e3 * seconds / max(samples, 1), "solver_seconds": seconds,
+                "timed_samples": int(samples)}
+
+    seconds = sum(s for s, _ in spent.values())
+    samples = sum(n for _, n in spent.values())
+    total = {**block(seconds, samples), "n_jobs": n_jobs}
+    if seconds > 0:
+        total["samples_per_hour"] = 3600 * samples / seconds * n_jobs
+    return {"total": total, "combinations": {k: block(*v) for k, v in sorted(spent.items())}}
 
 
 def label_files(directory: Path) -> list[Path]:
@@ -245,7 +294,11 @@ def read_label_table(directory: Path) -> pa.Table:
         raise FileNotFoundError(f"{directory}: no label shards (v*_o*-*.parquet); run `dvc repro label`")
     tables = []
     for path in files:
-        table = pq.read_table(path)
+        try:
+            table = pq.read_table(path)
+        except (OSError, pa.ArrowInvalid) as err:
+            raise ValueError(f"{path}: unreadable label shard ({err}); `dvc repro label` relabels "
+                             "it") from err
         if not table.schema.equals(LABEL_SCHEMA, check_metadata=False):
             raise ValueError(f"{path}: not a label shard (schema differs from LABEL_SCHEMA)")
         tables.append(table)

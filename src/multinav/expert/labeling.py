@@ -26,6 +26,7 @@ from multinav.data.labels import (
     plan_shards,
     read_receipt,
     summarise,
+    timing_summary,
     write_shard,
 )
 from multinav.data.scenarios import read_scenarios
@@ -111,13 +112,19 @@ def workers(params: Params) -> int:
     return os.cpu_count() or 1 if n == -1 else n
 
 
+class LabelingError(RuntimeError):
+    """The expert failed too often: its labels are not written."""
+
+
 def run_labeling(
     params: Params,
     scenarios_path: Path,
     out_dir: Path,
     progress: bool = True,
+    timing_path: Path | None = None,
 ) -> dict:
-    """Label every training scenario into ``out_dir``; returns (and writes) the summary."""
+    """Label every training scenario into ``out_dir``; returns (and writes) the summary, and the
+    solver's timing summary to ``timing_path`` when given."""
     check_label_params(params)
     scenarios = read_scenarios(scenarios_path)
     if not scenarios:
@@ -149,8 +156,12 @@ def run_labeling(
         _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress)
         rate = sum(len(p.scenarios) for p in todo) / (time.perf_counter() - started)
         print(f"label: {len(jobs)} trajectories in this run, {3600 * rate:.0f} per hour on {n_jobs} workers")
-    summary = summarise([receipts[p.name] for p in plans], params.expert.solver, n_jobs)
+    kept = [receipts[p.name] for p in plans]
+    summary = summarise(kept, params.expert.solver)
     _write_json(out_dir / "summary.json", summary)
+    if timing_path is not None:
+        timing_path.parent.mkdir(parents=True, exist_ok=True)
+        _write_json(timing_path, timing_summary(out_dir, kept, [p.name for p in plans], n_jobs))
     return summary
 
 
@@ -172,9 +183,24 @@ def _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress) -> None:
             plan = plans[name]
             if len(pending[name]) == len(plan.scenarios):
                 done = pending.pop(name)
-                receipts[name] = write_shard(out_dir, plan, [done[i] for i in range(len(done))])
+                trajectories = [done[i] for i in range(len(done))]
+                _check_failures(name, trajectories, params.label.max_failure_share)
+                receipts[name] = write_shard(out_dir, plan, trajectories)
     finally:
         bar.close()
+
+
+def _check_failures(name: str, trajectories: list[ExpertTrajectory], limit: float) -> None:
+    """Refuse a shard whose share of failed solves exceeds ``limit`` (nothing of it is written)."""
+    statuses = [status for t in trajectories for status in t.status]
+    failed = sum(status in ("failed", "error") for status in statuses)
+    share = failed / max(len(statuses), 1)
+    if share > limit:
+        example = next((m for t in trajectories for m in t.messages), "no message")
+        raise LabelingError(
+            f"label: shard {name}: {failed} of {len(statuses)} solves failed ({share:.1%}), above "
+            f"label.max_failure_share = {limit:.1%}; shards already complete are kept. First "
+            f"failure: {example}")
 
 
 def _remove_foreign(out_dir: Path, plans: list[ShardPlan]) -> None:
