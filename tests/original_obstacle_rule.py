@@ -17,9 +17,9 @@ from multinav.world.scenarios import obstacle_is_clear
 
 
 def batch_obstacles(rng: np.random.Generator, starts: np.ndarray, targets: np.ndarray, m: int,
-                    layout: LayoutParams) -> tuple[np.ndarray, int]:
-    """Obstacles (B, m, 3) for problems ``starts`` (B, N, 4), ``targets`` (B, N, 3), and the final
-    value of the shared counter f."""
+                    layout: LayoutParams) -> tuple[np.ndarray, list[int]]:
+    """Obstacles (B, m, 3) for problems ``starts`` (B, N, 4), ``targets`` (B, N, 3), and the
+    shared counter f of every redraw round."""
     batch, n = starts.shape[:2]
     direction = targets[..., :2] - starts[..., :2]
     length = np.linalg.norm(direction, axis=-1)
@@ -49,8 +49,9 @@ def batch_obstacles(rng: np.random.Generator, starts: np.ndarray, targets: np.nd
     every = np.arange(batch * n * m)
     cand = draw(every, 0.0)
     bad = invalid(every, cand)
-    stalled, previous = 0, int(bad.sum())
+    stalled, previous, history = 0, int(bad.sum()), []
     while bad.any():
+        history.append(stalled)
         redo = np.nonzero(bad)[0]
         widen = np.floor(layout.widen_step * stalled / layout.widen_every)
         cand[redo] = draw(redo, widen)
@@ -60,4 +61,4 @@ def batch_obstacles(rng: np.random.Generator, starts: np.ndarray, targets: np.nd
         previous = now
     cand = cand.reshape(batch, n * m, 3)
     pick = np.stack([rng.choice(n * m, m, replace=False) for _ in range(batch)])
-    return np.take_along_axis(cand, pick[..., None], 1), stalled
+    return np.take_along_axis(cand, pick[..., None], 1), history

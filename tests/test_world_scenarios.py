@@ -2,11 +2,16 @@
 
 import numpy as np
 import pytest
+from original_obstacle_rule import batch_obstacles
+from scipy.stats import ks_2samp
 
 from multinav.config import LayoutParams
 from multinav.world.scenarios import (
+    batch_widening,
     min_pairwise_distance,
+    original_batch_obstacles,
     sample_collision_vehicles,
+    sample_obstacles,
     sample_scenario,
 )
 
@@ -105,3 +110,63 @@ def test_repair_step_leaves_paper_scale_layouts_unchanged():
         b = sample_scenario(np.random.default_rng(seed), 6, 2, pure, placement="test")
         np.testing.assert_array_equal(a.starts, b.starts)
         np.testing.assert_array_equal(a.targets, b.targets)
+
+
+# ------------------------------------------- test obstacles: the original's shared widening counter
+def _reference_layouts(seed, n, batch, layout):
+    rows = [sample_collision_vehicles(np.random.default_rng([seed, i]), n, layout) for i in range(batch)]
+    return np.stack([s for s, _ in rows]), np.stack([t for _, t in rows])
+
+
+def _route_distances(starts, targets, obstacles):
+    """Distance of every obstacle centre to the nearest straight start-target segment."""
+    a, b = starts[:, None, :, :2], targets[:, None, :, :2]  # (B, 1, N, 2)
+    c = obstacles[:, :, None, :2]  # (B, M, 1, 2)
+    ab = b - a
+    u = np.clip(((c - a) * ab).sum(-1) / (ab * ab).sum(-1), 0.0, 1.0)
+    return np.linalg.norm(a + u[..., None] * ab - c, axis=-1).min(-1).ravel()
+
+
+def test_the_batch_rule_is_the_original_rule_round_for_round():
+    # same generator, same draws: the package's batch rule equals the independent
+    # re-implementation's, counter and obstacles
+    layout = LayoutParams()
+    starts, targets = _reference_layouts(3, 5, 150, layout)
+    expected, history = batch_obstacles(np.random.default_rng(8), starts, targets, 2, layout)
+    obstacles, counter = original_batch_obstacles(np.random.default_rng(8), starts, targets, 2, layout)
+    assert counter.tolist() == history
+    np.testing.assert_array_equal(obstacles, expected)
+    assert history[-1] >= 34  # the batch stalled long enough to widen: the rule was exercised
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_batch_widening_matches_the_original_distribution(seed):
+    # Kolmogorov-Smirnov on the obstacles' distance to the routes at 6 vehicles + 2 obstacles:
+    # scenarios drawn one by one with the emulated counter against the original's batch rule
+    layout = LayoutParams(widening_batch=200)
+    starts, targets = _reference_layouts(seed, 6, 200, layout)
+    original, _ = batch_obstacles(np.random.default_rng([seed, 1]), starts, targets, 2, layout)
+    widening = batch_widening(6, 2, layout, True)
+    ours = np.stack([sample_obstacles(np.random.default_rng([seed, i, 2]), starts[i], targets[i], 2, layout,
+                                      "test", widening) for i in range(len(starts))])  # fmt: skip
+    result = ks_2samp(_route_distances(starts, targets, original), _route_distances(starts, targets, ours))
+    assert result.pvalue > 0.01
+
+
+def test_obstacle_widening_and_the_reference_batch_size_act():
+    layout = LayoutParams(widening_batch=1000)
+    late = batch_widening(6, 2, layout, True)
+    assert [late(r) for r in (1, 33, 34, 100)] == [0.0, 0.0, 0.0, 0.0]  # a large batch widens late
+    small = batch_widening(6, 2, LayoutParams(widening_batch=50), True)
+    rounds = range(1, 400)
+    assert [small(r) for r in rounds] != [late(r) for r in rounds]
+    # per-scenario widening (the old rule) widens from round 34 on, whatever the batch does
+    per_scenario = LayoutParams(obstacle_widening="scenario", widening_batch=1000)
+    found = 0
+    for index in range(150):
+        rng_a, rng_b = (np.random.default_rng([9, index]) for _ in range(2))
+        a = sample_scenario(rng_a, 6, 2, layout, placement="test")
+        b = sample_scenario(rng_b, 6, 2, per_scenario, placement="test")
+        np.testing.assert_array_equal(a.starts, b.starts)
+        found += not np.array_equal(a.obstacles, b.obstacles)
+    assert found > 0

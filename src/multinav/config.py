@@ -119,6 +119,14 @@ class LayoutParams(Block):
     widen_every: PositiveInt = 100
     """Rejection rounds per metre of widening (the original widens by floor(3 f / 100))."""
     widen_step: NonNegFloat = 3.0
+    obstacle_widening: Literal["batch", "scenario"] = "batch"
+    """How the test obstacles' search window widens. ``batch`` (the original): f counts the
+    rounds in which a whole batch of ``widening_batch`` problems did not reduce its number of
+    invalid candidates, emulated per scenario with the counter of a fixed reference batch (up to
+    6 vehicles); ``scenario``: f counts every round of the scenario itself (wider, earlier)."""
+    widening_batch: PositiveInt = 4000
+    """Problems in the reference batch of ``batch`` widening (the original's 4000 per row).
+    Scenes with more than 6 vehicles (beyond the original's grid) widen per scenario."""
     repair_after: PositiveInt | None = 100
     """Failed whole-layout rounds after which only the vehicles that violate the separation are
     redrawn (so crowded scenes can be drawn); null keeps the original's pure rejection."""

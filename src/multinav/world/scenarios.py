@@ -17,7 +17,14 @@ if their edge is more than ``obstacle_clearance`` from every start and every tar
 
 Rejection follows the original: a whole layout is redrawn until its minimum pairwise distance
 reaches ``min_separation``, and the sampling box widens by ``widen_step`` metres every
-``widen_every`` failed rounds. Whole-layout rejection is exact but hopeless for crowded scenes (20
+``widen_every`` failed rounds. The test obstacles' window widens as the original's does
+(``obstacle_widening: batch``): the original draws a whole batch of problems at once and counts
+only the rounds in which the *batch* made no progress, so a candidate is widened late, and only
+while the batch's last stragglers are redrawn. Each scenario here is drawn on its own (its seed
+alone fixes it, whatever the count), with the widening of round r read from the counter of a
+fixed reference batch of ``widening_batch`` problems (:func:`batch_widening`).
+
+Whole-layout rejection is exact but hopeless for crowded scenes (20
 vehicles in a 30 m square almost never come out separated), so after ``repair_after`` failed
 rounds only the vehicles that violate the separation are redrawn. For the paper's counts (at most
 6 vehicles) the repair step is practically never reached.
@@ -25,7 +32,9 @@ rounds only the vehicles that violate the separation are redrawn. For the paper'
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -34,6 +43,9 @@ from multinav.config import LayoutParams
 
 Placement = Literal["train", "test"]
 MAX_ROUNDS = 100_000
+REFERENCE_SEED = 4000
+"""Seed stream of the reference batches of :func:`batch_widening` (disjoint from scenario seeds,
+which are 64-bit draws of their own SeedSequence)."""
 
 
 @dataclass(frozen=True)
@@ -173,8 +185,12 @@ def sample_obstacles(
     m: int,
     layout: LayoutParams,
     placement: Placement = "train",
+    widening=None,
 ) -> np.ndarray:
-    """``m`` discs (m, 3) = [x, y, r] beside the vehicles' routes (sections 4.4 and 4.5)."""
+    """``m`` discs (m, 3) = [x, y, r] beside the vehicles' routes (sections 4.4 and 4.5).
+
+    ``widening(r)`` gives the test placement's widening in redraw round r (default: the
+    scenario's own round count, ``obstacle_widening: scenario``)."""
     if m == 0:
         return np.zeros((0, 3))
     n = len(starts)
@@ -216,11 +232,95 @@ def sample_obstacles(
     for rounds in range(1, MAX_ROUNDS):
         if not bad.any():
             return cand[rng.choice(len(cand), m, replace=False)]
+        widen = widening(rounds) if widening is not None else _widening(rounds, layout)
         redo = np.nonzero(bad)[0]
-        fresh = np.concatenate([candidates(1, veh[[i]], _widening(rounds, layout)) for i in redo])
+        fresh = np.concatenate([candidates(1, veh[[i]], widen) for i in redo])
         cand[redo] = fresh
         bad[redo] = ~obstacle_is_clear(fresh[:, :2], fresh[:, 2], starts, targets, layout.obstacle_clearance)
     raise RuntimeError(f"could not place {m} obstacles")
+
+
+def original_batch_obstacles(
+    rng: np.random.Generator,
+    starts: np.ndarray,
+    targets: np.ndarray,
+    m: int,
+    layout: LayoutParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The original's test obstacles for a whole batch of problems ``starts`` (B, N, 4),
+    ``targets`` (B, N, 3), and its shared widening counter f at every redraw round.
+
+    One candidate per (problem, vehicle, slot); every invalid one is redrawn each round with the
+    window widened by floor(3 f / 100), where f grows by one on each round after which the batch
+    holds no fewer invalid candidates than before; then m of each problem's N m candidates are
+    chosen. Returns obstacles (B, m, 3) and f at rounds 1..R (R: the round that placed the batch's
+    last candidate)."""
+    batch, n = starts.shape[:2]
+    flat_starts = starts.reshape(-1, 4)
+    unit, left, length = _route_frames(flat_starts, targets.reshape(-1, 3))
+    anchors = np.concatenate([starts[..., :2], targets[..., :2]], 1)  # (B, 2N, 2)
+    route = np.repeat(np.arange(batch * n), m)  # each candidate's (problem, vehicle)
+    owner = route // n
+    lat, margin = layout.obstacle_lateral, layout.obstacle_longitudinal_margin
+    cand = np.empty((len(route), 3))
+
+    def draw(index, widen):
+        r = route[index]
+        across = rng.uniform(0.0, lat + widen, len(index))
+        along = rng.uniform(-(margin + widen), length[r] + margin + widen)
+        radius = rng.uniform(layout.obstacle_radius.low, layout.obstacle_radius.high, len(index))
+        cand[index, :2] = flat_starts[r, :2] + along[:, None] * unit[r] + across[:, None] * left[r]
+        cand[index, 2] = radius
+        nearest = np.linalg.norm(cand[index, None, :2] - anchors[owner[index]], axis=-1).min(1)
+        return nearest - radius - layout.obstacle_clearance <= 0  # invalid
+
+    bad = np.nonzero(draw(np.arange(len(route)), 0.0))[0]
+    counter, history = 0, []
+    while len(bad):
+        history.append(counter)
+        still = bad[draw(bad, _widening(counter, layout))]
+        counter += len(still) >= len(bad)
+        bad = still
+    per_problem = cand.reshape(batch, n * m, 3)
+    pick = np.stack([rng.choice(n * m, m, replace=False) for _ in range(batch)])
+    return np.take_along_axis(per_problem, pick[..., None], 1), np.asarray(history, dtype=int)
+
+
+ORIGINAL_MAX_VEHICLES = 6
+"""The largest scenes of the original test grid. The batch rule is emulated up to this size;
+larger scenes (beyond the paper, where no original rule exists and a reference batch would cost
+minutes) widen per scenario."""
+
+
+@lru_cache(maxsize=256)
+def _reference_counter(n: int, m: int, layout: LayoutParams, collision_mode: bool) -> np.ndarray:
+    """The shared counter of the reference batch of (n, m), round by round (its own fixed seeds)."""
+    draw = sample_collision_vehicles if collision_mode and n > 1 else sample_independent_vehicles
+    layouts = [draw(np.random.default_rng([REFERENCE_SEED, n, m, i]), n, layout)
+               for i in range(layout.widening_batch)]
+    _, counter = original_batch_obstacles(
+        np.random.default_rng([REFERENCE_SEED, n, m]), np.stack([s for s, _ in layouts]),
+        np.stack([t for _, t in layouts]), m, layout)
+    return counter
+
+
+def batch_widening(n: int, m: int, layout: LayoutParams, collision_mode: bool):
+    """``widening(r)``: the widening (m) of redraw round r = 1, 2, ... under the original's shared
+    counter, read from a reference batch of ``layout.widening_batch`` problems with ``n``
+    vehicles and ``m`` obstacles; past the reference's last round the counter grows by one a
+    round, as a batch that no longer improves does. The reference is drawn only when a scenario
+    first reaches a round at which any counter could widen (f <= r - 1 grows by at most one a
+    round), and once per process."""
+    quiet = math.inf if layout.widen_step == 0 else math.ceil(layout.widen_every / layout.widen_step)
+
+    def widening(rounds: int) -> float:
+        if rounds <= quiet:
+            return 0.0
+        counter = _reference_counter(n, m, layout, collision_mode)
+        f = counter[rounds - 1] if rounds <= len(counter) else counter[-1] + rounds - len(counter)
+        return _widening(int(f), layout)
+
+    return widening
 
 
 def sample_scenario(
@@ -239,5 +339,9 @@ def sample_scenario(
         starts, targets = sample_collision_vehicles(rng, n_vehicles, layout)
     else:
         starts, targets = sample_independent_vehicles(rng, n_vehicles, layout)
-    obstacles = sample_obstacles(rng, starts, targets, n_obstacles, layout, placement)
+    widening = None
+    if (placement == "test" and n_obstacles and layout.obstacle_widening == "batch"
+            and n_vehicles <= ORIGINAL_MAX_VEHICLES):
+        widening = batch_widening(n_vehicles, n_obstacles, layout, collision_mode)
+    obstacles = sample_obstacles(rng, starts, targets, n_obstacles, layout, placement, widening)
     return Scenario(starts=starts, targets=targets, obstacles=obstacles)
