@@ -23,8 +23,13 @@ on (linear smoothness sum, ordered pairs), whatever params.yaml says. The proble
 with ``slsqp_fd``, i.e. with the original algorithm's own plans, so no candidate solver sees warm
 starts of its own making.
 
+Last, per combination, the CPU time per iteration of scipy's SLSQP alone at the problem's size
+(2 N H variables, a quadratic with a trivial cost): the floor of any solver that keeps SLSQP's
+iterates, and so of ``slsqp_fd``.
+
 The last line printed is a JSON object: {"v{N}_o{M}": {solver: {ms, speedup, cost_ratio_mean,
-cost_ratio_p95, steer_p95, pedal_p95, steer_over_0p1}, ..., "default": {..., "solver": name}}}.
+cost_ratio_p95, steer_p95, pedal_p95, steer_over_0p1}, ..., "default": {..., "solver": name},
+"slsqp_ms_per_iteration": ms}}.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/label_speed.py            # about half an hour
     .venv/bin/python bench/label_speed.py --problems 4 --combos v1_o0  # a quick look
@@ -42,6 +47,7 @@ import json  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from scipy.optimize import Bounds, minimize  # noqa: E402
 
 from multinav.config import load_params  # noqa: E402
 from multinav.expert.cost import CostSpec  # noqa: E402
@@ -59,6 +65,22 @@ from multinav.world.scenarios import sample_scenario  # noqa: E402
 COMBOS = ("v1_o0", "v1_o2", "v2_o0", "v2_o2", "v3_o0", "v3_o2")
 PERTURBED = "legacy~"
 PERTURBATION = 1e-12
+
+
+def slsqp_ms_per_iteration(n_vars: int, runs: int = 5) -> float:
+    """CPU ms per iteration of scipy's SLSQP itself, on a box-bounded convex quadratic with
+    ``n_vars`` variables whose cost and gradient take microseconds: the floor of any solver that
+    keeps SLSQP's iterates."""
+    rng = np.random.default_rng(n_vars)
+    a = rng.normal(size=(n_vars, n_vars))
+    q, b = a @ a.T / n_vars + np.eye(n_vars), 3.0 * rng.normal(size=n_vars)
+    box = Bounds(-np.ones(n_vars), np.ones(n_vars))
+    started, iterations = time.process_time(), 0
+    for _ in range(runs):
+        result = minimize(lambda x: (0.5 * x @ q @ x + b @ x, q @ x + b), np.zeros(n_vars), jac=True,
+                          method="SLSQP", bounds=box, tol=1e-12, options={"maxiter": 100})
+        iterations += result.nit
+    return 1e3 * (time.process_time() - started) / iterations
 
 
 def record_problems(spec, lower, upper, tol, maxiter, n, m, args, layout, label, collision_mode):
@@ -157,6 +179,9 @@ def main() -> None:
                   f"  {run['status']}", flush=True)
         if default in table[key]:
             table[key]["default"] = {**table[key][default], "solver": default}
+        floor = slsqp_ms_per_iteration(2 * n * args.horizon)
+        table[key]["slsqp_ms_per_iteration"] = round(floor, 3)
+        print(f"{key:7} scipy SLSQP alone: {floor:.2f} ms per iteration at {2 * n * args.horizon} variables")
     print(json.dumps(table))
 
 
