@@ -109,17 +109,6 @@ def test_a_rounding_level_change_moves_the_original_algorithms_label():
     assert np.abs(a.controls - b.controls).max() > 1e-6
 
 
-def test_exception_in_the_batched_cost_becomes_an_error_status(monkeypatch):
-    def broken(*args):
-        raise RuntimeError("batched cost failed")
-
-    monkeypatch.setattr(solvers_module, "mpc_cost_sequential", broken)
-    problem, _ = next(problems(4, 1, 0, 5, 1))
-    warm = bad_warm(5, 1)
-    solution = make_solver("slsqp_fd", SPEC, LOWER, UPPER).solve(problem, warm)
-    expect_error_fallback(solution, problem, warm, LOWER, UPPER, "RuntimeError: batched cost failed")
-
-
 # -------------------------------------------------------------------------- bad input
 def test_unknown_solver_name():
     with pytest.raises(ValueError, match="unknown expert solver 'sqp'.*slsqp_fd, slsqp, legacy, ipopt, best"):
@@ -200,15 +189,16 @@ def test_exception_in_the_analytic_cost_becomes_an_error_status(monkeypatch):
     expect_error_fallback(solution, problem, warm, LOWER, UPPER, "FloatingPointError: boom in the gradient")
 
 
-def test_exception_in_the_loop_cost_becomes_an_error_status(monkeypatch):
+@pytest.mark.parametrize("name, cost", [("legacy", "mpc_cost_loop"), ("slsqp_fd", "mpc_cost_sequential")])
+def test_exception_in_a_finite_difference_cost_becomes_an_error_status(monkeypatch, name, cost):
     def broken(*args):
-        raise RuntimeError("legacy cost failed")
+        raise RuntimeError(f"{name} cost failed")
 
-    monkeypatch.setattr(solvers_module, "mpc_cost_loop", broken)
+    monkeypatch.setattr(solvers_module, cost, broken)
     problem, _ = next(problems(4, 1, 0, 5, 1))
     warm = bad_warm(5, 1)
-    solution = make_solver("legacy", SPEC, LOWER, UPPER).solve(problem, warm)
-    expect_error_fallback(solution, problem, warm, LOWER, UPPER, "RuntimeError: legacy cost failed")
+    solution = make_solver(name, SPEC, LOWER, UPPER).solve(problem, warm)
+    expect_error_fallback(solution, problem, warm, LOWER, UPPER, f"RuntimeError: {name} cost failed")
 
 
 def test_exception_in_ipopt_becomes_an_error_status_and_best_falls_back_to_slsqp(monkeypatch):
