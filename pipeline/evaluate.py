@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from multinav.config import load_params
+from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.controllers import controller_names, load_controller
 from multinav.evaluation.episodes import write_episodes
@@ -34,7 +34,7 @@ def main() -> None:
     parser.add_argument("--no-mlflow", action="store_true")
     args = parser.parse_args()
 
-    params = load_params(args.params)
+    params = load_stage_params(args.params, "evaluate")
     cfg = params.evaluate
     if args.arch not in controller_names():
         parser.error(f"unknown architecture {args.arch!r}; choose one of {', '.join(controller_names())}")

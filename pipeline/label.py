@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from multinav.config import ConfigError, load_params
+from multinav.config import load_stage_params
 from multinav.expert.labeling import LabelingError, run_labeling
 
 
@@ -23,10 +23,7 @@ def main() -> None:
                         help="write the solver's ms per step here (not part of the labels)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
-    try:
-        params = load_params(args.params)
-    except ConfigError as err:
-        parser.exit(2, f"label: {err}\n")
+    params = load_stage_params(args.params, "label")
     if not args.scenarios.exists():
         parser.error(f"{args.scenarios} does not exist; run `dvc repro sample` first")
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import load_params
+from multinav.config import load_stage_params
 from multinav.reporting.report import build_report
 
 
@@ -18,7 +18,7 @@ def main() -> None:
     parser.add_argument("--labels", type=Path, default=Path("data/labels"))
     parser.add_argument("--out", type=Path, default=Path("reports"))
     args = parser.parse_args()
-    params = load_params(args.params)
+    params = load_stage_params(args.params, "report")
     readme = build_report(params, args.metrics, args.eval, args.models, args.labels, args.out)
     print(f"report -> {readme}")
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from multinav.config import load_params
+from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.runner import select_scenarios
 from multinav.evaluation.runtime import batch_policy_controller, expert_controller, time_closed_loop
@@ -34,7 +34,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("reports/metrics/runtime.json"))
     args = parser.parse_args()
 
-    params = load_params(args.params)
+    params = load_stage_params(args.params, "runtime")
     cfg = params.runtime
     groups = select_scenarios(read_scenarios(args.scenarios), per_combination=cfg.scenarios_per_combination)
     torch.set_num_threads(cfg.threads)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.config import load_params
+from multinav.config import load_stage_params
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
 
 
@@ -16,7 +16,7 @@ def main() -> None:
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--out", type=Path, default=Path("data/scenarios"))
     args = parser.parse_args()
-    params = load_params(args.params)
+    params = load_stage_params(args.params, "sample")
     cfg = params.sample
     for split, combos in (("train", cfg.train), ("test", cfg.test)):
         total = sum(c.scenarios for c in combos)

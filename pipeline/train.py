@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import TRAINABLE_ARCHITECTURES, load_params
+from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.training.labels import load_imitation_set
 from multinav.training.run import run_training
 
@@ -22,7 +22,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
 
-    params = load_params(args.params)
+    params = load_stage_params(args.params, "train")
     data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
     run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels))
 

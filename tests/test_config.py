@@ -1,12 +1,17 @@
 """Each class of bad input gives its own clear error naming the key path."""
 
 import copy
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import yaml
 from default_params import default_params_raw
 
 from multinav.config import ConfigError, load_params, parse_params
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -113,3 +118,30 @@ def test_float_params_refuse_nan_and_infinities(tmp_path, path, value):
     params_path.write_text(yaml.safe_dump(raw))
     with pytest.raises(ConfigError, match=rf"{'.'.join(path)}.*finite number"):
         load_params(params_path)
+
+
+STAGE_ARGS = {
+    "sample": ["--out", "out"],
+    "label": ["--scenarios", "missing.parquet", "--out", "out"],
+    "train": ["--arch", "agnn", "--out", "out"],
+    "evaluate": ["--arch", "pursuit", "--model", "m", "--out", "out", "--metrics", "m.json"],
+    "runtime": ["--scenarios", "missing.parquet", "--models", "m", "--out", "r.json"],
+    "report": ["--metrics", "m", "--eval", "e", "--models", "m", "--labels", "l", "--out", "out"],
+}
+
+
+@pytest.mark.parametrize("stage", sorted(STAGE_ARGS))
+def test_every_stage_entry_reports_bad_params_in_plain_words_and_exit_code_2(tmp_path, stage):
+    raw = default_params_raw(tmp_path)
+    raw["train"]["lr"] = float("nan")
+    raw["label"]["steps_per_trajectory"] = 3
+    params_path = tmp_path / "params.yaml"
+    params_path.write_text(yaml.safe_dump(raw))
+    result = subprocess.run(
+        [sys.executable, str(REPO / "pipeline" / f"{stage}.py"), "--params", str(params_path), *STAGE_ARGS[stage]],
+        capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith(f"{stage}: ") and "Traceback" not in result.stderr
+    assert "train.lr" in result.stderr and "finite number" in result.stderr
+    assert "label.steps_per_trajectory: unknown key" in result.stderr
+    assert not (tmp_path / "out").exists()

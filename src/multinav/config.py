@@ -481,3 +481,15 @@ def load_params(path: str | Path = "params.yaml") -> Params:
     with path.open() as f:
         raw = yaml.safe_load(f)
     return parse_params(raw, str(path))
+
+
+def load_stage_params(path: str | Path, stage: str) -> Params:
+    """:func:`load_params` for a stage entry point: on bad params, one line on stderr naming the
+    stage and every problem, and exit code 2, before the stage touches anything."""
+    try:
+        return load_params(path)
+    except ConfigError as err:
+        import sys
+
+        print(f"{stage}: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
