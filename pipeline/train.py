@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
-from multinav.training.labels import load_imitation_set
+from multinav.training.labels import load_imitation_set, with_teacher
 from multinav.training.run import run_training
 
 
@@ -24,6 +24,7 @@ def main() -> None:
 
     params = load_stage_params(args.params, "train")
     data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
+    data = with_teacher(data, params.train.teacher, (params.world.pedal_max, params.world.steer_max))
     run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels))
 
 

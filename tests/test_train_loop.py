@@ -189,3 +189,21 @@ def test_proximity_weight_is_a_weighted_mean_of_the_vehicle_errors():
     assert weighted.item() == pytest.approx((w * errors).sum() / w.sum(), rel=1e-5)
     assert unit.item() == pytest.approx(plain.item(), rel=1e-6)
     assert weighted.item() != pytest.approx(plain.item(), rel=1e-3)
+
+
+def test_the_distillation_teacher_makes_the_released_checkpoints_controls_the_targets():
+    from multinav.models.checkpoint import load_original
+    from multinav.reporting.imitation_fit import control_errors
+    from multinav.training.labels import with_teacher
+
+    data = synthetic_set(n_trajectories=9, steps=3)
+    assert with_teacher(data, "expert", (1.0, 0.8)) is data
+    distilled = with_teacher(data, "original", (1.0, 0.8))
+    original = load_original()
+    # the checkpoint imitates its own controls exactly, the goal-seeking labels it does not
+    assert np.nanmax(control_errors(original, distilled)) == 0.0
+    assert np.nanmean(control_errors(original, data)) > 1e-3
+    np.testing.assert_array_equal(distilled.controls[~data.vehicle_mask], data.controls[~data.vehicle_mask])
+    np.testing.assert_array_equal(distilled.states, data.states)
+    with pytest.raises(ValueError, match="unknown teacher"):
+        with_teacher(data, "oracle", (1.0, 0.8))

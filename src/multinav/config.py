@@ -271,6 +271,10 @@ class TrainParams(Block):
     augment: bool = False
     """Deviation, off by default (the original has it, switched off): every training minibatch is
     moved rigidly, scene by scene, by a random rotation and shift (the validation set is not)."""
+    teacher: Literal["expert", "original"] = "expert"
+    """Whose controls are the targets: the MPC expert's labels (the paper), or ``original``, the
+    released checkpoint's controls on the same states (the distillation test: a deviation that
+    separates the training recipe from the labels)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
 

@@ -15,9 +15,9 @@ import numpy as np
 import torch
 
 from multinav.config import Params
-from multinav.models.graph import graph_from_batch
 from multinav.reporting.paper import DISPLAY
 from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
+from multinav.training.labels import vehicle_controls
 from multinav.training.loop import evaluate_loss
 
 PROXIMITY_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, np.inf))
@@ -33,26 +33,6 @@ def _models(params: Params, models_dir: Path) -> dict[str, torch.nn.Module]:
     if models:
         models["original"] = load_original(bounds=(params.world.pedal_max, params.world.steer_max))
     return {arch: model.to(torch.device("cpu")) for arch, model in models.items()}
-
-
-@torch.no_grad()
-def vehicle_controls(
-    model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096, *, vehicle_edges: bool = True
-) -> np.ndarray:
-    """(S, N, 2) controls ``model`` gives every vehicle of ``data``; NaN on padding.
-    ``vehicle_edges=False`` removes the vehicle-vehicle edges (each vehicle sees only obstacles)."""
-    model.eval()
-    out = np.full(data.controls.shape, np.nan)
-    for start in range(0, len(data), batch_size):
-        index = np.arange(start, min(start + batch_size, len(data)))
-        omask = data.obstacle_mask[index]
-        graph = graph_from_batch(
-            data.scenes(index), vehicle_edges=vehicle_edges, obstacle_heading=data.obstacle_heading[index][omask]
-        )
-        block = out[index]
-        block[data.vehicle_mask[index]] = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()
-        out[index] = block
-    return out
 
 
 def control_errors(model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096) -> np.ndarray:

@@ -8,14 +8,17 @@ random heading feature, drawn from a generator seeded with the training seed.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+import torch
 
 from multinav.data.labels import fixed_lists, labels_digest, read_label_table
 from multinav.expert.solvers import GOOD_STATUSES
+from multinav.models.graph import graph_from_batch
 from multinav.training.dataset import ImitationSet, random_obstacle_headings
 
 
@@ -60,3 +63,38 @@ def load_imitation_set(labels_dir: str | Path, seed: int) -> tuple[ImitationSet,
         f" ({counts['dropped_failed']} failed solves left out)"
     )
     return data, labels_digest(labels_dir)
+
+
+@torch.no_grad()
+def vehicle_controls(
+    model: torch.nn.Module, data: ImitationSet, batch_size: int = 4096, *, vehicle_edges: bool = True
+) -> np.ndarray:
+    """(S, N, 2) controls ``model`` gives every vehicle of ``data``; NaN on padding.
+    ``vehicle_edges=False`` removes the vehicle-vehicle edges (each vehicle sees only obstacles)."""
+    model.eval()
+    out = np.full(data.controls.shape, np.nan)
+    for start in range(0, len(data), batch_size):
+        index = np.arange(start, min(start + batch_size, len(data)))
+        omask = data.obstacle_mask[index]
+        graph = graph_from_batch(
+            data.scenes(index), vehicle_edges=vehicle_edges, obstacle_heading=data.obstacle_heading[index][omask]
+        )
+        block = out[index]
+        block[data.vehicle_mask[index]] = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()
+        out[index] = block
+    return out
+
+
+def with_teacher(data: ImitationSet, teacher: str, bounds: tuple[float, float]) -> ImitationSet:
+    """``data`` with the targets of ``teacher`` (``train.teacher``): the expert's labels as they
+    are, or ``original``, the released checkpoint's controls on every sample's scene (with the
+    sample's own obstacle headings), for the distillation test."""
+    if teacher == "expert":
+        return data
+    if teacher != "original":
+        raise ValueError(f"unknown teacher {teacher!r}; choose expert or original")
+    from multinav.models.checkpoint import load_original
+
+    controls = vehicle_controls(load_original(bounds=bounds), data)
+    print(f"labels: targets are the released checkpoint's controls on {len(data)} samples (distillation)")
+    return replace(data, controls=np.where(data.vehicle_mask[..., None], controls, data.controls))
