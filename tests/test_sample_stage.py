@@ -98,6 +98,9 @@ def test_dvc_repro_sample_on_a_fresh_clone(repo_root, tmp_path):
     bin_dir = os.path.dirname(sys.executable)
     env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}"}
     dvc = shutil.which("dvc", path=env["PATH"])
+    from multinav.profiles import apply_profile
+
+    apply_profile("default", clone / "params.yaml", clone / "profiles")  # the tiny embedded default
     result = subprocess.run([dvc, "repro", "sample"], cwd=clone, env=env, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr + result.stdout
     train = read_scenarios(clone / "data/scenarios/train.parquet")
@@ -106,3 +109,13 @@ def test_dvc_repro_sample_on_a_fresh_clone(repo_root, tmp_path):
     assert len(train) == sum(c["scenarios"] for c in params["train"])
     assert len(test) == sum(c["scenarios"] for c in params["test"])
     assert (clone / "dvc.lock").exists()
+    # bytecode that later stages write into hashed source folders changes nothing DVC sees
+    cache = clone / "src/multinav/expert/__pycache__"
+    cache.mkdir(exist_ok=True)
+    (cache / "cost.cpython-311.pyc").write_bytes(b"\x00bytecode")
+    ignored = subprocess.run([dvc, "check-ignore", str(cache / "cost.cpython-311.pyc")], cwd=clone, env=env,
+                             capture_output=True, text=True)  # fmt: skip
+    assert ignored.returncode == 0, ignored.stdout + ignored.stderr
+    again = subprocess.run([dvc, "repro", "sample"], cwd=clone, env=env, capture_output=True, text=True)
+    assert again.returncode == 0 and "didn't change, skipping" in again.stdout, again.stdout
+    assert "Running stage" not in again.stdout
