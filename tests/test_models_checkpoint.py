@@ -165,3 +165,13 @@ def test_own_checkpoint_round_trip_and_mismatch(tmp_path):
     torch.save({"state_dict": {}}, path)
     with pytest.raises(CheckpointError, match="not a multinav"):
         load_checkpoint(path)
+
+
+def test_random_bytes_in_a_checkpoint_give_one_line_naming_the_file_and_the_remedy(tmp_path):
+    path = tmp_path / "best.pt"
+    path.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(CheckpointError) as caught:
+        load_checkpoint(path)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(f"{path}: not a readable weights-only checkpoint")
+    assert "delete it and rerun" in message and "file an issue" not in message

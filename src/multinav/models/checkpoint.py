@@ -84,7 +84,11 @@ def _read(path: Path) -> Any:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for corrupt or unsafe files
-        raise CheckpointError(f"{path}: not a readable weights-only checkpoint ({err})") from None
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:120]
+        raise CheckpointError(
+            f"{path}: not a readable weights-only checkpoint ({first}); the file is corrupt or not a "
+            "checkpoint: delete it and rerun the stage that writes it (e.g. `dvc repro -f train@ARCH` "
+            "for data/models/ARCH)") from None
 
 
 def _load_into(model: torch.nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
