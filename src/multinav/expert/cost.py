@@ -352,10 +352,11 @@ def mpc_cost_sequential(
 
     The rollout reproduces the loop's H model steps on the whole batch
     (:func:`_sequential_rollout`); every term of the loop is then formed with the same
-    floating-point operations, laid out in the loop's order along one axis, and accumulated left to right by ``cumsum`` (a sequential sum, unlike ``sum``).
-    Inactive margin terms enter as exact zeros, which leave a running sum unchanged. This is
-    what makes a finite-difference gradient over all 2 N H perturbations one call and still the
-    original's gradient: the cost differences it divides are the loop's, not merely close to them.
+    floating-point operations, laid out in the loop's order along one axis, and accumulated left
+    to right by ``cumsum`` (a sequential sum, unlike ``sum``). Inactive margin terms enter as
+    exact zeros, which leave a running sum unchanged. This is what makes a finite-difference
+    gradient over all 2 N H perturbations one call and still the original's gradient: the cost
+    differences it divides are the loop's, not merely close to them.
     """
     model, w = spec.model, spec.weights
     plans = np.asarray(plans, dtype=float)
