@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -493,7 +494,5 @@ def load_stage_params(path: str | Path, stage: str) -> Params:
     try:
         return load_params(path)
     except ConfigError as err:
-        import sys
-
         print(f"{stage}: {err}", file=sys.stderr)
         raise SystemExit(2) from None

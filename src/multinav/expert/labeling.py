@@ -31,7 +31,7 @@ from multinav.data.labels import (
 )
 from multinav.data.scenarios import read_scenarios
 from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory_rng
-from multinav.expert.solvers import control_box, solver_from_params
+from multinav.expert.solvers import FAILURE_STATUSES, control_box, solver_from_params
 from multinav.world.scenarios import Scenario
 
 
@@ -193,7 +193,7 @@ def _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress) -> None:
 def _check_failures(name: str, trajectories: list[ExpertTrajectory], limit: float) -> None:
     """Refuse a shard whose share of failed solves exceeds ``limit`` (nothing of it is written)."""
     statuses = [status for t in trajectories for status in t.status]
-    failed = sum(status in ("failed", "error") for status in statuses)
+    failed = sum(status in FAILURE_STATUSES for status in statuses)
     share = failed / max(len(statuses), 1)
     if share > limit:
         example = next((m for t in trajectories for m in t.messages), "no message")

@@ -173,8 +173,13 @@ def obstacle_is_clear(
     centers: np.ndarray, radii: np.ndarray, starts: np.ndarray, targets: np.ndarray, clearance: float
 ) -> np.ndarray:
     """Whether each disc's edge is more than ``clearance`` from every start and target centre."""
-    anchors = np.concatenate([starts[:, :2], targets[:, :2]])
-    nearest = np.linalg.norm(centers[:, None, :] - anchors[None], axis=-1).min(1)
+    return _clear_of(centers, radii, np.concatenate([starts[:, :2], targets[:, :2]]), clearance)
+
+
+def _clear_of(centers: np.ndarray, radii: np.ndarray, anchors: np.ndarray, clearance: float) -> np.ndarray:
+    """Whether each disc (K) keeps its edge more than ``clearance`` from ``anchors``: (A, 2)
+    shared by every disc, or (K, A, 2), one set per disc."""
+    nearest = np.linalg.norm(centers[:, None, :] - anchors, axis=-1).min(1)
     return nearest - radii - clearance > 0
 
 
@@ -271,8 +276,7 @@ def original_batch_obstacles(
         radius = rng.uniform(layout.obstacle_radius.low, layout.obstacle_radius.high, len(index))
         cand[index, :2] = flat_starts[r, :2] + along[:, None] * unit[r] + across[:, None] * left[r]
         cand[index, 2] = radius
-        nearest = np.linalg.norm(cand[index, None, :2] - anchors[owner[index]], axis=-1).min(1)
-        return nearest - radius - layout.obstacle_clearance <= 0  # invalid
+        return ~_clear_of(cand[index, :2], radius, anchors[owner[index]], layout.obstacle_clearance)
 
     bad = np.nonzero(draw(np.arange(len(route)), 0.0))[0]
     counter, history = 0, []
