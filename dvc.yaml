@@ -1,7 +1,29 @@
 stages:
+  validate:       # every stage depends on it: bad params stop `dvc repro` before any output is removed
+    cmd: python -m multinav validate --params params.yaml --stamp data/params.valid
+    deps:
+      - src/multinav/config.py
+      - src/multinav/cli.py
+    params:
+      - profile
+      - world
+      - sample
+      - expert
+      - label
+      - train
+      - model
+      - architectures
+      - evaluate
+      - runtime
+      - report
+    outs:
+      - data/params.valid:
+          persist: true   # a failed validation keeps the stamp: nothing downstream sees a change
+
   sample:
     cmd: python pipeline/sample.py --params params.yaml --out data/scenarios
     deps:
+      - data/params.valid
       - pipeline/sample.py
       - src/multinav/world/scenarios.py
       - src/multinav/data/scenarios.py
@@ -14,6 +36,7 @@ stages:
   label:          # resumable: complete shards survive a kill and a rerun (`persist`)
     cmd: python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels --timing reports/metrics/label_timing.json
     deps:
+      - data/params.valid
       - pipeline/label.py
       - src/multinav/expert
       - src/multinav/data/labels.py
@@ -35,6 +58,7 @@ stages:
     do:
       cmd: python pipeline/train.py --arch ${item} --params params.yaml --labels data/labels --out data/models/${item}
       deps:
+        - data/params.valid
         - pipeline/train.py
         - src/multinav/training
         - src/multinav/models
@@ -66,6 +90,7 @@ stages:
         --scenarios data/scenarios/test.parquet --model ${item.model}
         --out data/eval/${key} --metrics reports/metrics/${key}.json
       deps:
+        - data/params.valid
         - pipeline/evaluate.py
         - src/multinav/evaluation
         - src/multinav/models
@@ -84,6 +109,7 @@ stages:
   runtime:        # per-step wall time of the expert and every model, one run, batch 1
     cmd: python pipeline/runtime.py --params params.yaml --scenarios data/scenarios/test.parquet --models data/models --out reports/metrics/runtime.json
     deps:
+      - data/params.valid
       - pipeline/runtime.py
       - src/multinav/evaluation/runtime.py
       - src/multinav/expert
@@ -106,6 +132,7 @@ stages:
   report:         # reports/README.md: our tables beside the paper's, and the figures
     cmd: python pipeline/report.py --params params.yaml --metrics reports/metrics --eval data/eval --models data/models --labels data/labels --out reports
     deps:
+      - data/params.valid
       - pipeline/report.py
       - src/multinav/reporting
       - reports/metrics

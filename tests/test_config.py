@@ -145,3 +145,61 @@ def test_every_stage_entry_reports_bad_params_in_plain_words_and_exit_code_2(tmp
     assert "train.lr" in result.stderr and "finite number" in result.stderr
     assert "label.steps_per_trajectory: unknown key" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_vehicle_capacity_is_the_jamming_count_of_the_smaller_window():
+    from multinav.config import LayoutParams
+
+    # starts: 0.547 (2*15 + 5)^2 / (pi 5^2 / 4) = 34.1; targets: 0.547 (2*20 + 5)^2 / 5^2 = 44.3
+    assert LayoutParams().vehicle_capacity() == 34
+    # a wide start square leaves the target disc as the limit
+    assert LayoutParams(start_half_width=100.0).vehicle_capacity() == 44
+
+
+def test_a_crowd_the_layout_cannot_hold_fails_at_once_naming_combination_and_limit(raw):
+    raw["sample"]["test"].append({"vehicles": 1000, "obstacles": 0, "scenarios": 2})
+    msg = _error(raw)
+    assert "sample: test: v1000_o0: at most 34 vehicles fit the layout" in msg
+
+
+def test_the_independent_sampler_has_no_crowd_limit(raw):
+    raw["sample"]["collision_mode"] = False
+    raw["sample"]["test"].append({"vehicles": 40, "obstacles": 0, "scenarios": 2})
+    parse_params(raw)
+
+
+@pytest.mark.parametrize("key, value, message", [
+    (("evaluate", "combinations"), ["v1_o0", "v9_o9"], "evaluate.combinations: v9_o9 not in sample.test"),
+    (("report", "figure_combination"), "v9_o9", "report.figure_combination: v9_o9 is not evaluated"),
+    (("report", "attention_index"), 20, "report.attention_index: 20, but v3_o2 has 20 evaluated scenarios"),
+])
+def test_references_between_blocks_must_resolve(raw, key, value, message):
+    raw[key[0]][key[1]] = value
+    assert message in _error(raw)
+
+
+def test_the_figure_combination_must_be_among_the_evaluated_ones(raw):
+    raw["evaluate"]["combinations"] = ["v1_o0"]
+    assert "report.figure_combination: v6_o2 is not evaluated (v1_o0)" in _error(raw)
+
+
+def test_validate_command_prints_every_error_and_stamps_only_valid_params(tmp_path):
+    raw = default_params_raw(tmp_path)
+    params_path, stamp = tmp_path / "params.yaml", tmp_path / "data" / "params.valid"
+    params_path.write_text(yaml.safe_dump(raw))
+    run = [sys.executable, "-m", "multinav", "validate", "--params", str(params_path), "--stamp", str(stamp)]
+    ok = subprocess.run(run, capture_output=True, text=True)
+    assert ok.returncode == 0 and "valid (profile" in ok.stdout, ok.stderr
+    first = stamp.read_bytes()
+    stamp.unlink()
+    raw["train"]["lr"], raw["label"]["stepz"] = float("nan"), 3
+    params_path.write_text(yaml.safe_dump(raw))
+    bad = subprocess.run(run, capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "train.lr" in bad.stderr and "label.stepz: unknown key" in bad.stderr
+    assert not stamp.exists()
+    raw["train"]["lr"], raw["label"] = 0.01, {**raw["label"], "steps": 7}
+    del raw["label"]["stepz"]
+    params_path.write_text(yaml.safe_dump(raw))
+    assert subprocess.run(run, capture_output=True).returncode == 0
+    assert stamp.read_bytes() == first  # a params change alone changes nothing downstream sees

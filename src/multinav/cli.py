@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 
 def params_command(args: argparse.Namespace) -> int:
@@ -43,9 +44,32 @@ def profile_command(args: argparse.Namespace) -> int:
     return 0
 
 
+VALID_STAMP = "params.yaml passed multinav validate\n"
+"""The stamp's whole text: the same for every valid params.yaml, so a params change reruns only
+the stages that declare the changed keys."""
+
+
+def validate_command(args: argparse.Namespace) -> int:
+    """Check the whole params.yaml (every block and the references between them); exit 2 on errors."""
+    from multinav.config import ConfigError, load_params
+
+    try:
+        params = load_params(args.params)
+    except ConfigError as err:
+        print(err, file=sys.stderr)
+        return 2
+    if args.stamp:
+        args.stamp.parent.mkdir(parents=True, exist_ok=True)
+        args.stamp.write_text(VALID_STAMP)
+    train, test = params.sample.train, params.sample.test
+    print(f"{args.params}: valid (profile {params.profile}; {len(train)} training and {len(test)} test combinations)")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "params": params_command,
     "profile": profile_command,
+    "validate": validate_command,
 }
 
 
@@ -58,6 +82,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="a file name in profiles/ without .yaml")
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--profiles", default="profiles")
+    p = sub.add_parser("validate", help=validate_command.__doc__)
+    p.add_argument("--params", default="params.yaml")
+    p.add_argument("--stamp", type=Path, help="write this file when valid (the `validate` stage's output)")
     return parser
 
 

@@ -21,6 +21,9 @@ NonNegInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
 
+JAMMING_DENSITY = 0.547
+"""Share of the plane that random sequential placement of equal discs covers when no disc fits."""
+
 
 class ConfigError(ValueError):
     """Invalid parameters; the message names every offending key path."""
@@ -132,6 +135,18 @@ class LayoutParams(Block):
     """Failed whole-layout rounds after which only the vehicles that violate the separation are
     redrawn (so crowded scenes can be drawn); null keeps the original's pure rejection."""
 
+    def vehicle_capacity(self) -> int:
+        """The most vehicles the collision-prone sampler can place: starts in the
+        ``2w x 2w`` square and targets within ``target_reach`` of the starts' centre, pairwise
+        ``min_separation`` apart, at the density at which random sequential placement of discs
+        jams (0.547 of the plane; Feder 1980). The windows widen for stragglers, not to hold
+        crowds: a count above this would spin in rejection rounds for minutes."""
+        d = self.min_separation
+        disc = math.pi * d * d / 4
+        starts = JAMMING_DENSITY * (2 * self.start_half_width + d) ** 2 / disc
+        targets = JAMMING_DENSITY * math.pi * (self.target_reach + d / 2) ** 2 / disc
+        return int(min(starts, targets))
+
 
 class SampleParams(Block):
     """The ``sample`` stage: training and test scenario layouts."""
@@ -146,12 +161,21 @@ class SampleParams(Block):
     layout: LayoutParams = LayoutParams()
 
     @model_validator(mode="after")
-    def _unique(self) -> SampleParams:
+    def _unique_and_feasible(self) -> SampleParams:
+        capacity = self.layout.vehicle_capacity()
         for split in ("train", "test"):
             keys = [c.key for c in getattr(self, split)]
             dup = sorted({k for k in keys if keys.count(k) > 1})
             if dup:
                 raise ValueError(f"{split}: combination listed twice: {', '.join(dup)}")
+            crowded = [c.key for c in getattr(self, split) if self.collision_mode and c.vehicles > capacity]
+            if crowded:
+                raise ValueError(
+                    f"{split}: {', '.join(crowded)}: at most {capacity} vehicles fit the layout "
+                    f"(starts within {self.layout.start_half_width:g} m, targets within "
+                    f"{self.layout.target_reach:g} m, {self.layout.min_separation:g} m apart); "
+                    "raise layout.start_half_width and layout.target_reach or lower the count"
+                )
         return self
 
 
@@ -441,6 +465,26 @@ class Params(Block):
         if overrides is None:
             return self.model
         return self.model.model_copy(update=overrides.model_dump(exclude_unset=True))
+
+    @model_validator(mode="after")
+    def _references_resolve(self) -> Params:
+        """Combination keys name test combinations that exist, figure episodes exist."""
+        test = {c.key: c.scenarios for c in self.sample.test}
+        missing = [k for k in self.evaluate.combinations or [] if k not in test]
+        if missing:
+            raise ValueError(
+                f"evaluate.combinations: {', '.join(missing)} not in sample.test ({', '.join(test)})"
+            )
+        evaluated = self.evaluate.combinations or list(test)
+        for figure in ("figure", "attention"):
+            key = getattr(self.report, f"{figure}_combination")
+            index = getattr(self.report, f"{figure}_index")
+            if key not in evaluated:
+                raise ValueError(f"report.{figure}_combination: {key} is not evaluated ({', '.join(evaluated)})")
+            count = min(test[key], self.evaluate.scenarios_per_combination or test[key])
+            if index >= count:
+                raise ValueError(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
+        return self
 
     @model_validator(mode="after")
     def _edge_geometry_only_where_supported(self) -> Params:
