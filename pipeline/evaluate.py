@@ -73,12 +73,13 @@ def main() -> None:
 def _log_run(args, params, summaries: dict, seconds: float) -> None:
     import mlflow
 
-    from multinav.training.tracking import git_commit, log_params, tracking_uri
+    from multinav.evaluation.controllers import provenance
+    from multinav.training.tracking import git_commit, log_params, open_experiment
 
-    mlflow.set_tracking_uri(tracking_uri())
-    mlflow.set_experiment("evaluate")
+    open_experiment(mlflow, "evaluate")
     with mlflow.start_run(run_name=f"evaluate-{args.arch}"):
-        mlflow.set_tags({"stage": "evaluate", "arch": args.arch, "git_commit": git_commit()})
+        mlflow.set_tags({"stage": "evaluate", "arch": args.arch, "git_commit": git_commit(),
+                         **provenance(args.arch, args.model)})  # fmt: skip
         log_params(mlflow, {"evaluate": params.evaluate.model_dump(), "arch": args.arch})
         metrics = {"eval/seconds": seconds}
         for key, s in summaries.items():

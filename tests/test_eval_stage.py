@@ -76,6 +76,7 @@ def test_evaluate_stage_script(tmp_path, repo_root):
     mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
     runs = mlflow.search_runs(experiment_names=["evaluate"])
     assert len(runs) == 1 and runs["tags.arch"][0] == "pursuit"
+    assert runs["tags.checkpoint_sha256"][0] == "none" and runs["tags.labels_sha256"][0] == "none"
     assert runs["metrics.eval/v2_o0/success_to_goal"][0] == metrics["v2_o0"]["success_to_goal"]
 
 
@@ -93,3 +94,22 @@ def test_evaluate_stage_rejects_bad_requests_before_work(tmp_path, repo_root):
     )  # fmt: skip
     assert out.returncode != 0 and "v9_o9" in out.stderr
     assert not (tmp_path / "eval").exists()
+
+
+def test_an_evaluation_records_the_weights_and_labels_it_ran(tmp_path):
+    import hashlib
+
+    from multinav.config import ModelParams
+    from multinav.evaluation.controllers import provenance
+    from multinav.models.checkpoint import original_path
+    from multinav.models.registry import build_model
+    from multinav.training.checkpoint import save_training_checkpoint
+
+    save_training_checkpoint(tmp_path / "best.pt", build_model("mlp", ModelParams(hidden=8)), "mlp",
+                             ModelParams(hidden=8), {"data_hash": "labels-abc"})  # fmt: skip
+    trained = provenance("mlp", tmp_path)
+    assert trained == {"checkpoint_sha256": hashlib.sha256((tmp_path / "best.pt").read_bytes()).hexdigest(),
+                       "labels_sha256": "labels-abc"}  # fmt: skip
+    released = provenance("original", None)["checkpoint_sha256"]
+    assert released == hashlib.sha256(original_path().read_bytes()).hexdigest()
+    assert provenance("pursuit", None) == {"checkpoint_sha256": "none", "labels_sha256": "none"}

@@ -1,5 +1,12 @@
 """MLflow tracking of a training run, against a temporary store."""
 
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import mlflow
 import pytest
 from default_params import default_params_raw
@@ -71,3 +78,119 @@ def test_data_fraction_thins_the_training_split_only(params, tmp_path, monkeypat
     assert int(logged["full"]["data.trajectories_train"]) == 24
     assert int(logged["half"]["data.trajectories_train"]) == 12
     assert logged["half"]["train.data_fraction"] == "0.5"
+
+
+def test_the_store_belongs_to_the_repository_not_the_working_directory(tmp_path, monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n")
+    inner = tmp_path / "src" / "deep"
+    inner.mkdir(parents=True)
+    monkeypatch.chdir(inner)
+    assert tracking.tracking_uri() == f"sqlite:///{tmp_path / 'mlflow.db'}"
+    # `dvc exp run --temp` and queued runs execute in copies inside the repository's .dvc/
+    copy = tmp_path / ".dvc" / "tmp" / "exps" / "tmpab12cd"
+    copy.mkdir(parents=True)
+    (copy / "dvc.yaml").write_text("stages: {}\n")
+    assert tracking.repository_root(copy) == tmp_path
+    assert tracking.repository_root(copy / "pipeline") == tmp_path
+
+
+LOG_RUN = """
+import sys, mlflow
+from multinav.training import tracking
+tracking.open_experiment(mlflow, "probe")
+with mlflow.start_run(run_name=sys.argv[1]) as run:
+    mlflow.log_artifact(sys.argv[2])
+print(run.info.run_id)
+"""
+
+
+def _log_run(checkout: Path, name: str) -> str:
+    """One run logged by a fresh process working in ``checkout``, as a stage would."""
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    out = subprocess.run([sys.executable, "-c", LOG_RUN, name, "note.txt"], cwd=checkout, env=env,
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    return out.stdout.split()[-1]
+
+
+def test_a_moved_checkout_keeps_its_artifacts_in_its_own_folder(tmp_path):
+    old, new = tmp_path / "old", tmp_path / "new"
+    old.mkdir()
+    (old / "dvc.yaml").write_text("stages: {}\n")
+    (old / "note.txt").write_text("first")
+    first = _log_run(old, "first")
+    assert (old / "mlruns" / "probe").is_dir()
+    old.rename(new)
+    second = _log_run(new, "second")
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{new / 'mlflow.db'}")
+    assert client.get_experiment_by_name("probe").artifact_location == str(new / "mlruns" / "probe")
+    for run_id in (first, second):
+        uri = client.get_run(run_id).info.artifact_uri.removeprefix("file://")
+        assert uri.startswith(str(new / "mlruns" / "probe")), uri
+        assert (Path(uri) / "note.txt").read_text() == "first"
+
+
+def test_a_finished_training_resumed_opens_no_run_and_logs_nothing(params, tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(tmp_path)
+    data = synthetic_set()
+    run_training("gain", params, data, "abc123", tmp_path / "model", log=lambda _: None)
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name("multinav-train").experiment_id
+    (done,) = client.search_runs([experiment])
+    said = []
+    state = run_training("gain", params, data, "abc123", tmp_path / "model", log=said.append)
+    assert state.finished and any("had finished" in line for line in said)
+    (again,) = client.search_runs([experiment])
+    assert again.info.run_id == done.info.run_id and again.info.end_time == done.info.end_time
+    assert len(client.get_metric_history(done.info.run_id, "best/val_loss")) == 1
+    assert len(client.list_artifacts(done.info.run_id, "checkpoint")) == 1
+
+
+PROBE_STAGE = """
+import mlflow, yaml
+from multinav.training import tracking
+tracking.open_experiment(mlflow, "probe")
+a = yaml.safe_load(open("params.yaml"))["a"]
+with mlflow.start_run(run_name=f"a={a}"):
+    mlflow.log_param("a", a)
+open("out.txt", "w").write(str(a))
+"""
+
+
+def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    env["PATH"] = f"{os.path.dirname(sys.executable)}:{env['PATH']}"
+    dvc = shutil.which("dvc", path=env["PATH"])
+
+    def sh(*cmd):
+        out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
+        assert out.returncode == 0, out.stdout + out.stderr
+        return out.stdout
+
+    sh("git", "init", "-q")
+    sh("git", "config", "user.email", "test@example.org")
+    sh("git", "config", "user.name", "test")
+    sh(dvc, "init", "-q")
+    (tmp_path / "params.yaml").write_text("a: 1\n")
+    (tmp_path / "probe.py").write_text(PROBE_STAGE)
+    (tmp_path / "dvc.yaml").write_text(
+        "stages:\n  probe:\n    cmd: python probe.py\n    deps: [probe.py]\n    params: [a]\n    outs: [out.txt]\n"
+    )
+    (tmp_path / ".gitignore").write_text("mlflow.db\nmlruns/\n")
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "probe")
+    sh(dvc, "exp", "run", "--temp", "-S", "a=2")
+    sh(dvc, "exp", "run", "--queue", "-S", "a=3")
+    sh(dvc, "queue", "start")
+    for _ in range(240):
+        if "Success" in sh(dvc, "queue", "status") or "Failed" in sh(dvc, "queue", "status"):
+            break
+        time.sleep(0.5)
+    assert "Success" in sh(dvc, "queue", "status")
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("probe").experiment_id])
+    assert sorted(r.data.params["a"] for r in runs) == ["2", "3"]
+    assert all(r.info.artifact_uri.removeprefix("file://").startswith(str(tmp_path / "mlruns")) for r in runs)
+    assert not list((tmp_path / ".dvc" / "tmp").rglob("mlflow.db"))

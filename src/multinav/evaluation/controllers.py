@@ -70,3 +70,17 @@ def load_controller(
     joint = ModelPolicy(model, vehicle_edges=True, device=device)
     alone = ModelPolicy(model, vehicle_edges=False, device=device)
     return joint, alone
+
+
+def provenance(name: str, checkpoint: str | Path | None) -> dict[str, str]:
+    """What an evaluation of ``name`` ran: the sha256 of its weights file and the content hash of
+    the labels they were trained on (``none`` where there is no such thing)."""
+    from multinav.models.checkpoint import load_checkpoint, original_path, sha256
+
+    if name == PURSUIT:
+        return {"checkpoint_sha256": "none", "labels_sha256": "none"}
+    if name == "original":
+        return {"checkpoint_sha256": sha256(checkpoint or original_path()), "labels_sha256": "none"}
+    path = checkpoint_file(checkpoint)
+    labels = load_checkpoint(path)[1]["extra"].get("data_hash", "unknown")
+    return {"checkpoint_sha256": sha256(path), "labels_sha256": str(labels)}

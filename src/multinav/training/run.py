@@ -1,7 +1,7 @@
 """One training run of one architecture, end to end: data, model, loop, MLflow.
 
 Used by the ``train@{arch}`` stage (pipeline/train.py). MLflow gets one run per training (a resumed
-training continues its run) with the flattened ``train`` and ``model`` params, per-epoch
+training continues its run; a finished one is left alone) with the flattened ``train`` and ``model`` params, per-epoch
 ``losses/train``, ``losses/val`` and ``lr``, the best checkpoint and the loss curve as artifacts,
 and tags with the git commit and the hashes of the label data.
 """
@@ -75,11 +75,13 @@ def run_training(
     bounds = (params.world.pedal_max, params.world.steer_max)
     model = build_model(arch, model_cfg, bounds=bounds)
 
-    mlflow.set_tracking_uri(tracking.tracking_uri())
-    mlflow.set_experiment(experiment)
+    tracking.open_experiment(mlflow, experiment)
 
     def on_start(state: TrainState) -> None:
-        if state.mlflow_run_id:
+        if state.finished:  # resumed from a finished run: nothing to train, no run to open
+            log(f"{arch}: training had finished at epoch {state.epoch}; MLflow run left as it was")
+            return
+        if state.mlflow_run_id and tracking.run_exists(mlflow, state.mlflow_run_id):
             mlflow.start_run(run_id=state.mlflow_run_id)
             return
         run = mlflow.start_run(run_name=arch)
@@ -139,9 +141,10 @@ def run_training(
             json.dumps({**state.history, "best_epoch": best["best_epoch"], "best_val_loss": best["val_loss"]})
         )
         curve = plot_loss_curve(state.history, f"{arch}: imitation loss", out_dir / "loss_curve.png")
-        mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
-        mlflow.log_artifact(str(curve))
-        mlflow.log_artifact(str(out_dir / "best.pt"), artifact_path="checkpoint")
+        if mlflow.active_run():
+            mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
+            mlflow.log_artifact(str(curve))
+            mlflow.log_artifact(str(out_dir / "best.pt"), artifact_path="checkpoint")
     finally:
         if mlflow.active_run():
             mlflow.end_run()

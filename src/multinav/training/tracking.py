@@ -1,13 +1,18 @@
-"""MLflow helpers: one tracking store, flattened params, provenance tags.
+"""MLflow helpers: one tracking store per repository, flattened params, provenance tags.
 
-The store defaults to ``sqlite:///mlflow.db`` in the working directory (the repository root when
-run by DVC); ``MLFLOW_TRACKING_URI`` overrides it. Browse with ``mlflow ui --host 127.0.0.1``.
+The store is ``sqlite:///{root}/mlflow.db`` with artifacts under ``{root}/mlruns/{experiment}``,
+where ``root`` is the checkout the command runs in, wherever its working directory is, and the
+repository behind DVC's temporary experiment copies (``dvc exp run --temp``, queued runs), so their
+runs land beside the others. ``MLFLOW_TRACKING_URI`` overrides the store (a sqlite file keeps its
+artifacts in ``mlruns/`` beside it). A store whose checkout moved is re-pointed at its new
+``mlruns/`` when opened. Browse with ``mlflow ui --backend-store-uri sqlite:///mlflow.db``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import sqlite3
 import subprocess
 import tempfile
 from collections.abc import Mapping
@@ -15,10 +20,74 @@ from pathlib import Path
 from typing import Any
 
 MAX_PARAM_CHARS = 500
+EXPERIMENT_COPIES = (".dvc", "tmp", "exps")
+"""Where DVC runs ``--temp`` and queued experiments: inside the repository's own ``.dvc/``."""
+
+
+def repository_root(start: str | Path | None = None) -> Path:
+    """The checkout at or above ``start`` (default: the working directory) that holds a
+    ``dvc.yaml``, looking through DVC's experiment copies to the repository that made them."""
+    here = Path(start or Path.cwd()).resolve()
+    parts = here.parts
+    for i in range(len(parts) - len(EXPERIMENT_COPIES) + 1):
+        if parts[i : i + len(EXPERIMENT_COPIES)] == EXPERIMENT_COPIES:
+            here = Path(*parts[:i])
+            break
+    return next((d for d in (here, *here.parents) if (d / "dvc.yaml").is_file()), here)
 
 
 def tracking_uri() -> str:
-    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{repository_root() / 'mlflow.db'}"
+
+
+def _sqlite_file(uri: str) -> Path | None:
+    return Path(uri.removeprefix("sqlite:///")) if uri.startswith("sqlite:///") else None
+
+
+def open_experiment(mlflow, name: str) -> str:
+    """Point ``mlflow`` at the store and make ``name`` the active experiment, created with its
+    artifacts in the store's ``mlruns/{name}``; returns its id.
+
+    An experiment whose artifacts were under another ``mlruns/`` (the checkout moved) is moved to
+    this one's, with its runs, so new artifacts never go to the old folder."""
+    uri = tracking_uri()
+    mlflow.set_tracking_uri(uri)
+    db = _sqlite_file(uri)
+    if db is None:
+        return mlflow.set_experiment(name).experiment_id
+    home = db.parent / "mlruns" / name
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(name)
+    if experiment is None:
+        experiment_id = client.create_experiment(name, artifact_location=str(home))
+    else:
+        experiment_id = experiment.experiment_id
+        old = experiment.artifact_location.removeprefix("file://")
+        if "/mlruns/" in old and not old.startswith(str(db.parent / "mlruns") + "/"):
+            new = str(db.parent / "mlruns" / old.rsplit("/mlruns/", 1)[1])
+            _relocate(db, experiment_id, old, new)
+    mlflow.set_experiment(experiment_id=experiment_id)
+    return experiment_id
+
+
+def run_exists(mlflow, run_id: str) -> bool:
+    try:
+        mlflow.MlflowClient().get_run(run_id)
+    except mlflow.exceptions.MlflowException:
+        return False
+    return True
+
+
+def _relocate(db: Path, experiment_id: str, old: str, new: str) -> None:
+    """Re-point an experiment and its runs from artifact folder ``old`` to ``new``."""
+    with sqlite3.connect(db) as con:
+        con.execute("UPDATE experiments SET artifact_location = ? WHERE experiment_id = ?", (new, int(experiment_id)))
+        for prefix in (old, "file://" + old):
+            con.execute(
+                "UPDATE runs SET artifact_uri = ? || substr(artifact_uri, ?) "
+                "WHERE experiment_id = ? AND substr(artifact_uri, 1, ?) = ?",
+                (new, len(prefix) + 1, int(experiment_id), len(prefix), prefix),
+            )
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
