@@ -49,8 +49,7 @@ stages:
     outs:
       - data/labels:
           persist: true
-    metrics:      # wall times: outside data/labels, so equal labels hash equal
-      - reports/metrics/label_timing.json:
+      - reports/metrics/label_timing.json:   # wall times: outside data/labels, so equal labels hash equal
           cache: false
 
   train:          # one stage per architecture: `dvc repro train@agnn`
@@ -89,6 +88,7 @@ stages:
         python pipeline/evaluate.py --arch ${key} --params params.yaml
         --scenarios data/scenarios/test.parquet --model ${item.model}
         --out data/eval/${key} --metrics reports/metrics/${key}.json
+        --summary reports/summary/${key}.json
       deps:
         - data/params.valid
         - pipeline/evaluate.py
@@ -102,8 +102,10 @@ stages:
         - world
       outs:
         - data/eval/${key}
-      metrics:
-        - reports/metrics/${key}.json:
+        - reports/metrics/${key}.json:   # one entry per combination, for the report
+            cache: false
+      metrics:            # `dvc metrics show`: one line per controller
+        - reports/summary/${key}.json:
             cache: false
 
   runtime:        # per-step wall time of the expert and every model, one run, batch 1
@@ -125,7 +127,7 @@ stages:
     params:
       - runtime
       - expert
-    metrics:
+    outs:
       - reports/metrics/runtime.json:
           cache: false
 

@@ -44,7 +44,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_params
-from multinav.data.labels import combination_key, trajectories_to_table
+from multinav.data.labels import trajectories_to_table
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.runner import select_scenarios
 from multinav.reporting.paper import DISPLAY
@@ -70,7 +70,7 @@ def mine_round(arch, checkpoint, params, args, round_: int, folder: Path) -> dic
     starts, episodes, contacts = [], 0, {}
     by_combo: dict[str, list] = {}
     for sid, _, scenario in rows:
-        by_combo.setdefault(combination_key(scenario), []).append((sid, scenario))
+        by_combo.setdefault(scenario.key, []).append((sid, scenario))
     for key, group in by_combo.items():
         ids = [sid for sid, _ in group]
         found = []

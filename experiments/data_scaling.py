@@ -32,12 +32,12 @@ import torch
 import yaml
 from tqdm import tqdm
 
-from multinav.config import TRAINABLE_ARCHITECTURES, Params, parse_params
+from multinav.config import TRAINABLE_ARCHITECTURES, Params, combination_counts, parse_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.runner import evaluate_policy, select_scenarios
 from multinav.reporting.claims import best_in_rows
-from multinav.reporting.paper import DISPLAY, combination_counts
+from multinav.reporting.paper import DISPLAY
 
 EXPERIMENT = "multinav-data-scaling"
 

@@ -2,7 +2,8 @@
 
 Writes ``{out}/v{N}_o{M}.parquet`` (the episode tables of multinav.evaluation.episodes) and
 ``{metrics}`` (JSON keyed ``v{N}_o{M}`` with success_to_goal, collision_rate, step_efficiency,
-episodes, all_success_share, trajectory_efficiency, ...), and logs one MLflow run.
+episodes, all_success_share, trajectory_efficiency, ...), ``{summary}`` (the means over those rows,
+multinav.evaluation.metrics.headline), and logs one MLflow run.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.controllers import controller_names, load_controller
 from multinav.evaluation.episodes import write_episodes
+from multinav.evaluation.metrics import headline
 from multinav.evaluation.runner import evaluate_policy, select_scenarios
 
 
@@ -29,7 +31,8 @@ def main() -> None:
     parser.add_argument("--scenarios", type=Path, default=Path("data/scenarios/test.parquet"))
     parser.add_argument("--model", type=Path, help="checkpoint file or folder (trained archs)")
     parser.add_argument("--out", type=Path, required=True, help="folder of episode tables")
-    parser.add_argument("--metrics", type=Path, required=True, help="metrics JSON")
+    parser.add_argument("--metrics", type=Path, required=True, help="per-combination metrics JSON")
+    parser.add_argument("--summary", type=Path, help="the one-line summary JSON (dvc metrics show)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--no-mlflow", action="store_true")
     args = parser.parse_args()
@@ -61,6 +64,9 @@ def main() -> None:
     seconds = time.perf_counter() - start
     args.metrics.parent.mkdir(parents=True, exist_ok=True)
     args.metrics.write_text(json.dumps(summaries, indent=2) + "\n")
+    if args.summary:
+        args.summary.parent.mkdir(parents=True, exist_ok=True)
+        args.summary.write_text(json.dumps(headline(summaries), indent=2) + "\n")
     print(f"{args.arch}: {total} episodes in {seconds:.1f} s -> {args.out}, {args.metrics}")
     for key, s in summaries.items():
         rate = "-" if s["collision_rate"] is None else f"{s['collision_rate']:.2e}"

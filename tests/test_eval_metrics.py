@@ -255,3 +255,18 @@ def test_summary_edge_cases():
     with pytest.raises(ValueError, match="same episodes"):
         both = type(m).concatenate([m, m])
         summarize(both, m)
+
+
+def test_headline_means_every_row_once_and_skips_missing_values():
+    from multinav.evaluation.metrics import headline
+
+    rows = {
+        "v1_o0": {"success_to_goal": 1.0, "all_success_share": 1.0, "collision_rate": None, "step_efficiency": None},
+        "v3_o1": {"success_to_goal": 0.5, "all_success_share": 0.25, "collision_rate": 0.02, "step_efficiency": 0.8},
+        "v6_o2": {"success_to_goal": 0.2, "all_success_share": 0.0, "collision_rate": 0.04, "step_efficiency": None},
+    }
+    assert headline(rows) == pytest.approx({
+        "success": (1.0 + 0.5 + 0.2) / 3, "success_3plus": (0.5 + 0.2) / 2, "all_success": 1.25 / 3,
+        "collisions_per_m": 0.03, "step_efficiency": 0.8, "rows": 3,
+    })
+    assert headline({"v1_o0": rows["v1_o0"]})["success_3plus"] is None

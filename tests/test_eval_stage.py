@@ -58,7 +58,8 @@ def test_evaluate_stage_script(tmp_path, repo_root):
     out = subprocess.run(
         [sys.executable, str(repo_root / "pipeline" / "evaluate.py"), "--arch", "pursuit",
          "--params", str(tmp_path / "params.yaml"), "--scenarios", str(tmp_path / "test.parquet"),
-         "--out", str(tmp_path / "eval"), "--metrics", str(tmp_path / "m" / "pursuit.json")],
+         "--out", str(tmp_path / "eval"), "--metrics", str(tmp_path / "m" / "pursuit.json"),
+         "--summary", str(tmp_path / "s" / "pursuit.json")],
         capture_output=True, text=True, env=env, cwd=tmp_path,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
@@ -67,6 +68,9 @@ def test_evaluate_stage_script(tmp_path, repo_root):
     for summary in metrics.values():
         assert summary["episodes"] == 3
         assert set(summary) >= {"success_to_goal", "collision_rate", "step_efficiency"}
+    summary = json.loads((tmp_path / "s" / "pursuit.json").read_text())
+    assert summary["rows"] == 2 and summary["success_3plus"] is None
+    assert summary["success"] == pytest.approx(np.mean([s["success_to_goal"] for s in metrics.values()]))
     table = read_episodes(tmp_path / "eval")
     first3 = [r[0] for r in rows if int(r[0].rsplit("-", 1)[1]) < 3]
     assert sorted(table["id"].to_pylist()) == sorted(first3)

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from multinav.config import LayoutParams
+from multinav.config import LayoutParams, combination_order
 from multinav.evaluation.policies import GoalSeekingPolicy
 from multinav.evaluation.runtime import batch_policy_controller, time_closed_loop
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
-from multinav.reporting.paper import combination_order, is_unseen, paper_results
+from multinav.reporting.paper import is_unseen, paper_results
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import sample_scenario

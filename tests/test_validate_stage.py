@@ -22,7 +22,7 @@ BAD_INPUTS = {  # class of mistake -> (edit of params.yaml, words the error must
 
 
 def _digests(root) -> dict[str, str]:
-    files = [p for d in ("data", "reports/metrics") for p in (root / d).rglob("*") if p.is_file()]
+    files = [p for d in ("data", "reports/metrics", "reports/summary") for p in (root / d).rglob("*") if p.is_file()]
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
@@ -45,7 +45,8 @@ def test_bad_params_leave_every_output_byte_identical(repo_root, tmp_path):
     run = subprocess.run([dvc, "repro", "evaluate@pursuit"], cwd=clone, env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
     before = _digests(clone)
-    assert {"data/scenarios/test.parquet", "data/params.valid", "reports/metrics/pursuit.json"} <= set(before)
+    assert {"data/scenarios/test.parquet", "data/params.valid", "reports/metrics/pursuit.json",
+            "reports/summary/pursuit.json"} <= set(before)
 
     for name, (edit, words) in BAD_INPUTS.items():
         bad = yaml.safe_load(yaml.safe_dump(good))

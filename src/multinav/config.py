@@ -87,6 +87,22 @@ class WorldParams(Block):
 
 
 # ---------------------------------------------------------------------------------------- sample
+def combination_key(vehicles: int, obstacles: int) -> str:
+    """The ``v{N}_o{M}`` name of a combination, as params, file names and metrics keys spell it."""
+    return f"v{vehicles}_o{obstacles}"
+
+
+def combination_counts(key: str) -> tuple[int, int]:
+    """(vehicles, obstacles) of a ``v{N}_o{M}`` key; its sort order (vehicles, then obstacles)."""
+    vehicles, obstacles = key.removeprefix("v").split("_o")
+    return int(vehicles), int(obstacles)
+
+
+def combination_order(keys) -> list[str]:
+    """``v{N}_o{M}`` keys sorted by vehicles, then obstacles."""
+    return sorted(keys, key=combination_counts)
+
+
 class Combination(Block):
     """A (vehicles, obstacles) combination and how many scenarios to draw for it."""
 
@@ -96,7 +112,7 @@ class Combination(Block):
 
     @property
     def key(self) -> str:
-        return f"v{self.vehicles}_o{self.obstacles}"
+        return combination_key(self.vehicles, self.obstacles)
 
 
 class LayoutParams(Block):

@@ -93,10 +93,6 @@ class ShardPlan:
         return f"{self.name}.json"
 
 
-def combination_key(scenario: Scenario) -> str:
-    return f"v{scenario.n_vehicles}_o{scenario.n_obstacles}"
-
-
 def plan_shards(
     scenarios: list[tuple[str, int, Scenario]], per_shard: int, settings: dict
 ) -> list[ShardPlan]:
@@ -108,7 +104,7 @@ def plan_shards(
     settings_digest = json.dumps(settings, sort_keys=True, default=str)
     groups: dict[str, list[tuple[str, int, Scenario]]] = {}
     for row in scenarios:
-        groups.setdefault(combination_key(row[2]), []).append(row)
+        groups.setdefault(row[2].key, []).append(row)
     plans = []
     for key, rows in groups.items():
         for chunk, start in enumerate(range(0, len(rows), per_shard)):

@@ -32,12 +32,13 @@ stays inside its episode):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from multinav.config import combination_counts
 from multinav.evaluation.closed_loop import Rollouts, StopRule, step_motion
 from multinav.world.dynamics import angle_error
 from multinav.world.geometry import Footprint
@@ -280,3 +281,23 @@ def summarize(
         )
         out["step_efficiency_episodes"] = int(both.sum())
     return out
+
+
+def headline(rows: Mapping[str, Mapping[str, float | None]], crowd: int = 3) -> dict[str, float | None]:
+    """One line per model for ``dvc metrics show``: means over the rows (combinations) of
+    :func:`summarize` results, each row counting once as in the paper's tables; ``success_3plus``
+    over the rows with at least ``crowd`` vehicles. A mean skips rows where the metric is None."""
+
+    def mean(metric: str, keys) -> float | None:
+        values = [rows[k][metric] for k in keys if rows[k].get(metric) is not None]
+        return float(np.mean(values)) if values else None
+
+    crowded = [k for k in rows if combination_counts(k)[0] >= crowd]
+    return {
+        "success": mean("success_to_goal", rows),
+        "success_3plus": mean("success_to_goal", crowded),
+        "all_success": mean("all_success_share", rows),
+        "collisions_per_m": mean("collision_rate", rows),
+        "step_efficiency": mean("step_efficiency", rows),
+        "rows": len(rows),
+    }

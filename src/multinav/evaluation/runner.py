@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
-from multinav.config import EvaluateParams
+from multinav.config import EvaluateParams, combination_counts
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.episodes import episodes_table
 from multinav.evaluation.metrics import EpisodeMetrics, episode_metrics, summarize
@@ -26,15 +26,6 @@ from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 
 ScenarioRow = tuple[str, int, Scenario]
-
-
-def combination_key(scenario: Scenario) -> str:
-    return f"v{scenario.n_vehicles}_o{scenario.n_obstacles}"
-
-
-def _key_order(key: str) -> tuple[int, int]:
-    v, o = key[1:].split("_o")
-    return int(v), int(o)
 
 
 def select_scenarios(
@@ -49,8 +40,8 @@ def select_scenarios(
     """
     groups: dict[str, list[ScenarioRow]] = defaultdict(list)
     for row in rows:
-        groups[combination_key(row[2])].append(row)
-    wanted = list(combinations) if combinations is not None else sorted(groups, key=_key_order)
+        groups[row[2].key].append(row)
+    wanted = list(combinations) if combinations is not None else sorted(groups, key=combination_counts)
     missing = [k for k in wanted if k not in groups]
     if missing:
         raise ValueError(f"no test scenarios for combination(s) {', '.join(missing)}")
@@ -61,7 +52,7 @@ def select_scenarios(
                 f"{per_combination} scenarios per combination requested, but only "
                 f"{', '.join(short)} are in the table"
             )
-    return {k: groups[k][:per_combination] for k in sorted(wanted, key=_key_order)}
+    return {k: groups[k][:per_combination] for k in sorted(wanted, key=combination_counts)}
 
 
 @dataclass(frozen=True)
@@ -146,7 +137,7 @@ def _run_batch(chunk, policy, independent_policy, cfg, model, footprint) -> list
     scored = {}
     for key in dict.fromkeys(keys):
         idx = np.flatnonzero(keys == key)
-        j = _restrict(joint, idx, *_key_order(key))
+        j = _restrict(joint, idx, *combination_counts(key))
         scored[key] = (idx, j, score(j))
     indep = {}
     if independent_policy is not None:
@@ -165,7 +156,7 @@ def _independent_runs(policy, chunk, scored, model, cfg, stop, score) -> dict:
     out, wanted = {}, []
     for key, (_, j, jm) in scored.items():
         rows = np.flatnonzero(jm.all_success)
-        if _key_order(key)[0] == 1:
+        if combination_counts(key)[0] == 1:
             out[key] = (rows, j[rows], jm[rows])
         else:
             none = rows[:0]
@@ -177,7 +168,7 @@ def _independent_runs(policy, chunk, scored, model, cfg, stop, score) -> dict:
         owner = np.array([key for key, _ in wanted])
         for key in dict.fromkeys(owner):
             sel = np.flatnonzero(owner == key)
-            i = _restrict(run, sel, *_key_order(key))
+            i = _restrict(run, sel, *combination_counts(key))
             out[key] = (np.array([wanted[k][1] for k in sel]), i, score(i))
     return out
 

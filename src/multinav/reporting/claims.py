@@ -15,14 +15,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from multinav.reporting.paper import (
-    ABLATION_VARIANTS,
-    DISPLAY,
-    TABLE1_MODELS,
-    combination_counts,
-    combination_order,
-    paper_results,
-)
+from multinav.config import combination_counts, combination_order
+from multinav.reporting.paper import ABLATION_VARIANTS, DISPLAY, TABLE1_MODELS, paper_results
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]
 

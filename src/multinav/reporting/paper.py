@@ -36,17 +36,6 @@ def paper_results() -> dict[str, Any]:
     return json.loads(text)
 
 
-def combination_counts(key: str) -> tuple[int, int]:
-    """(vehicles, obstacles) of a ``v{N}_o{M}`` key."""
-    vehicles, obstacles = (int(part[1:]) for part in key.split("_"))
-    return vehicles, obstacles
-
-
-def combination_order(keys) -> list[str]:
-    """``v{N}_o{M}`` keys sorted by vehicles, then obstacles."""
-    return sorted(keys, key=combination_counts)
-
-
 def is_unseen(key: str) -> bool:
     """Whether the paper's training mix lacked this combination (the asterisked rows)."""
     return key in paper_results()["unseen_in_training"]

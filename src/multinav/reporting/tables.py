@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from multinav.reporting.paper import DISPLAY, combination_counts, combination_order, is_unseen, paper_results
+from multinav.config import combination_counts, combination_order
+from multinav.reporting.paper import DISPLAY, is_unseen, paper_results
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]  # arch -> combination -> metric -> value
 

@@ -39,7 +39,7 @@ from typing import Literal
 
 import numpy as np
 
-from multinav.config import LayoutParams
+from multinav.config import LayoutParams, combination_key
 
 Placement = Literal["train", "test"]
 MAX_ROUNDS = 100_000
@@ -63,6 +63,11 @@ class Scenario:
     @property
     def n_obstacles(self) -> int:
         return self.obstacles.shape[0]
+
+    @property
+    def key(self) -> str:
+        """Its combination, ``v{N}_o{M}``."""
+        return combination_key(self.n_vehicles, self.n_obstacles)
 
 
 def pairwise_distances(points: np.ndarray) -> np.ndarray:
