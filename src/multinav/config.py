@@ -338,7 +338,8 @@ class ModelParams(Block):
     edges and on the 2-dim output)."""
     radius: PositiveFloat | None = None
     """Distance gate in metres: keep an edge j -> i only if ||p_j - p_i|| - r_j <= radius.
-    ``null`` is the paper's dense graph."""
+    ``null`` is the paper's dense graph. The model carries it (and its checkpoint), so training,
+    evaluation, runtime and the figures all build its graphs with the same gate."""
     edge_geometry: bool = False
     """A deviation, for the U-Attention models and TransformerConv only (so set it under
     ``architectures``): every edge input also gets the pair's geometry in the receiving vehicle's

@@ -75,6 +75,9 @@ class GraphController(nn.Module):
         in_channels: node feature width (8).
         edge_geometry: feed every graph layer the edge geometry (the factory's layers must take
             ``edge_attr`` of width :data:`~multinav.models.graph.EDGE_GEOMETRY_FEATURES`).
+        radius: the distance gate of the graphs this model is trained and run on
+            (:func:`~multinav.models.graph.build_graph`; ``None``: the paper's dense graph). The
+            network does not read it; whoever builds its graphs does.
 
     Shapes:
         x (num_nodes, 8), edge_index (2, E) -> controls (num_nodes, 2) for every node; with
@@ -91,9 +94,10 @@ class GraphController(nn.Module):
         bounds: tuple[float, float] = (1.0, 0.8),
         in_channels: int = 8,
         edge_geometry: bool = False,
+        radius: float | None = None,
     ):
         super().__init__()
-        self.edge_geometry = edge_geometry
+        self.edge_geometry, self.radius = edge_geometry, radius
         if hidden < 1 or blocks < 0:
             raise ValueError(f"hidden must be >= 1 and blocks >= 0, got {hidden}, {blocks}")
         self.encoder = Dense(in_channels, hidden, norm)

@@ -30,7 +30,8 @@ class Policy:
     Args:
         model: the network (its current weights are snapshotted for the fast path).
         vehicle_edges: ``False`` drops vehicle -> vehicle edges (the step-efficiency study).
-        radius: distance gate of the graph in metres (``None``: the paper's dense graph).
+        radius: distance gate of the graph in metres; default: the model's own (``model.radius``,
+            ``None`` for the paper's dense graph).
         device: where the forward runs; the folded fast path is used on the CPU.
     """
 
@@ -43,7 +44,8 @@ class Policy:
         device: str | torch.device = "cpu",
     ):
         self.model = model
-        self.vehicle_edges, self.radius = vehicle_edges, radius
+        self.vehicle_edges = vehicle_edges
+        self.radius = radius if radius is not None else getattr(model, "radius", None)
         self.device = torch.device(device)
         if self.device.type == "cpu":
             self._forward = compile_controller(model)

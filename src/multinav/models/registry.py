@@ -102,6 +102,7 @@ def build_model(
         norm=params.norm,
         bounds=bounds,
         edge_geometry=params.edge_geometry,
+        radius=params.radius,
     )
 
 

@@ -77,7 +77,10 @@ def vehicle_controls(
         index = np.arange(start, min(start + batch_size, len(data)))
         omask = data.obstacle_mask[index]
         graph = graph_from_batch(
-            data.scenes(index), vehicle_edges=vehicle_edges, obstacle_heading=data.obstacle_heading[index][omask]
+            data.scenes(index),
+            vehicle_edges=vehicle_edges,
+            radius=getattr(model, "radius", None),
+            obstacle_heading=data.obstacle_heading[index][omask],
         )
         block = out[index]
         block[data.vehicle_mask[index]] = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()

@@ -58,7 +58,9 @@ def imitation_loss(
     """The loss of the module docstring on samples ``index``, and its number of vehicle nodes;
     ``proximity`` = (weight k, radius) weights the vehicle term as described there."""
     omask = data.obstacle_mask[index]
-    graph = graph_from_batch(data.scenes(index), obstacle_heading=data.obstacle_heading[index][omask])
+    graph = graph_from_batch(
+        data.scenes(index), radius=model.radius, obstacle_heading=data.obstacle_heading[index][omask]
+    )
     graph = graph.to(device)
     out = model(graph.x, graph.edge_index)
     vmask = data.vehicle_mask[index]
