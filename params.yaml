@@ -61,8 +61,12 @@ expert:
   solver: slsqp_fd
   smoothness_form: linear
   pair_counting: ordered
-  tol: 1.0e-5
+  tol: 1.0e-5     # SLSQP's (slsqp_fd, slsqp, legacy, best): ftol and iteration limit
   maxiter: 100
+  ipopt:          # IPOPT's (ipopt, best): tol, iteration limit, initial barrier
+    tol: 1.0e-6
+    max_iter: 500
+    mu_init: 0.1
   weights:
     distance: 1.0
     heading: 0.5

@@ -248,3 +248,47 @@ def test_shift_and_hold():
     shifted = shift_and_hold(plan)
     np.testing.assert_array_equal(shifted[:3], plan[1:])
     np.testing.assert_array_equal(shifted[3], plan[3])
+
+
+# ------------------------------------------------------------ every solver option acts
+def _solve(expert: ExpertParams):
+    problem, warm = next(problems(11, 2, 1, 8, 1))
+    return solver_from_params(expert, WorldParams()).solve(problem, warm)
+
+
+@pytest.mark.parametrize("solver", ["slsqp_fd", "slsqp", "legacy"])
+def test_slsqp_options_reach_every_slsqp_solver(solver):
+    base = _solve(ExpertParams(solver=solver))
+    short = _solve(ExpertParams(solver=solver, maxiter=2))
+    assert short.iterations == 2 and base.iterations > 2 and short.status == "iteration_limit"
+    loose = _solve(ExpertParams(solver=solver, tol=1.0))
+    assert loose.iterations < base.iterations
+
+
+def test_ipopt_options_reach_ipopt():
+    base = _solve(ExpertParams(solver="ipopt"))
+    short = _solve(ExpertParams(solver="ipopt", ipopt={"max_iter": 2}))
+    assert short.iterations == 2 < base.iterations and short.status == "iteration_limit"
+    loose = _solve(ExpertParams(solver="ipopt", ipopt={"tol": 1.0}))
+    assert loose.iterations < base.iterations
+    barrier = _solve(ExpertParams(solver="ipopt", ipopt={"mu_init": 10.0}))
+    assert not np.array_equal(barrier.controls, base.controls)
+
+
+def test_the_label_fingerprint_holds_only_the_chosen_solvers_options(tmp_path):
+    from default_params import default_params_raw
+
+    from multinav.config import parse_params
+    from multinav.expert.labeling import label_settings
+
+    raw = default_params_raw(tmp_path)
+
+    def settings(**expert):
+        return label_settings(parse_params({**raw, "expert": {**raw["expert"], **expert}}))["expert"]
+
+    assert settings(solver="slsqp_fd") == settings(solver="slsqp_fd", ipopt={"max_iter": 3})
+    assert settings(solver="slsqp_fd") != settings(solver="slsqp_fd", maxiter=3)
+    assert settings(solver="ipopt") == settings(solver="ipopt", maxiter=3)
+    assert settings(solver="ipopt") != settings(solver="ipopt", ipopt={"max_iter": 3})
+    assert settings(solver="best") != settings(solver="best", ipopt={"max_iter": 3})
+    assert settings(solver="best") != settings(solver="best", maxiter=3)

@@ -211,6 +211,20 @@ class CostWeights(Block):
     smoothness: NonNegFloat = 0.1
 
 
+class IpoptParams(Block):
+    """IPOPT's own stopping rule (solvers ``ipopt`` and ``best``)."""
+
+    tol: PositiveFloat = 1e-6
+    """IPOPT's ``tol``: the scaled KKT error at which it stops."""
+    max_iter: PositiveInt = 500
+    mu_init: PositiveFloat = 0.1
+    """Initial barrier parameter."""
+
+
+IPOPT_SOLVERS = ("ipopt", "best")
+SLSQP_SOLVERS = ("slsqp_fd", "slsqp", "legacy", "best")
+
+
 class ExpertParams(Block):
     """The receding-horizon MPC expert."""
 
@@ -222,7 +236,10 @@ class ExpertParams(Block):
     pair_counting: Literal["ordered", "unordered"] = "ordered"
     """``ordered`` counts each vehicle pair twice, as the original does."""
     tol: PositiveFloat = 1e-5
+    """SLSQP's ``ftol`` (solvers ``slsqp_fd``, ``slsqp``, ``legacy`` and ``best``'s SLSQP run)."""
     maxiter: PositiveInt = 100
+    """SLSQP's iteration limit (the same solvers)."""
+    ipopt: IpoptParams = IpoptParams()
     control_lower: tuple[float, float] | None = None
     """Override of the control box; default is the world's [-pedal_max, -steer_max]."""
     control_upper: tuple[float, float] | None = None

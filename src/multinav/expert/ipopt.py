@@ -224,13 +224,12 @@ class IpoptSolver(_Base):
 
     name = "ipopt"
 
-    def __init__(self, spec: CostSpec, lower, upper, tol: float = 1e-5, maxiter: int = 100,
-                 ipopt_tol: float = 1e-6, max_iter: int = 500, mu_init: float = 0.1,
-                 heading: str = "split", velocity: str = "state", warm_duals: bool = False,
-                 extra: dict | None = None):
-        super().__init__(spec, lower, upper, tol, maxiter)
+    def __init__(self, spec: CostSpec, lower, upper, tol: float = 1e-6, max_iter: int = 500,
+                 mu_init: float = 0.1, heading: str = "split", velocity: str = "state",
+                 warm_duals: bool = False, extra: dict | None = None):
+        super().__init__(spec, lower, upper, tol, max_iter)
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.tol": ipopt_tol, "ipopt.max_iter": max_iter,
+                "ipopt.tol": tol, "ipopt.max_iter": max_iter,
                 "ipopt.hessian_approximation": "exact", "ipopt.linear_solver": "mumps",
                 "ipopt.mu_init": mu_init}
         if warm_duals:
@@ -294,8 +293,8 @@ class IpoptSolver(_Base):
         duals = {"lam_x": np.asarray(out["lam_x"]).ravel(),
                  "lam_g": np.asarray(out["lam_g"]).ravel()}
         iterations = int(stats.get("iter_count", 0))
-        if not 0 <= iterations <= 100 * self.maxiter:  # IPOPT failing before its first iteration
-            iterations = 0                               # reports an uninitialised count
+        if not 0 <= iterations <= self.maxiter:  # IPOPT failing before its first iteration
+            iterations = 0                         # reports an uninitialised count
         return self.finish(problem, warm, wopt[lay.slices["u"]].reshape(plan.shape), status,
                            iterations, started, stats["return_status"], duals)
 

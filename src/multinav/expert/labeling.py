@@ -19,7 +19,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from multinav.config import Params
+from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, Params
 from multinav.data.labels import (
     ShardPlan,
     label_files,
@@ -36,13 +36,19 @@ from multinav.world.scenarios import Scenario
 
 
 def label_settings(params: Params) -> dict:
-    """Everything besides the scenarios that determines the labels (the shards' fingerprint)."""
+    """Everything besides the scenarios that determines the labels (the shards' fingerprint):
+    of the solver options, only those the chosen solver reads, so changing another solver's
+    option leaves every shard complete."""
     label = params.label.model_dump(
         mode="json", exclude={"n_jobs", "backend", "scheduler_address", "trajectories_per_shard"}
     )
+    solver = params.expert.solver
+    unread = ({"ipopt"} if solver not in IPOPT_SOLVERS else set()) | (
+        {"tol", "maxiter"} if solver not in SLSQP_SOLVERS else set()
+    )
     return {
         "world": params.world.model_dump(mode="json"),
-        "expert": params.expert.model_dump(mode="json"),
+        "expert": params.expert.model_dump(mode="json", exclude=unread),  # the chosen solver's keys
         "label": label,
         "shard_size": params.label.trajectories_per_shard,
     }

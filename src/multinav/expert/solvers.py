@@ -41,7 +41,7 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
-from multinav.config import ExpertParams, WorldParams
+from multinav.config import ExpertParams, IpoptParams, WorldParams
 from multinav.expert.cost import (
     CostSpec,
     check_problem,
@@ -246,8 +246,9 @@ class BestSolver(_Base):
 
 
 def make_solver(name: str, spec: CostSpec, lower, upper, tol: float = 1e-5,
-                maxiter: int = 100) -> Solver:
-    """The solver called ``name`` (one of :data:`SOLVERS`) for cost ``spec`` and box bounds."""
+                maxiter: int = 100, ipopt: IpoptParams | None = None) -> Solver:
+    """The solver called ``name`` (one of :data:`SOLVERS`) for cost ``spec`` and box bounds;
+    ``tol`` and ``maxiter`` are SLSQP's, ``ipopt`` IPOPT's stopping rule."""
     if name not in SOLVERS:
         raise ValueError(f"unknown expert solver {name!r}; choose one of {', '.join(SOLVERS)}")
     gradients = {solver: gradient for gradient, solver in SlsqpSolver.NAMES.items()}
@@ -255,14 +256,15 @@ def make_solver(name: str, spec: CostSpec, lower, upper, tol: float = 1e-5,
         return SlsqpSolver(spec, lower, upper, tol, maxiter, gradient=gradients[name])
     from multinav.expert.ipopt import IpoptSolver
 
+    ipopt = ipopt or IpoptParams()
+    interior = IpoptSolver(spec, lower, upper, ipopt.tol, ipopt.max_iter, ipopt.mu_init)
     if name == "ipopt":
-        return IpoptSolver(spec, lower, upper, tol, maxiter)
-    return BestSolver([SlsqpSolver(spec, lower, upper, tol, maxiter),
-                       IpoptSolver(spec, lower, upper, tol, maxiter)])
+        return interior
+    return BestSolver([SlsqpSolver(spec, lower, upper, tol, maxiter), interior])
 
 
 def solver_from_params(expert: ExpertParams, world: WorldParams, name: str | None = None) -> Solver:
     """The configured solver (or ``name``), with the world's physics and the expert's cost."""
     lower, upper = control_box(expert, world)
     return make_solver(name or expert.solver, CostSpec.from_params(expert, world), lower, upper,
-                       expert.tol, expert.maxiter)
+                       expert.tol, expert.maxiter, expert.ipopt)
