@@ -66,6 +66,8 @@ stages:
         - train
         - model
         - architectures.${item}
+        - world.pedal_max
+        - world.steer_max
       outs:
         - data/models/${item}:
             persist: true   # last.pt lets an interrupted run resume
@@ -127,6 +129,7 @@ stages:
     params:
       - runtime
       - expert
+      - world
     outs:
       - reports/metrics/runtime.json:
           cache: false
@@ -144,6 +147,14 @@ stages:
     params:
       - report
       - train
+      - model
+      - architectures
+      - world
+      - sample.train
+      - label.steps
+      - expert.horizon
+      - expert.solver
+      - evaluate.max_steps
     outs:
       - reports/README.md:
           cache: false

@@ -22,7 +22,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
 
-    params = load_stage_params(args.params, "train")
+    params = load_stage_params(args.params, "train", arch=args.arch)
     data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
     data = with_teacher(data, params.train.teacher, (params.world.pedal_max, params.world.steer_max))
     run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels))

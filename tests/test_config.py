@@ -203,3 +203,36 @@ def test_validate_command_prints_every_error_and_stamps_only_valid_params(tmp_pa
     params_path.write_text(yaml.safe_dump(raw))
     assert subprocess.run(run, capture_output=True).returncode == 0
     assert stamp.read_bytes() == first  # a params change alone changes nothing downstream sees
+
+
+def test_dvc_yaml_declares_exactly_the_params_each_stage_may_read(repo_root):
+    from multinav.config import STAGE_PARAMS
+
+    stages = yaml.safe_load((repo_root / "dvc.yaml").read_text())["stages"]
+    assert set(stages) == set(STAGE_PARAMS)
+    for name, stage in stages.items():
+        declared = (stage.get("do", stage)).get("params", [])
+        want = [key.format(arch="${item}") for key in STAGE_PARAMS[name]]
+        assert sorted(declared) == sorted(want), name
+
+
+def test_a_stage_cannot_read_a_key_it_does_not_declare(tmp_path):
+    from multinav.config import UndeclaredParamsError, load_stage_params
+
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(default_params_raw(tmp_path)))
+    train = load_stage_params(path, "train", arch="gain")
+    assert train.world.pedal_max == 1.0 and train.train.lr > 0
+    assert train.model_for("gain").hidden == train.model.hidden
+    with pytest.raises(UndeclaredParamsError, match="reads params key world.dt"):
+        _ = train.world.dt
+    with pytest.raises(UndeclaredParamsError, match="world.bicycle"):
+        train.world.bicycle()  # a block's method reads the whole block
+    with pytest.raises(UndeclaredParamsError, match="architectures.mlp"):
+        train.model_for("mlp")
+    with pytest.raises(UndeclaredParamsError, match="reads params key evaluate"):
+        _ = train.evaluate
+    report = load_stage_params(path, "report")
+    assert report.sample.train and report.expert.solver
+    with pytest.raises(UndeclaredParamsError, match="sample.test"):
+        _ = report.sample.test

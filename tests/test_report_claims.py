@@ -115,7 +115,7 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
 def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root, paper_as_ours):
     import json
 
-    from multinav.config import load_params
+    from multinav.config import load_stage_params
     from multinav.reporting.report import build_report
 
     metrics = tmp_path / "metrics"
@@ -124,7 +124,8 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
         (metrics / f"{arch}.json").write_text(json.dumps({k: {**v, "episodes": 7} for k, v in rows.items()}))
     empty = tmp_path / "empty"
     empty.mkdir()
-    readme = build_report(load_params(default_params_file(tmp_path)), metrics, empty, empty, empty, tmp_path / "out")
+    params = load_stage_params(default_params_file(tmp_path), "report")  # reads only what it declares
+    readme = build_report(params, metrics, empty, empty, empty, tmp_path / "out")
     text = readme.read_text()
     assert "## The paper's claims, checked on this run" in text
     assert text.count("**holds**") == 4

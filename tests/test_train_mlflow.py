@@ -12,7 +12,7 @@ import pytest
 from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.config import parse_params
+from multinav.config import STAGE_PARAMS, StageParams, parse_params
 from multinav.training import tracking
 from multinav.training.run import run_training
 
@@ -30,7 +30,9 @@ def test_run_is_tracked_with_params_metrics_artifacts(params, tmp_path, monkeypa
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(tmp_path)  # artifacts of a sqlite store default to ./mlruns
-    run_training("gain", params, synthetic_set(), "abc123", tmp_path / "model", log=lambda _: None)
+    declared = tuple(key.format(arch="gain") for key in STAGE_PARAMS["train"])
+    stage_view = StageParams(params, "train", declared)  # the training reads only what train@gain declares
+    run_training("gain", stage_view, synthetic_set(), "abc123", tmp_path / "model", log=lambda _: None)
 
     client = mlflow.MlflowClient(tracking_uri=uri)
     experiment = client.get_experiment_by_name("multinav-train")

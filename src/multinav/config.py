@@ -566,11 +566,68 @@ def load_params(path: str | Path = "params.yaml") -> Params:
     return parse_params(raw, str(path))
 
 
-def load_stage_params(path: str | Path, stage: str) -> Params:
-    """:func:`load_params` for a stage entry point: on bad params, one line on stderr naming the
-    stage and every problem, and exit code 2, before the stage touches anything."""
+BLOCKS = tuple(Params.model_fields)
+
+STAGE_PARAMS: dict[str, tuple[str, ...]] = {
+    "validate": BLOCKS,
+    "sample": ("sample",),
+    "label": ("world", "expert", "label"),
+    "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max"),
+    "evaluate": ("evaluate", "world"),
+    "runtime": ("runtime", "expert", "world"),
+    "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",
+               "expert.horizon", "expert.solver", "evaluate.max_steps"),
+}  # fmt: skip
+"""The dotted params keys each stage reads: what dvc.yaml declares for it (a test compares the
+two), and all :func:`load_stage_params` lets it read."""
+
+
+class UndeclaredParamsError(AttributeError):
+    """A stage read a params key that dvc.yaml does not declare for it (a change would not rerun it)."""
+
+
+def _covered(key: str, declared: tuple[str, ...]) -> bool:
+    return any(key == d or key.startswith(d + ".") for d in declared)
+
+
+class StageParams:
+    """A read-only view of :class:`Params` through which a stage reads only its declared keys
+    (:data:`STAGE_PARAMS`): reading any other raises :class:`UndeclaredParamsError`, so a stage
+    cannot depend on a key whose change DVC would not see. A method of a block (``bicycle()``,
+    ``model_dump()``) counts as reading the whole block."""
+
+    def __init__(self, value: Block, stage: str, declared: tuple[str, ...], path: str = ""):
+        self._value, self._stage, self._declared, self._path = value, stage, declared, path
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        value = getattr(self._value, name)
+        key = f"{self._path}.{name}" if self._path else name
+        if _covered(key, self._declared):
+            return value
+        if isinstance(value, BaseModel) and any(d.startswith(key + ".") for d in self._declared):
+            return StageParams(value, self._stage, self._declared, key)
+        raise UndeclaredParamsError(
+            f"stage {self._stage} reads params key {key}, which it does not declare "
+            f"(multinav.config.STAGE_PARAMS and dvc.yaml: {', '.join(self._declared)})"
+        )
+
+    def model_for(self, arch: str) -> ModelParams:
+        for key in ("model", f"architectures.{arch}"):
+            if not self._path and not _covered(key, self._declared):
+                raise UndeclaredParamsError(f"stage {self._stage} reads params key {key}, which it does not declare")
+        return self._value.model_for(arch)
+
+
+def load_stage_params(path: str | Path, stage: str, **names: str) -> Params:
+    """:func:`load_params` for a stage entry point, seen through :class:`StageParams` (``names``
+    fill the templates of :data:`STAGE_PARAMS`, e.g. ``arch``): on bad params, one line on stderr
+    naming the stage and every problem, and exit code 2, before the stage touches anything."""
     try:
-        return load_params(path)
+        params = load_params(path)
     except ConfigError as err:
         print(f"{stage}: {err}", file=sys.stderr)
         raise SystemExit(2) from None
+    declared = tuple(key.format(**names) for key in STAGE_PARAMS[stage])
+    return StageParams(params, stage, declared)  # type: ignore[return-value]

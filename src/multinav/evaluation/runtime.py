@@ -9,9 +9,12 @@ loop (batch 1, one scene at a time) so that it sees the states it would really s
 
 from __future__ import annotations
 
+import os
+import platform
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -86,3 +89,63 @@ def expert_controller(expert) -> Callable[[Scenario], SceneController]:
         return control
 
     return make
+
+
+def runtime_table(params, rows: Sequence, models_dir: Path, progress=lambda jobs: jobs, log=print) -> dict:
+    """The ``runtime`` stage's table: per combination ``v{N}_o{M}`` the mean (and ``*_median``)
+    milliseconds per control step of ``expert`` (up to ``runtime.expert_max_vehicles`` vehicles)
+    and of each architecture whose ``models_dir/{arch}/best.pt`` exists (``original`` always),
+    plus ``_meta`` with how it was measured. ``rows`` are test scenario rows; ``progress`` wraps
+    the job list (a progress bar)."""
+    import torch
+
+    from multinav.config import combination_counts
+    from multinav.evaluation.runner import select_scenarios
+    from multinav.expert.rollout import ExpertPolicy
+    from multinav.models.policy import Policy
+    from multinav.models.registry import ARCHITECTURES
+
+    cfg = params.runtime
+    groups = select_scenarios(rows, per_combination=cfg.scenarios_per_combination)
+    torch.set_num_threads(cfg.threads)
+    bicycle = params.world.bicycle()
+    controllers = {}
+    for arch in ARCHITECTURES:
+        source = "original" if arch == "original" else Path(models_dir) / arch / "best.pt"
+        if arch == "original" or Path(source).exists():
+            controllers[arch] = batch_policy_controller(Policy.load(source))
+        else:
+            log(f"runtime: no checkpoint for {arch} at {source}; skipped")
+    expert = expert_controller(ExpertPolicy.from_params(params.expert, params.world))
+
+    results: dict[str, dict] = {}
+    jobs = [(key, name) for key in groups for name in ("expert", *controllers)
+            if name != "expert" or combination_counts(key)[0] <= cfg.expert_max_vehicles]  # fmt: skip
+    for key, name in progress(jobs):
+        scenarios = [row[2] for row in groups[key]]
+        timing = time_closed_loop(expert if name == "expert" else controllers[name], scenarios, bicycle,
+                                  cfg.steps, cfg.warmup)  # fmt: skip
+        results.setdefault(key, {})[name] = round(1000 * timing.mean_s, 4)
+        results[key][f"{name}_median"] = round(1000 * timing.median_s, 4)
+    results["_meta"] = {
+        "unit": "milliseconds per control step (mean; *_median the median)",
+        "batch": 1,
+        "torch_threads": cfg.threads,
+        "scenarios_per_combination": cfg.scenarios_per_combination,
+        "steps_per_scenario": cfg.steps,
+        "warmup_steps": cfg.warmup,
+        "expert_solver": params.expert.solver,
+        "expert_horizon": params.expert.horizon,
+        "machine": f"{_cpu_name()}, {os.cpu_count()} cores",
+    }
+    return results
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine()

@@ -106,14 +106,14 @@ def build_report(
     out_dir: Path,
 ) -> Path:
     """Write ``out_dir/README.md`` and ``out_dir/figures/``; returns the README path."""
+    from multinav.evaluation.controllers import controller_names
     from multinav.models.policy import Policy
 
     cfg = params.report
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    metrics = {
-        p.stem: json.loads(p.read_text()) for p in sorted(metrics_dir.glob("*.json")) if p.stem != "runtime"
-    }
+    controllers = set(controller_names())  # not runtime.json, label_timing.json
+    metrics = {p.stem: json.loads(p.read_text()) for p in sorted(metrics_dir.glob("*.json")) if p.stem in controllers}
     runtime = _load_json(metrics_dir / "runtime.json") or {}
     histories = {p.parent.name: json.loads(p.read_text()) for p in sorted(models_dir.glob("*/history.json"))}
     labels = _load_json(labels_dir / "summary.json")
