@@ -28,10 +28,12 @@ import torch
 
 from multinav.config import load_params
 from multinav.data.scenarios import draw_split
-from multinav.evaluation.closed_loop import rollout
+from multinav.evaluation.closed_loop import StopRule, rollout
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.runner import evaluate_policy
 from multinav.world.batch import SceneBatch
+from multinav.world.dynamics import BicycleModel
+from multinav.world.geometry import Footprint
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -81,7 +83,7 @@ def main() -> None:
     )
     policy, alone = load_controller(args.arch, args.model, params.world)
     world = params.world
-    bicycle, footprint = world.bicycle(), world.footprint()
+    bicycle, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
     joint, free = Timed(policy), Timed(alone)
 
     start = time.perf_counter()
@@ -98,7 +100,7 @@ def main() -> None:
     one = Timed(policy)
     start = time.perf_counter()
     for _, _, scenario in first:
-        rollout(one, SceneBatch.from_scenarios([scenario]), bicycle, cfg.max_steps, cfg.stop_rule())
+        rollout(one, SceneBatch.from_scenarios([scenario]), bicycle, cfg.max_steps, StopRule.from_params(cfg))
     seq_seconds = time.perf_counter() - start
 
     rate = episodes / seconds

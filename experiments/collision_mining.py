@@ -53,6 +53,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from compare_rows import lead  # noqa: E402
 from data_scaling import evaluate_once, summarise, summary_cells  # noqa: E402
 
+from multinav.world.geometry import Footprint
+
 EXPERIMENT = "multinav-collision-mining"
 
 
@@ -76,7 +78,7 @@ def mine_round(arch, checkpoint, params, args, round_: int, folder: Path) -> dic
         found = []
         offset = 0
         for part in run_policy(policy, [s for _, s in group], params):
-            for e, step, scenario in mining_starts(part, params.world.footprint(), args.before):
+            for e, step, scenario in mining_starts(part, Footprint.from_params(params.world), args.before):
                 found.append((f"{ids[offset + e]}@{step}", scenario))
             offset += len(part.steps)
         episodes += len(group)

@@ -38,6 +38,8 @@ from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.runner import evaluate_policy, select_scenarios
 from multinav.reporting.claims import best_in_rows
 from multinav.reporting.paper import DISPLAY
+from multinav.world.dynamics import BicycleModel
+from multinav.world.geometry import Footprint
 
 EXPERIMENT = "multinav-data-scaling"
 
@@ -64,9 +66,8 @@ def evaluate_once(arch, checkpoint, params, scenarios, evaluate_cfg, metrics_fil
         world = params.world
         policy, _ = load_controller(arch, checkpoint, world)
         with tqdm(total=sum(len(g) for g in groups.values()), desc=desc, unit="ep") as bar:
-            rows = evaluate_policy(
-                policy, scenarios, evaluate_cfg, world.bicycle(), world.footprint(), progress=bar.update
-            )
+            model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
+            rows = evaluate_policy(policy, scenarios, evaluate_cfg, model, footprint, progress=bar.update)
             summaries = {r.key: r.summary for r in rows}
         metrics_file.parent.mkdir(parents=True, exist_ok=True)
         metrics_file.write_text(json.dumps(summaries, indent=2) + "\n")

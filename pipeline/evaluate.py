@@ -22,6 +22,8 @@ from multinav.evaluation.controllers import controller_names, load_controller
 from multinav.evaluation.episodes import write_episodes
 from multinav.evaluation.metrics import headline
 from multinav.evaluation.runner import evaluate_policy, select_scenarios
+from multinav.world.dynamics import BicycleModel
+from multinav.world.geometry import Footprint
 
 
 def main() -> None:
@@ -55,9 +57,8 @@ def main() -> None:
     summaries: dict[str, dict] = {}
     start = time.perf_counter()
     with tqdm(total=total, desc=f"evaluate {args.arch}", unit="ep") as bar:
-        results = evaluate_policy(
-            policy, rows, cfg, params.world.bicycle(), params.world.footprint(), independent, bar.update
-        )
+        model, footprint = BicycleModel.from_params(params.world), Footprint.from_params(params.world)
+        results = evaluate_policy(policy, rows, cfg, model, footprint, independent, bar.update)
         for res in results:
             write_episodes(res.episodes, args.out / f"{res.key}.parquet")
             summaries[res.key] = res.summary

@@ -226,8 +226,8 @@ def test_a_stage_cannot_read_a_key_it_does_not_declare(tmp_path):
     assert train.model_for("gain").hidden == train.model.hidden
     with pytest.raises(UndeclaredParamsError, match="reads params key world.dt"):
         _ = train.world.dt
-    with pytest.raises(UndeclaredParamsError, match="world.bicycle"):
-        train.world.bicycle()  # a block's method reads the whole block
+    with pytest.raises(UndeclaredParamsError, match="world.model_dump"):
+        train.world.model_dump()  # a block's method reads the whole block
     with pytest.raises(UndeclaredParamsError, match="architectures.mlp"):
         train.model_for("mlp")
     with pytest.raises(UndeclaredParamsError, match="reads params key evaluate"):

@@ -20,6 +20,7 @@ from multinav.data.scenarios import draw_split, read_scenarios, scenarios_to_tab
 from multinav.expert import solvers
 from multinav.expert.labeling import LabelingError, run_labeling
 from multinav.training.labels import load_imitation_set
+from multinav.world.dynamics import BicycleModel
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -77,7 +78,7 @@ def test_shards_hold_every_sample_and_the_summary_adds_up(tmp_path):
 def test_without_noise_each_state_is_the_model_step_of_the_previous(tmp_path):
     _, params, scenarios = make_inputs(tmp_path, noise={"enabled": False})
     run_labeling(params, scenarios, tmp_path / "labels", progress=False)
-    model = params.world.bicycle()
+    model = BicycleModel.from_params(params.world)
     starts = {sid: s.starts for sid, _, s in read_scenarios(scenarios)}
     for path in label_files(tmp_path / "labels"):
         table = pq.read_table(path)

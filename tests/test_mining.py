@@ -22,6 +22,7 @@ from multinav.training.mining import (
 )
 from multinav.training.run import run_training
 from multinav.world.batch import SceneBatch
+from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 
@@ -113,7 +114,7 @@ def test_label_starts_run_the_noise_free_expert_from_the_new_start(params):
     expert = ExpertPolicy.from_params(params.expert, params.world)
     first = expert.act(start.starts, start.targets, start.obstacles)
     np.testing.assert_allclose(traj.controls[0], first.controls, atol=1e-9)
-    model = params.world.bicycle()
+    model = BicycleModel.from_params(params.world)
     np.testing.assert_allclose(traj.states[1], model.step(start.starts, traj.controls[0][0]), atol=1e-12)
 
 

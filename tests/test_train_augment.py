@@ -14,7 +14,7 @@ from multinav.expert.rollout import ExpertPolicy
 from multinav.models.registry import build_model
 from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.loop import train_model
-from multinav.world.dynamics import angle_error
+from multinav.world.dynamics import BicycleModel, angle_error
 from multinav.world.scenarios import pairwise_distances
 
 
@@ -68,7 +68,7 @@ def test_dynamics_and_expert_do_not_see_the_motion(tmp_path):
     moved = scene.rigidly_moved(*motion)
     n = 2
     u = np.array([[0.7, -0.3], [-0.4, 0.5]])
-    model = params.world.bicycle()
+    model = BicycleModel.from_params(params.world)
     states = scene.states.copy()
     states[0, :n] = model.step(scene.states[0, :n], u)  # step, then move ...
     stepped_then_moved = replace(scene, states=states).rigidly_moved(*motion).states[0, :n]

@@ -68,23 +68,6 @@ class WorldParams(Block):
     vehicle_length: PositiveFloat = 2.5
     vehicle_width: PositiveFloat = 1.0
 
-    def bicycle(self):
-        from multinav.world.dynamics import BicycleModel
-
-        return BicycleModel(
-            dt=self.dt,
-            velocity_decay=self.velocity_decay,
-            pedal_gain=self.pedal_gain,
-            wheelbase=self.wheelbase,
-            pedal_max=self.pedal_max,
-            steer_max=self.steer_max,
-        )
-
-    def footprint(self):
-        from multinav.world.geometry import Footprint
-
-        return Footprint(length=self.vehicle_length, width=self.vehicle_width)
-
 
 # ---------------------------------------------------------------------------------------- sample
 def combination_key(vehicles: int, obstacles: int) -> str:
@@ -427,16 +410,6 @@ class EvaluateParams(Block):
         if self.n_jobs == 0 or self.n_jobs < -1:
             raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {self.n_jobs}")
         return self
-
-    def stop_rule(self):
-        from multinav.evaluation.closed_loop import StopRule
-
-        return StopRule(window=self.stop_window, tolerance=self.stop_tolerance)
-
-    def tolerances(self):
-        from multinav.evaluation.metrics import Tolerances
-
-        return Tolerances(position=self.position_tolerance, angle=self.angle_tolerance)
 
 
 # --------------------------------------------------------------------------------------- runtime

@@ -48,6 +48,11 @@ class StopRule:
     window: int = 10
     tolerance: float = 0.05
 
+    @classmethod
+    def from_params(cls, evaluate) -> StopRule:
+        """The stop rule of a :class:`multinav.config.EvaluateParams` block."""
+        return cls(window=evaluate.stop_window, tolerance=evaluate.stop_tolerance)
+
     def __post_init__(self) -> None:
         if self.window < 2:
             raise ValueError(f"stop window must hold at least 2 states, got {self.window}")

@@ -14,6 +14,7 @@ from pathlib import Path
 from multinav.config import WorldParams
 from multinav.evaluation.closed_loop import Policy
 from multinav.evaluation.policies import GoalSeekingPolicy
+from multinav.world.dynamics import BicycleModel
 
 PURSUIT = "pursuit"
 
@@ -51,7 +52,7 @@ def load_controller(
     if name not in names:
         raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(names)}")
     if name == PURSUIT:
-        policy = GoalSeekingPolicy(model=world.bicycle())
+        policy = GoalSeekingPolicy(model=BicycleModel.from_params(world))
         return policy, policy
     from multinav.models.policy import Policy as ModelPolicy
 

@@ -53,6 +53,11 @@ class Tolerances:
     position: float = 1.25
     angle: float = 0.2
 
+    @classmethod
+    def from_params(cls, evaluate) -> Tolerances:
+        """The tolerances of a :class:`multinav.config.EvaluateParams` block."""
+        return cls(position=evaluate.position_tolerance, angle=evaluate.angle_tolerance)
+
 
 @dataclass(frozen=True)
 class EpisodeMetrics:

@@ -17,9 +17,9 @@ import numpy as np
 import pyarrow as pa
 
 from multinav.config import EvaluateParams, combination_counts
-from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
+from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, chunked, rollout
 from multinav.evaluation.episodes import episodes_table
-from multinav.evaluation.metrics import EpisodeMetrics, episode_metrics, summarize
+from multinav.evaluation.metrics import EpisodeMetrics, Tolerances, episode_metrics, summarize
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
@@ -127,7 +127,7 @@ def evaluate_policy(
 
 def _run_batch(chunk, policy, independent_policy, cfg, model, footprint) -> list:
     """One batch of (key, row) pairs: per key, (key, episodes, (metrics, independent, table))."""
-    stop, tol = cfg.stop_rule(), cfg.tolerances()
+    stop, tol = StopRule.from_params(cfg), Tolerances.from_params(cfg)
 
     def score(r: Rollouts) -> EpisodeMetrics:
         return episode_metrics(r, footprint, tol, stop)

@@ -108,7 +108,7 @@ def runtime_table(params, rows: Sequence, models_dir: Path, progress=lambda jobs
     cfg = params.runtime
     groups = select_scenarios(rows, per_combination=cfg.scenarios_per_combination)
     torch.set_num_threads(cfg.threads)
-    bicycle = params.world.bicycle()
+    bicycle = BicycleModel.from_params(params.world)
     controllers = {}
     for arch in ARCHITECTURES:
         source = "original" if arch == "original" else Path(models_dir) / arch / "best.pt"

@@ -72,7 +72,7 @@ class CostSpec:
 
     @classmethod
     def from_params(cls, expert: ExpertParams, world: WorldParams) -> CostSpec:
-        return cls(world.bicycle(), expert.weights, expert.smoothness_form, expert.pair_counting)
+        return cls(BicycleModel.from_params(world), expert.weights, expert.smoothness_form, expert.pair_counting)
 
     def original(self) -> CostSpec:
         """The same weights and physics with the original's quirks switched on."""

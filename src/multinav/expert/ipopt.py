@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from multinav.expert.cost import OBSTACLE_EPS, CostSpec, predicted_states
-from multinav.expert.solvers import Problem, Solution, _Base
+from multinav.expert.problem import Problem, Solution, _Base
 
 NEAR = 0.1
 """Distance (m) below which the hinge functions continue as Taylor polynomials."""

@@ -74,8 +74,7 @@ def original_architecture(bounds: tuple[float, float] = (1.0, 0.8)) -> GraphCont
     """An untrained ``agnn`` of exactly the released checkpoint's shape."""
     from multinav.models.registry import build_model
 
-    return build_model("agnn", ModelParams(hidden=80, blocks=2, latent=None, norm="batch"),
-                       bounds=bounds)  # fmt: skip
+    return build_model("original", bounds=bounds)
 
 
 def _read(path: Path) -> Any:

@@ -28,6 +28,8 @@ from multinav.models.layers import Norm
 TRAINABLE: tuple[str, ...] = TRAINABLE_ARCHITECTURES  # the one list, kept in config.py
 PRETRAINED: tuple[str, ...] = ("original",)
 ARCHITECTURES: tuple[str, ...] = TRAINABLE + PRETRAINED
+ORIGINAL_PARAMS = ModelParams(hidden=80, blocks=2, latent=None, norm="batch")
+"""The released checkpoint's ``agnn``: width 80, two blocks, K = the layer width, BatchNorm."""
 
 
 def _u_attention(latent: int | None, norm: Norm, **flags) -> ConvFactory:
@@ -83,13 +85,13 @@ def build_model(
     *,
     bounds: tuple[float, float] = (1.0, 0.8),
 ) -> GraphController:
-    """A freshly initialised model of architecture ``name`` (``original`` loads the released
-    weights and ignores ``params``). ``bounds`` = (pedal_max, steer_max) scale the tanh output."""
+    """A freshly initialised model of architecture ``name``; ``original`` is the released
+    checkpoint's shape (:data:`ORIGINAL_PARAMS`, ``params`` ignored), untrained: its weights come
+    from :func:`multinav.models.checkpoint.load_original`. ``bounds`` = (pedal_max, steer_max)
+    scale the tanh output."""
     check_architecture(name)
     if name == "original":
-        from multinav.models.checkpoint import load_original
-
-        return load_original(bounds=bounds)
+        name, params = "agnn", ORIGINAL_PARAMS
     params = params or ModelParams()
     if params.edge_geometry and name not in EDGE_GEOMETRY_ARCHITECTURES:
         raise ValueError(

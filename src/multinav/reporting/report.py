@@ -20,6 +20,7 @@ from multinav.reporting.claims import claims_section
 from multinav.reporting.failures import failure_breakdown, failure_table
 from multinav.reporting.imitation_fit import fit_table, proximity_breakdown, proximity_table, validation_losses
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
+from multinav.world.geometry import Footprint
 
 
 def _load_json(path: Path) -> dict | None:
@@ -117,7 +118,7 @@ def build_report(
     runtime = _load_json(metrics_dir / "runtime.json") or {}
     histories = {p.parent.name: json.loads(p.read_text()) for p in sorted(models_dir.glob("*/history.json"))}
     labels = _load_json(labels_dir / "summary.json")
-    footprint = params.world.footprint()
+    footprint = Footprint.from_params(params.world)
 
     sections = [
         "# multinav: results beside the paper\n",

@@ -25,10 +25,11 @@ import numpy as np
 
 from multinav.config import Params
 from multinav.data.scenarios import draw_split
-from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
+from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
 from multinav.world.batch import SceneBatch
+from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 
@@ -77,8 +78,8 @@ def run_policy(policy: Policy, scenarios: Sequence[Scenario], params: Params) ->
     """``policy`` in closed loop on ``scenarios`` as the evaluation runs it, one batch of
     ``evaluate.batch_size`` scenes (of one combination, so no padding) at a time."""
     cfg = params.evaluate
-    model = params.world.bicycle()
-    stop = cfg.stop_rule()
+    model = BicycleModel.from_params(params.world)
+    stop = StopRule.from_params(cfg)
     policy = chunked(policy, cfg.chunk_scenes)
     groups: dict[tuple[int, int], list[Scenario]] = {}
     for s in scenarios:

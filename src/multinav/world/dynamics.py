@@ -50,6 +50,12 @@ class BicycleModel:
     pedal_max: float = 1.0
     steer_max: float = 0.8
 
+    @classmethod
+    def from_params(cls, world) -> BicycleModel:
+        """The model of a :class:`multinav.config.WorldParams` block."""
+        return cls(dt=world.dt, velocity_decay=world.velocity_decay, pedal_gain=world.pedal_gain,
+                   wheelbase=world.wheelbase, pedal_max=world.pedal_max, steer_max=world.steer_max)
+
     @property
     def control_bounds(self) -> np.ndarray:
         """Upper bounds ``[pedal_max, steer_max]``; the lower bounds are their negatives."""

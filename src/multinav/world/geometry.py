@@ -26,6 +26,11 @@ class Footprint:
     length: float = 2.5
     width: float = 1.0
 
+    @classmethod
+    def from_params(cls, world) -> Footprint:
+        """The footprint of a :class:`multinav.config.WorldParams` block."""
+        return cls(length=world.vehicle_length, width=world.vehicle_width)
+
     @property
     def half_extents(self) -> np.ndarray:
         return np.array([self.length / 2, self.width / 2])
