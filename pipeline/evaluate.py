@@ -1,6 +1,6 @@
 """Stage `evaluate@{arch}`: closed-loop rollouts on the test scenarios -> episodes and metrics.
 
-Writes ``{out}/v{N}_o{M}.parquet`` (the episode tables of multinav.evaluation.episodes) and
+Writes ``{out}/v{N}_o{M}.parquet`` (the episode tables of multinav.evaluation.episodes),
 ``{metrics}`` (JSON keyed ``v{N}_o{M}`` with success_to_goal, collision_rate, step_efficiency,
 episodes, all_success_share, trajectory_efficiency, ...), ``{summary}`` (the means over those rows,
 multinav.evaluation.metrics.headline), and logs one MLflow run.
@@ -18,12 +18,10 @@ from tqdm import tqdm
 
 from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
-from multinav.evaluation.controllers import controller_names, load_controller
+from multinav.evaluation.controllers import controller_names, evaluate_controller, summary_lines
 from multinav.evaluation.episodes import write_episodes
 from multinav.evaluation.metrics import headline
-from multinav.evaluation.runner import evaluate_policy, select_scenarios
-from multinav.world.dynamics import BicycleModel
-from multinav.world.geometry import Footprint
+from multinav.evaluation.runner import select_scenarios
 
 
 def main() -> None:
@@ -44,35 +42,24 @@ def main() -> None:
     if args.arch not in controller_names():
         parser.error(f"unknown architecture {args.arch!r}; choose one of {', '.join(controller_names())}")
     rows = read_scenarios(args.scenarios)
-    groups = select_scenarios(rows, cfg.combinations, cfg.scenarios_per_combination)
-    total = sum(len(g) for g in groups.values())
-    torch.manual_seed(cfg.seed)
-    policy, independent = load_controller(args.arch, args.model, params.world, args.device)
-    if not cfg.step_efficiency:
-        independent = None
-
+    total = sum(map(len, select_scenarios(rows, cfg.combinations, cfg.scenarios_per_combination).values()))
     args.out.mkdir(parents=True, exist_ok=True)
     for stale in args.out.glob("*.parquet"):
         stale.unlink()
     summaries: dict[str, dict] = {}
     start = time.perf_counter()
     with tqdm(total=total, desc=f"evaluate {args.arch}", unit="ep") as bar:
-        model, footprint = BicycleModel.from_params(params.world), Footprint.from_params(params.world)
-        results = evaluate_policy(policy, rows, cfg, model, footprint, independent, bar.update)
-        for res in results:
+        for res in evaluate_controller(args.arch, args.model, cfg, params.world, rows,
+                                       device=args.device, progress=bar.update):  # fmt: skip
             write_episodes(res.episodes, args.out / f"{res.key}.parquet")
             summaries[res.key] = res.summary
     seconds = time.perf_counter() - start
-    args.metrics.parent.mkdir(parents=True, exist_ok=True)
-    args.metrics.write_text(json.dumps(summaries, indent=2) + "\n")
-    if args.summary:
-        args.summary.parent.mkdir(parents=True, exist_ok=True)
-        args.summary.write_text(json.dumps(headline(summaries), indent=2) + "\n")
+    for path, content in ((args.metrics, summaries), (args.summary, headline(summaries) if args.summary else None)):
+        if path:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(content, indent=2) + "\n")
     print(f"{args.arch}: {total} episodes in {seconds:.1f} s -> {args.out}, {args.metrics}")
-    for key, s in summaries.items():
-        rate = "-" if s["collision_rate"] is None else f"{s['collision_rate']:.2e}"
-        eff = "-" if s["step_efficiency"] is None else f"{s['step_efficiency']:.3f}"
-        print(f"  {key}: success {s['success_to_goal']:.4f}  collisions/m {rate}  step eff {eff}")
+    print("\n".join(summary_lines(summaries)))
     if not args.no_mlflow:
         _log_run(args, params, summaries, seconds)
 

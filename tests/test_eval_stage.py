@@ -68,6 +68,13 @@ def test_evaluate_stage_script(tmp_path, repo_root):
     for summary in metrics.values():
         assert summary["episodes"] == 3
         assert set(summary) >= {"success_to_goal", "collision_rate", "step_efficiency"}
+    cli = subprocess.run(
+        [sys.executable, "-m", "multinav", "evaluate", "pursuit", "--params", str(tmp_path / "params.yaml"),
+         "--scenarios", str(tmp_path / "test.parquet"), "--metrics", str(tmp_path / "cli.json")],
+        capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert cli.returncode == 0, cli.stderr
+    assert (tmp_path / "cli.json").read_bytes() == (tmp_path / "m" / "pursuit.json").read_bytes()
+    assert "v2_o0: success" in cli.stdout and "mean: success" in cli.stdout
     summary = json.loads((tmp_path / "s" / "pursuit.json").read_text())
     assert summary["rows"] == 2 and summary["success_3plus"] is None
     assert summary["success"] == pytest.approx(np.mean([s["success_to_goal"] for s in metrics.values()]))
@@ -117,3 +124,16 @@ def test_an_evaluation_records_the_weights_and_labels_it_ran(tmp_path):
     released = provenance("original", None)["checkpoint_sha256"]
     assert released == hashlib.sha256(original_path().read_bytes()).hexdigest()
     assert provenance("pursuit", None) == {"checkpoint_sha256": "none", "labels_sha256": "none"}
+
+
+def test_multinav_evaluate_names_a_bad_request_in_one_line(tmp_path):
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(default_params_raw(tmp_path)))
+    rows = draw_split("test", [Combination(vehicles=1, obstacles=0, scenarios=2)], 0, LayoutParams())
+    write_scenarios(scenarios_to_table("test", rows), tmp_path / "test.parquet")
+    base = [sys.executable, "-m", "multinav", "evaluate", "--params", str(tmp_path / "params.yaml"),
+            "--scenarios", str(tmp_path / "test.parquet")]  # fmt: skip
+    for args, words in ((["pursuit", "--combinations", "v1_o0", "v9_o9"], "v9_o9"),
+                        ([str(tmp_path / "nothing.pt")], "no such checkpoint")):  # fmt: skip
+        out = subprocess.run([*base, *args], capture_output=True, text=True, cwd=tmp_path)
+        assert out.returncode == 2 and words in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml", "test.parquet"]

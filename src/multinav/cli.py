@@ -66,7 +66,48 @@ def validate_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def evaluate_command(args: argparse.Namespace) -> int:
+    """Evaluate a checkpoint (file or folder), `original` or `pursuit` in closed loop and print
+    its table; writes files only where --metrics or --summary names them."""
+    import json
+
+    from multinav.config import ConfigError, load_params
+    from multinav.data.scenarios import read_scenarios
+    from multinav.evaluation.controllers import PURSUIT, checkpoint_file, evaluate_controller, summary_lines
+    from multinav.evaluation.metrics import headline
+    from multinav.models.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        params = load_params(args.params)
+        update = {"step_efficiency": False} if args.no_step_efficiency else {}
+        if args.combinations:
+            update["combinations"] = args.combinations
+        if args.per_combination:
+            update["scenarios_per_combination"] = args.per_combination
+        evaluate = params.evaluate.model_validate({**params.evaluate.model_dump(), **update})
+        if args.controller in ("original", PURSUIT):
+            name, checkpoint = args.controller, None
+        else:
+            checkpoint = checkpoint_file(args.controller)
+            name = load_checkpoint(checkpoint)[1]["architecture"]
+        rows = read_scenarios(args.scenarios)
+        summaries = {r.key: r.summary for r in evaluate_controller(name, checkpoint, evaluate, params.world, rows)}
+    except (ConfigError, CheckpointError, ValueError, OSError) as err:
+        print(f"multinav evaluate: {err}", file=sys.stderr)
+        return 2
+    print(f"{args.controller} ({name}):")
+    print("\n".join(summary_lines(summaries)))
+    summary = headline(summaries)
+    print("  mean: " + "  ".join(f"{k} {v:.4g}" for k, v in summary.items() if v is not None))
+    for path, content in ((args.metrics, summaries), (args.summary, summary)):
+        if path:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(content, indent=2) + "\n")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "evaluate": evaluate_command,
     "params": params_command,
     "profile": profile_command,
     "validate": validate_command,
@@ -82,6 +123,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="a file name in profiles/ without .yaml")
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--profiles", default="profiles")
+    p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
+    p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
+    p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")
+    p.add_argument("--scenarios", type=Path, default=Path("data/scenarios/test.parquet"))
+    p.add_argument("--combinations", nargs="+", metavar="vN_oM", help="default: evaluate.combinations")
+    p.add_argument("--per-combination", type=int, help="first K scenarios of each (default: the params')")
+    p.add_argument("--no-step-efficiency", action="store_true", help="skip the one-vehicle-at-a-time rerun")
+    p.add_argument("--metrics", type=Path, help="write the per-combination metrics JSON here")
+    p.add_argument("--summary", type=Path, help="write the summary JSON here")
     p = sub.add_parser("validate", help=validate_command.__doc__)
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--stamp", type=Path, help="write this file when valid (the `validate` stage's output)")

@@ -85,3 +85,39 @@ def provenance(name: str, checkpoint: str | Path | None) -> dict[str, str]:
     path = checkpoint_file(checkpoint)
     labels = load_checkpoint(path)[1]["extra"].get("data_hash", "unknown")
     return {"checkpoint_sha256": sha256(path), "labels_sha256": str(labels)}
+
+
+def evaluate_controller(
+    name: str,
+    checkpoint: str | Path | None,
+    evaluate,
+    world: WorldParams,
+    rows,
+    *,
+    device: str = "cpu",
+    progress=None,
+):
+    """Controller ``name`` (weights from ``checkpoint``) in closed loop on the test ``rows`` that
+    ``evaluate`` (an :class:`~multinav.config.EvaluateParams`) selects: one
+    :class:`~multinav.evaluation.runner.CombinationResult` per combination, in key order, yielded
+    as each finishes. What the ``evaluate`` stage and ``multinav evaluate`` both run."""
+    import torch
+
+    from multinav.evaluation.runner import evaluate_policy
+    from multinav.world.geometry import Footprint
+
+    torch.manual_seed(evaluate.seed)
+    policy, independent = load_controller(name, checkpoint, world, device)
+    model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
+    alone = independent if evaluate.step_efficiency else None
+    return evaluate_policy(policy, rows, evaluate, model, footprint, alone, progress)
+
+
+def summary_lines(summaries: dict[str, dict]) -> list[str]:
+    """One printed line per combination: success, collisions per metre, step efficiency."""
+    lines = []
+    for key, s in summaries.items():
+        rate = "-" if s["collision_rate"] is None else f"{s['collision_rate']:.2e}"
+        eff = "-" if s["step_efficiency"] is None else f"{s['step_efficiency']:.3f}"
+        lines.append(f"  {key}: success {s['success_to_goal']:.4f}  collisions/m {rate}  step eff {eff}")
+    return lines
