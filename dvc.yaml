@@ -13,6 +13,7 @@ stages:
       - train
       - model
       - architectures
+      - mine
       - evaluate
       - runtime
       - report
@@ -52,22 +53,53 @@ stages:
       - reports/metrics/label_timing.json:   # wall times: outside data/labels, so equal labels hash equal
           cache: false
 
+  mine:           # collision mining rounds, off unless mine.enabled: `dvc repro mine@agnn`
+    foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
+    do:
+      cmd: python pipeline/mine.py --arch ${item} --params params.yaml --labels data/labels --out data/mined/${item}
+      deps:
+        - data/params.valid
+        - pipeline/mine.py
+        - src/multinav/training
+        - src/multinav/models
+        - src/multinav/expert
+        - src/multinav/evaluation
+        - data/labels
+      params:
+        - mine
+        - sample
+        - world
+        - expert
+        - label
+        - train
+        - model
+        - architectures.${item}
+        - evaluate
+      outs:
+        - data/mined/${item}:
+            persist: true   # finished rounds survive a kill and a rerun
+
   train:          # one stage per architecture: `dvc repro train@agnn`
     foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
     do:
-      cmd: python pipeline/train.py --arch ${item} --params params.yaml --labels data/labels --out data/models/${item}
+      cmd: >-
+        python pipeline/train.py --arch ${item} --params params.yaml --labels data/labels
+        --mined data/mined/${item} --out data/models/${item}
       deps:
         - data/params.valid
         - pipeline/train.py
         - src/multinav/training
         - src/multinav/models
         - data/labels
+        - data/mined/${item}
       params:
         - train
         - model
         - architectures.${item}
         - world.pedal_max
         - world.steer_max
+        - mine.enabled
+        - mine.architectures
       outs:
         - data/models/${item}:
             persist: true   # last.pt lets an interrupted run resume

@@ -122,6 +122,15 @@ model:            # graph controllers; `original` (the released checkpoint) keep
   norm: batch     # batch (faithful) | layer | none
   radius: null    # distance gate in m; null = the paper's dense graph
 
+mine:             # collision mining (mine@{arch}); a deviation, off: the paper trains on the expert's runs only
+  enabled: false  # true: train@{arch} also trains on the samples mine@{arch} found, for the architectures below
+  architectures: [agnn]
+  rounds: 1                     # round r mines with the model of the labels + rounds 1..r-1
+  scenarios_per_combination: 300   # fresh scenarios per training combination and round (split `mine`)
+  steps_before_contact: 10      # a new start is the scene this many steps before the first contact
+  expert_steps: 40              # the expert's noise-free run from each new start
+  n_jobs: -1
+
 evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 25 x 4000)
   seed: 0
   max_steps: 200

@@ -135,3 +135,49 @@ def test_extra_samples_join_the_training_split_only(params, tmp_path, monkeypatc
     assert int(logged["mined"]["data.samples_train"]) == int(logged["plain"]["data.samples_train"]) + len(extra)
     assert int(logged["mined"]["data.trajectories_train"]) == int(logged["plain"]["data.trajectories_train"]) + 5
     assert logged["mined"]["data.samples_extra"] == str(len(extra))
+
+
+def _mining_params(tmp_path, **mine):
+    raw = default_params_raw(tmp_path)
+    raw["sample"]["train"] = [{"vehicles": v, "obstacles": o, "scenarios": 4} for v, o in ((2, 0), (1, 1))]
+    raw["expert"]["horizon"] = 5
+    raw["train"] = {"max_epochs": 1, "batch_size": 64, "seed": 0}
+    raw["model"] = {"hidden": 8}
+    raw["evaluate"] = {**raw["evaluate"], "max_steps": 60}
+    raw["mine"] = {"enabled": True, "architectures": ["mlp"], "rounds": 2, "scenarios_per_combination": 6,
+                   "steps_before_contact": 3, "expert_steps": 4, "n_jobs": 1, **mine}  # fmt: skip
+    return parse_params(raw)
+
+
+def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_path, monkeypatch):
+    import hashlib
+
+    from multinav.training.mining import mine_rounds, mined_samples
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    params, data, out = _mining_params(tmp_path), synthetic_set(), tmp_path / "mined"
+    summary = mine_rounds("mlp", params, data, "labels", out, log=lambda _: None)
+    assert [r["round"] for r in summary["rounds"]] == [1, 2]
+    assert (out / "r0/model/best.pt").is_file() and (out / "r1/model/best.pt").is_file()
+    assert not (out / "r2/model").exists()  # the last round's model is train@mlp's to train
+    for entry in summary["rounds"]:
+        assert entry["episodes"] == 12 and 0 <= entry["contact_share"] <= 1
+    extra, digest = mined_samples(out, seed=0)
+    assert len(extra) == sum(r["samples"] for r in summary["rounds"]) > 0  # a one-epoch MLP does collide
+    files = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*") if p.is_file()}
+
+    said = []
+    assert mine_rounds("mlp", params, data, "labels", out, log=said.append) == summary
+    assert not any(line.startswith("mlp epoch") or "contact in" in line for line in said), said  # no work redone
+    assert {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*") if p.is_file()} == files
+
+    changed = _mining_params(tmp_path, expert_steps=3)
+    said = []
+    mine_rounds("mlp", changed, data, "labels", out, log=said.append)
+    assert any("starting afresh" in line for line in said)
+    assert mined_samples(out, seed=0)[1] != digest
+
+    off = _mining_params(tmp_path, enabled=False)
+    assert mine_rounds("mlp", off, None, "", tmp_path / "off") == {"mined": False, "rounds": []}
+    assert mined_samples(tmp_path / "off", seed=0) == (None, "")

@@ -375,6 +375,33 @@ EDGE_GEOMETRY_ARCHITECTURES = ("agnn", "agnn_no_concat", "agnn_no_unet", "transf
 """The architectures whose graph layer takes edge attributes: U-Attention and TransformerConv."""
 
 
+# ------------------------------------------------------------------------------------------ mine
+class MineParams(Block):
+    """The ``mine@{arch}`` stage: collision mining, rounds of DAgger restricted to contacts (a
+    deviation, off by default; :mod:`multinav.training.mining`)."""
+
+    enabled: bool = False
+    """``train@{arch}`` also trains on the samples ``mine@{arch}`` found, for the architectures below."""
+    architectures: list[ArchName] = ["agnn"]
+    """Which architectures mine (``mine@{arch}`` of the others writes nothing)."""
+    rounds: PositiveInt = 1
+    """Round r mines with the model trained on the labels and rounds 1..r-1."""
+    scenarios_per_combination: PositiveInt = 300
+    """Fresh scenarios per training combination and round (split ``mine``, the training placement)."""
+    steps_before_contact: NonNegInt = 10
+    """A new start is the scene this many steps before an episode's first contact."""
+    expert_steps: PositiveInt = 40
+    """The expert's noise-free run from each new start."""
+    n_jobs: int = -1
+    """Expert worker processes (-1: every CPU)."""
+
+    @model_validator(mode="after")
+    def _n_jobs(self) -> MineParams:
+        if self.n_jobs == 0 or self.n_jobs < -1:
+            raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {self.n_jobs}")
+        return self
+
+
 # -------------------------------------------------------------------------------------- evaluate
 CombinationKey = Annotated[str, Field(pattern=r"^v[1-9][0-9]*_o[0-9]+$")]
 
@@ -462,6 +489,7 @@ class Params(Block):
     model: ModelParams = ModelParams()
     architectures: dict[ArchName, ModelOverrides] = {}
     """Per-architecture overrides of ``model``; ``train@{arch}`` depends only on its own entry."""
+    mine: MineParams = MineParams()
     evaluate: EvaluateParams = EvaluateParams()
     runtime: RuntimeParams = RuntimeParams()
     report: ReportParams = ReportParams()
@@ -545,7 +573,9 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "validate": BLOCKS,
     "sample": ("sample",),
     "label": ("world", "expert", "label"),
-    "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max"),
+    "mine": ("mine", "sample", "world", "expert", "label", "train", "model", "architectures.{arch}", "evaluate"),
+    "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max", "mine.enabled",
+              "mine.architectures"),
     "evaluate": ("evaluate", "world"),
     "runtime": ("runtime", "expert", "world"),
     "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",

@@ -13,13 +13,18 @@ authors' follow-up work on collision mining):
    without state noise (the learner's own states are the perturbation);
 4. add those samples to the training split (:func:`multinav.training.run.run_training`, ``extra``).
 
-This is a deviation from the paper, which trains on the expert's trajectories only; it is driven
-by ``experiments/collision_mining.py`` and never by the default pipeline.
+This is a deviation from the paper, which trains on the expert's trajectories only. The stage
+``mine@{arch}`` (:func:`mine_rounds`) runs ``mine.rounds`` rounds; round r mines with the model
+trained on the labels and the samples of rounds 1..r-1, and ``train@{arch}`` trains on the labels
+and every round's samples when ``mine.enabled`` (:func:`mined_samples`).
 """
 
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +33,7 @@ from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
+from multinav.training.dataset import ImitationSet
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
@@ -115,3 +121,130 @@ def label_starts(
                    disable=not progress)  # fmt: skip
     done = {tag[0]: traj for tag, traj in results}
     return [done[i] for i in range(len(jobs))]
+
+
+MINE_EXPERIMENT = "multinav-mine"
+SUMMARY = "summary.json"
+
+
+def mining_settings(params: Params, arch: str) -> dict:
+    """What the mined samples of ``arch`` depend on; a change starts the rounds afresh."""
+    mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "n_jobs"})
+    blocks = {name: getattr(params, name).model_dump(mode="json")
+              for name in ("sample", "world", "expert", "train", "evaluate")}  # fmt: skip
+    label = params.label.model_dump(mode="json", exclude={"n_jobs", "backend", "scheduler_address"})
+    return {"arch": arch, "mine": mine, "model": params.model_for(arch).model_dump(mode="json"),
+            "label": label, **blocks}  # fmt: skip
+
+
+def mined_samples(directory: str | Path, seed: int) -> tuple[ImitationSet | None, str]:
+    """The samples of every round ``mine@{arch}`` completed in ``directory`` (its summary lists
+    them) as one imitation set, and their content hash; ``(None, "")`` when there are none."""
+    directory = Path(directory)
+    summary = directory / SUMMARY
+    rounds = json.loads(summary.read_text()).get("rounds", []) if summary.is_file() else []
+    return _samples([directory / entry["file"] for entry in rounds], seed)
+
+
+def _samples(files: list[Path], seed: int) -> tuple[ImitationSet | None, str]:
+    import hashlib
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from multinav.training.labels import imitation_set_from_table
+
+    if not files:
+        return None, ""
+    digest = hashlib.sha256(b"".join(hashlib.sha256(f.read_bytes()).digest() for f in files)).hexdigest()
+    tables = [t for t in map(pq.read_table, files) if t.num_rows]
+    if not tables:  # rounds without a single contact
+        return None, digest
+    extra, _ = imitation_set_from_table(pa.concat_tables(tables), seed=seed + len(files))
+    return extra, digest
+
+
+def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, out_dir: str | Path,
+                log=print) -> dict:  # fmt: skip
+    """The ``mine@{arch}`` stage: ``mine.rounds`` rounds into ``out_dir``, each finished step kept
+    (``r{k}/model/`` the model round k + 1 mines with, ``r{k}/samples.parquet`` and
+    ``r{k}/stats.json`` what round k found), then ``summary.json``. Settings other than the
+    folder's start it afresh. Returns the summary."""
+    import shutil
+
+    from multinav.evaluation.controllers import load_controller
+    from multinav.training.run import run_training
+
+    out_dir = Path(out_dir)
+    cfg = params.mine
+    settings = mining_settings(params, arch)
+    if not (cfg.enabled and arch in cfg.architectures):
+        summary = {"mined": False, "rounds": []}
+        _write_json(out_dir / SUMMARY, summary)
+        return summary
+    stamp = out_dir / "settings.json"
+    if out_dir.exists() and (not stamp.is_file() or json.loads(stamp.read_text()) != settings):
+        log(f"mine {arch}: {out_dir} holds other settings; starting afresh")
+        shutil.rmtree(out_dir)
+    _write_json(stamp, settings)
+    rounds = []
+    for r in range(1, cfg.rounds + 1):
+        model_dir = out_dir / f"r{r - 1}" / "model"
+        extra, mined_hash = _samples([out_dir / e["file"] for e in rounds], params.train.seed)
+        run_training(arch, params, data, combined_hash(data_hash, mined_hash), model_dir,
+                     experiment=MINE_EXPERIMENT, extra=extra, log=log)  # fmt: skip
+        folder = out_dir / f"r{r}"
+        if not (folder / "stats.json").is_file():
+            policy, _ = load_controller(arch, model_dir, params.world)
+            stats = _mine_one_round(policy, params, r, folder, log)
+            _write_json(folder / "stats.json", {**stats, "round": r})
+        rounds.append({**json.loads((folder / "stats.json").read_text()), "file": f"r{r}/samples.parquet"})
+    summary = {"mined": True, "rounds": rounds}
+    _write_json(out_dir / SUMMARY, summary)
+    return summary
+
+
+def combined_hash(data_hash: str, mined_hash: str) -> str:
+    import hashlib
+
+    return data_hash if not mined_hash else hashlib.sha256(f"{data_hash}+{mined_hash}".encode()).hexdigest()
+
+
+def _mine_one_round(policy: Policy, params: Params, round_: int, folder: Path, log) -> dict:
+    """Roll ``policy`` out on round ``round_``'s fresh scenarios, label the expert from before
+    every first contact, write ``folder/samples.parquet``; the round's counts."""
+    import pyarrow.parquet as pq
+
+    from multinav.data.labels import trajectories_to_table
+    cfg = params.mine
+    footprint = Footprint.from_params(params.world)
+    by_combo: dict[str, list] = {}
+    for sid, _, scenario in mining_scenarios(params, cfg.scenarios_per_combination, round_ - 1):
+        by_combo.setdefault(scenario.key, []).append((sid, scenario))
+    starts, contacts = [], {}
+    for key, group in by_combo.items():
+        found, offset = [], 0
+        for part in run_policy(policy, [s for _, s in group], params):
+            for e, step, scenario in mining_starts(part, footprint, cfg.steps_before_contact):
+                found.append((f"{group[offset + e][0]}@{step}", scenario))
+            offset += len(part.steps)
+        contacts[key] = len(found) / len(group)
+        starts += found
+        log(f"mine r{round_} {key}: contact in {len(found)} of {len(group)} episodes")
+    n_jobs = (os.cpu_count() or 1) if cfg.n_jobs == -1 else cfg.n_jobs
+    trajectories = label_starts(params, starts, cfg.expert_steps, n_jobs)
+    table = trajectories_to_table(trajectories)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / ".samples.parquet.tmp"
+    pq.write_table(table, tmp, compression="zstd")
+    tmp.replace(folder / "samples.parquet")
+    episodes = sum(len(g) for g in by_combo.values())
+    return {"episodes": episodes, "contact_share": len(starts) / episodes, "contact_share_by_combination": contacts,
+            "trajectories": len(trajectories), "samples": table.num_rows}  # fmt: skip
+
+
+def _write_json(path: Path, content) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(content, indent=2) + "\n")
+    tmp.replace(path)
