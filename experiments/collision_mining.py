@@ -47,10 +47,10 @@ from multinav.config import TRAINABLE_ARCHITECTURES, load_params
 from multinav.data.labels import trajectories_to_table
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.runner import select_scenarios
+from multinav.reporting.compare import lead
 from multinav.reporting.paper import DISPLAY
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from compare_rows import lead  # noqa: E402
 from data_scaling import evaluate_once, summarise, summary_cells  # noqa: E402
 
 from multinav.world.geometry import Footprint

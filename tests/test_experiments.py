@@ -1,9 +1,8 @@
 """experiments/: data_scaling.py runs the same optimiser steps at every data share; obstacle_fit.py's bands;
-collision_mining.py's shared-samples mode and its A-GNN lead count; compare_rows.py."""
+collision_mining.py's shared-samples mode and its A-GNN lead count."""
 
 import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -136,50 +135,3 @@ def test_shared_samples_mode_refuses_bad_arguments_before_any_work(
     assert not (tmp_path / "out").exists()  # nothing was written
 
 
-@pytest.fixture(scope="module")
-def compare():
-    return script("compare_rows")
-
-
-def test_compare_rows_pairs_lead_and_table(compare, tmp_path):
-    assert compare.parse_pairs(["agnn=a.json", "mlp=b/c.json"]) == {"agnn": Path("a.json"), "mlp": Path("b/c.json")}
-    for bad in (["agnn"], ["=a.json"], ["agnn="], ["agnn=a", "agnn=b"]):
-        with pytest.raises(ValueError):
-            compare.parse_pairs(bad)
-    metrics = {
-        "agnn": {"v1_o1": {"success_to_goal": 0.5, "collision_rate": 0.01},
-                 "v3_o0": {"success_to_goal": 0.7, "collision_rate": 0.02},
-                 "v4_o1": {"success_to_goal": 0.4, "collision_rate": 0.05}},
-        "mlp": {"v1_o1": {"success_to_goal": 0.9, "collision_rate": 0.03},
-                "v3_o0": {"success_to_goal": 0.6, "collision_rate": 0.02},
-                "v4_o1": {"success_to_goal": 0.4, "collision_rate": 0.04}},
-    }  # fmt: skip
-    result = compare.lead(metrics, "agnn")
-    assert result["success_best_3plus"] == [1, 2]  # v3_o0 won, v4_o1 tied (not a win); v1_o1 is not checked
-    assert result["success_behind"] == [["v4_o1", "mlp", 0.4, 0.4]]
-    assert result["collisions_lowest"] == [2, 3] and result["collisions_above"][0][0] == "v4_o1"
-    table = compare.row_table(metrics).splitlines()
-    assert table[0] == "| row | agnn success | mlp success | agnn coll./m | mlp coll./m |"
-    assert table[3] == "| v3_o0 | 0.700 | 0.600 | 2.00e-02 | 2.00e-02 |"
-
-
-def test_compare_rows_refuses_mismatched_files(compare, tmp_path, monkeypatch, capsys):
-    (tmp_path / "a.json").write_text(json.dumps({"v1_o0": {"success_to_goal": 1.0, "collision_rate": None}}))
-    (tmp_path / "b.json").write_text(json.dumps({"v2_o0": {"success_to_goal": 1.0, "collision_rate": None}}))
-    cases = [
-        ([f"agnn={tmp_path / 'a.json'}", f"mlp={tmp_path / 'b.json'}"], "cover different combinations"),
-        ([f"agnn={tmp_path / 'a.json'}", f"mlp={tmp_path / 'none.json'}"], "no such metrics file"),
-        ([f"mlp={tmp_path / 'a.json'}"], "--lead agnn is not among"),
-    ]
-    for pairs, message in cases:
-        monkeypatch.setattr("sys.argv", ["compare_rows.py", "--metrics", *pairs])
-        with pytest.raises(SystemExit):
-            compare.main()
-        assert message in capsys.readouterr().err
-
-
-def test_compare_rows_paper_columns_are_table_one(compare):
-    columns = compare.paper_columns(["agnn", "mlp"], ["v3_o1", "v6_o2"])
-    assert list(columns) == ["paper agnn", "paper mlp"]
-    assert columns["paper agnn"]["v3_o1"]["success_to_goal"] == 0.9706  # Table I, 3 vehicles 1 obstacle
-    assert columns["paper mlp"]["v3_o1"]["collision_rate"] == 0.018927

@@ -106,7 +106,27 @@ def evaluate_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def compare_command(args: argparse.Namespace) -> int:
+    """Put metrics files (NAME=FILE) side by side row by row and count the rows a model leads."""
+    import json
+
+    from multinav.reporting.compare import comparison, parse_pairs
+
+    try:
+        text, result = comparison(parse_pairs(args.metrics), args.lead, args.paper)
+    except ValueError as err:
+        print(f"multinav compare: {err}", file=sys.stderr)
+        return 2
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "compare": compare_command,
     "evaluate": evaluate_command,
     "params": params_command,
     "profile": profile_command,
@@ -123,6 +143,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="a file name in profiles/ without .yaml")
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--profiles", default="profiles")
+    p = sub.add_parser("compare", help=compare_command.__doc__)
+    p.add_argument("metrics", nargs="+", help="NAME=FILE pairs of per-combination metrics JSON")
+    p.add_argument("--lead", default="agnn", help="the model checked against all the others")
+    p.add_argument("--paper", nargs="*", default=[], help="the paper's Table I columns to add (agnn, gain, ...)")
+    p.add_argument("--out", type=Path, help="also write the markdown here (and the counts beside it as .json)")
     p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
     p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
     p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")

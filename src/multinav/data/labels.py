@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,6 +53,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from multinav.expert.rollout import ExpertTrajectory
+from multinav.files import atomic_write
 from multinav.world.scenarios import Scenario
 
 LABEL_SCHEMA = pa.schema(
@@ -137,15 +137,6 @@ def read_receipt(directory: Path, plan: ShardPlan) -> dict | None:
     return data if data.get("sha256") == file_sha256(parquet) else None
 
 
-def _atomic_write_bytes(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def trajectories_to_table(trajectories: list[ExpertTrajectory]) -> pa.Table:
     cols: dict[str, list] = {name: [] for name in LABEL_SCHEMA.names}
     for traj in trajectories:
@@ -196,13 +187,13 @@ def write_shard(directory: Path, plan: ShardPlan, trajectories: list[ExpertTraje
     returns the receipt."""
     table = trajectories_to_table(trajectories)
     parquet = directory / plan.parquet
-    _atomic_write_bytes(parquet, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    atomic_write(parquet, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     sha = file_sha256(parquet)
     timing = {"sha256": sha, "samples": [t.n_samples for t in trajectories],
               "seconds": [float(t.seconds.sum()) for t in trajectories]}
     times = times_dir(directory)
     times.mkdir(parents=True, exist_ok=True)
-    _atomic_write_bytes(times / plan.receipt, lambda tmp: tmp.write_text(json.dumps(timing)))
+    atomic_write(times / plan.receipt, lambda tmp: tmp.write_text(json.dumps(timing)))
     receipt = {
         "format": SHARD_FORMAT,
         "fingerprint": plan.fingerprint,
@@ -213,7 +204,7 @@ def write_shard(directory: Path, plan: ShardPlan, trajectories: list[ExpertTraje
         "trajectories": [trajectory_stats(t) for t in trajectories],
     }
     text = json.dumps(receipt, indent=1)
-    _atomic_write_bytes(directory / plan.receipt, lambda tmp: tmp.write_text(text))
+    atomic_write(directory / plan.receipt, lambda tmp: tmp.write_text(text))
     return receipt
 
 

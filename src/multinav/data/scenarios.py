@@ -31,6 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from multinav.config import Combination, LayoutParams
+from multinav.files import atomic_write
 from multinav.world.scenarios import Placement, Scenario, sample_scenario
 
 SPLIT_CODES = {"train": 0, "test": 1, "mine": 2}  # mine: collision mining (training placement)
@@ -103,11 +104,7 @@ def scenarios_to_table(split: str, rows: Iterable[tuple[str, int, Scenario]]) ->
 
 def write_scenarios(table: pa.Table, path: str | Path) -> None:
     """Write atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    pq.write_table(table, tmp, compression="zstd")
-    tmp.replace(path)
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
 
 
 def read_scenarios(path: str | Path) -> list[tuple[str, int, Scenario]]:

@@ -42,6 +42,7 @@ import pyarrow.parquet as pq
 
 from multinav.evaluation.closed_loop import Rollouts
 from multinav.evaluation.metrics import EpisodeMetrics
+from multinav.files import atomic_write
 from multinav.world.batch import SceneBatch
 
 
@@ -143,11 +144,7 @@ def episodes_table(
 
 def write_episodes(table: pa.Table, path: str | Path) -> None:
     """Write atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    pq.write_table(table, tmp, compression="zstd")
-    tmp.replace(path)
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
 
 
 def read_episodes(path: str | Path) -> pa.Table:

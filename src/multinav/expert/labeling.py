@@ -32,6 +32,7 @@ from multinav.data.labels import (
 from multinav.data.scenarios import read_scenarios
 from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory_rng
 from multinav.expert.solvers import FAILURE_STATUSES, control_box, solver_from_params
+from multinav.files import write_json
 from multinav.world.scenarios import Scenario
 
 
@@ -164,10 +165,10 @@ def run_labeling(
         print(f"label: {len(jobs)} trajectories in this run, {3600 * rate:.0f} per hour on {n_jobs} workers")
     kept = [receipts[p.name] for p in plans]
     summary = summarise(kept, params.expert.solver)
-    _write_json(out_dir / "summary.json", summary)
+    write_json(out_dir / "summary.json", summary)
     if timing_path is not None:
         timing_path.parent.mkdir(parents=True, exist_ok=True)
-        _write_json(timing_path, timing_summary(out_dir, kept, [p.name for p in plans], n_jobs))
+        write_json(timing_path, timing_summary(out_dir, kept, [p.name for p in plans], n_jobs))
     return summary
 
 
@@ -225,7 +226,3 @@ def _remove_foreign(out_dir: Path, plans: list[ShardPlan]) -> None:
             (out_dir / plan.receipt).unlink()
 
 
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(path)

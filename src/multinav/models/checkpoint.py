@@ -24,6 +24,7 @@ from typing import Any
 import torch
 
 from multinav.config import ModelParams
+from multinav.files import atomic_write
 from multinav.models.backbone import GraphController
 
 ORIGINAL_FILE = "original_IterGNN_UAttentionConv.pth"
@@ -153,11 +154,7 @@ def save_checkpoint(
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "extra": extra or {},
     }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".partial")
-    torch.save(payload, tmp)
-    tmp.replace(path)  # never leave a half-written checkpoint under the real name
+    atomic_write(path, lambda tmp: torch.save(payload, tmp))  # never a half-written checkpoint
 
 
 def load_checkpoint(path: str | Path) -> tuple[GraphController, dict[str, Any]]:

@@ -33,6 +33,7 @@ from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
+from multinav.files import atomic_write, write_json
 from multinav.training.dataset import ImitationSet
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
@@ -180,13 +181,13 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
     settings = mining_settings(params, arch)
     if not (cfg.enabled and arch in cfg.architectures):
         summary = {"mined": False, "rounds": []}
-        _write_json(out_dir / SUMMARY, summary)
+        write_json(out_dir / SUMMARY, summary)
         return summary
     stamp = out_dir / "settings.json"
     if out_dir.exists() and (not stamp.is_file() or json.loads(stamp.read_text()) != settings):
         log(f"mine {arch}: {out_dir} holds other settings; starting afresh")
         shutil.rmtree(out_dir)
-    _write_json(stamp, settings)
+    write_json(stamp, settings)
     rounds = []
     for r in range(1, cfg.rounds + 1):
         model_dir = out_dir / f"r{r - 1}" / "model"
@@ -197,10 +198,10 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
         if not (folder / "stats.json").is_file():
             policy, _ = load_controller(arch, model_dir, params.world)
             stats = _mine_one_round(policy, params, r, folder, log)
-            _write_json(folder / "stats.json", {**stats, "round": r})
+            write_json(folder / "stats.json", {**stats, "round": r})
         rounds.append({**json.loads((folder / "stats.json").read_text()), "file": f"r{r}/samples.parquet"})
     summary = {"mined": True, "rounds": rounds}
-    _write_json(out_dir / SUMMARY, summary)
+    write_json(out_dir / SUMMARY, summary)
     return summary
 
 
@@ -234,17 +235,7 @@ def _mine_one_round(policy: Policy, params: Params, round_: int, folder: Path, l
     n_jobs = (os.cpu_count() or 1) if cfg.n_jobs == -1 else cfg.n_jobs
     trajectories = label_starts(params, starts, cfg.expert_steps, n_jobs)
     table = trajectories_to_table(trajectories)
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / ".samples.parquet.tmp"
-    pq.write_table(table, tmp, compression="zstd")
-    tmp.replace(folder / "samples.parquet")
+    atomic_write(folder / "samples.parquet", lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     episodes = sum(len(g) for g in by_combo.values())
     return {"episodes": episodes, "contact_share": len(starts) / episodes, "contact_share_by_combination": contacts,
             "trajectories": len(trajectories), "samples": table.num_rows}  # fmt: skip
-
-
-def _write_json(path: Path, content) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(content, indent=2) + "\n")
-    tmp.replace(path)

@@ -1,26 +1,20 @@
-"""Row by row: success-to-goal and collisions per metre of any evaluated models side by side,
-and in how many rows the A-GNN leads.
+"""Row by row: success-to-goal and collisions per metre of evaluated models side by side, and in
+how many rows one of them leads (``multinav compare``).
 
-Each ``--metrics NAME=FILE`` is a per-combination metrics JSON as the experiment scripts write it
-(``r{r}/{arch}.json`` of collision_mining.py, ``f{share}/{arch}.json`` of data_scaling.py). The
-model named ``--lead`` (default ``agnn``) is checked against all the others with the report's
-claim test (:func:`multinav.reporting.claims.best_in_rows`): best success in every row with 3+
-vehicles (a tie is not a win), lowest collision rate in every row that has one (ties pass).
-``--paper agnn ...`` adds the paper's Table I columns of those models (``paper agnn``, ...) for
-reading beside ours; they take no part in the lead count.
-
-    python experiments/compare_rows.py --metrics agnn=runs/geo/f1/agnn.json \\
-        transformer=runs/shared3/r0/transformer.json mlp=runs/shared3/r0/mlp.json --out rows.md
+Each input is a per-combination metrics JSON (``reports/metrics/{arch}.json``, or any run's). The
+leader is checked against all the others with the report's claim test
+(:func:`multinav.reporting.claims.best_in_rows`): best success in every row with 3+ vehicles (a tie
+is not a win), lowest collision rate in every row that has one (ties pass). The paper's Table I
+columns can be added for reading beside them; they take no part in the count.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 from multinav.reporting.claims import best_in_rows
-from multinav.reporting.paper import TABLE1_MODELS, paper_results
+from multinav.reporting.paper import paper_results
 
 
 def parse_pairs(pairs: list[str]) -> dict[str, Path]:
@@ -37,7 +31,7 @@ def parse_pairs(pairs: list[str]) -> dict[str, Path]:
 
 
 def paper_columns(models: list[str], rows: list[str]) -> dict[str, dict]:
-    """The paper's Table I metrics of ``models`` in our layout, as ``paper {model}`` columns."""
+    """The paper's Table I metrics of ``models`` in this layout, as ``paper {model}`` columns."""
     table = paper_results()["table1"]
     return {f"paper {m}": {k: table[k][m] for k in rows} for m in models}
 
@@ -70,46 +64,29 @@ def row_table(metrics: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--metrics", nargs="+", required=True, help="NAME=FILE pairs")
-    parser.add_argument("--lead", default="agnn", help="the model checked against all the others")
-    parser.add_argument("--paper", nargs="*", default=[], choices=TABLE1_MODELS, help="the paper's columns to add")
-    parser.add_argument("--out", type=Path, default=None, help="write the markdown here too")
-    args = parser.parse_args()
-    try:
-        files = parse_pairs(args.metrics)
-    except ValueError as err:
-        parser.error(str(err))
-    missing = [str(f) for f in files.values() if not f.is_file()]
+def comparison(files: dict[str, Path], leader: str = "agnn", paper: list[str] = ()) -> tuple[str, dict]:
+    """The markdown comparison of the metrics ``files`` ({name: path}) and the lead counts;
+    a ``ValueError`` names what is wrong before anything is computed."""
+    missing = [str(f) for f in files.values() if not Path(f).is_file()]
     if missing:
-        parser.error(f"no such metrics file: {', '.join(missing)}")
-    if args.lead not in files:
-        parser.error(f"--lead {args.lead} is not among the names {', '.join(files)}")
-    metrics = {name: json.loads(f.read_text()) for name, f in files.items()}
+        raise ValueError(f"no such metrics file: {', '.join(missing)}")
+    if leader not in files:
+        raise ValueError(f"the leader {leader} is not among the names {', '.join(files)}")
+    metrics = {name: json.loads(Path(f).read_text()) for name, f in files.items()}
     rows = {name: sorted(m) for name, m in metrics.items()}
     first = next(iter(rows.values()))
     if any(r != first for r in rows.values()):
-        parser.error("the metrics files cover different combinations")
-
-    if args.paper and not set(first) <= set(paper_results()["table1"]):
-        parser.error("--paper: the paper's Table I lacks some of these combinations")
-    result = lead(metrics, args.lead)
-    metrics |= paper_columns(args.paper, first)
+        raise ValueError("the metrics files cover different combinations")
+    if paper and not set(first) <= set(paper_results()["table1"]):
+        raise ValueError("the paper's Table I lacks some of these combinations")
+    result = lead(metrics, leader)
+    metrics |= paper_columns(list(paper), first)
     won, rows3 = result["success_best_3plus"]
     low, rated = result["collisions_lowest"]
     text = (
-        f"{args.lead}: best success in {won} of {rows3} rows with 3+ vehicles, "
+        f"{leader}: best success in {won} of {rows3} rows with 3+ vehicles, "
         f"lowest collision rate in {low} of {rated} rows.\n\n"
         + "Files: " + ", ".join(f"{n} = `{f}`" for n, f in files.items()) + "\n\n"
         + row_table(metrics) + "\n"
     )  # fmt: skip
-    print(text)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-
-
-if __name__ == "__main__":
-    main()
+    return text, result
