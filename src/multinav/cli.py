@@ -84,7 +84,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
             update["combinations"] = args.combinations
         if args.per_combination:
             update["scenarios_per_combination"] = args.per_combination
-        evaluate = params.evaluate.model_validate({**params.evaluate.model_dump(), **update})
+        chosen = {**params.evaluate.model_dump(mode="json"), **update}
+        evaluate = params.evaluate.model_validate_json(json.dumps(chosen))
         if args.controller in ("original", PURSUIT):
             name, checkpoint = args.controller, None
         else:
@@ -125,7 +126,40 @@ def compare_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def label_command(args: argparse.Namespace) -> int:
+    """Run the MPC expert on one scenario as the label stage does; print each step's solver status,
+    iterations, cost and time. Writes nothing."""
+    from multinav.config import ConfigError, load_params, parse_params
+    from multinav.data.scenarios import read_scenarios
+    from multinav.expert.labeling import label_one
+
+    try:
+        params = load_params(args.params)
+        update = {k: v for k, v in (("steps", args.steps),) if v is not None}
+        expert = {"solver": args.solver} if args.solver else {}
+        params = parse_params({**params.model_dump(mode="json"),
+                               "label": {**params.label.model_dump(mode="json"), **update},
+                               "expert": {**params.expert.model_dump(mode="json"), **expert}}, "options")  # fmt: skip
+        found = [row for row in read_scenarios(args.scenarios) if row[0] == args.scenario]
+        if not found:
+            raise ValueError(f"{args.scenarios}: no scenario {args.scenario!r}")
+    except (ConfigError, ValueError, OSError) as err:
+        print(f"multinav label: {err}", file=sys.stderr)
+        return 2
+    sid, seed, scenario = found[0]
+    traj = label_one(params, sid, seed, scenario)
+    print(f"{sid}: {scenario.n_vehicles} vehicles, {scenario.n_obstacles} obstacles, solver {params.expert.solver}")
+    print(" step  status           iterations        cost        ms")
+    for t in range(traj.n_samples):
+        ms = 1e3 * traj.seconds[t]
+        print(f"{t:5d}  {traj.status[t]:<15}  {traj.iterations[t]:10d}  {traj.cost[t]:10.3f}  {ms:8.1f}")
+    print(f"reached every goal: {traj.success}; stopped early: {traj.stopped_early}; "
+          f"{traj.n_samples} samples in {traj.seconds.sum():.1f} s")  # fmt: skip
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "label": label_command,
     "compare": compare_command,
     "evaluate": evaluate_command,
     "params": params_command,
@@ -157,6 +191,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-step-efficiency", action="store_true", help="skip the one-vehicle-at-a-time rerun")
     p.add_argument("--metrics", type=Path, help="write the per-combination metrics JSON here")
     p.add_argument("--summary", type=Path, help="write the summary JSON here")
+    p = sub.add_parser("label", help=label_command.__doc__)
+    p.add_argument("scenario", help="a scenario id, e.g. train-v2_o1-000003")
+    p.add_argument("--scenarios", type=Path, default=Path("data/scenarios/train.parquet"))
+    p.add_argument("--params", default="params.yaml")
+    p.add_argument("--steps", type=int, help="default: label.steps")
+    p.add_argument("--solver", help="default: expert.solver")
     p = sub.add_parser("validate", help=validate_command.__doc__)
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--stamp", type=Path, help="write this file when valid (the `validate` stage's output)")
