@@ -34,3 +34,29 @@ def test_multinav_label_prints_every_step_and_the_original_algorithm_twice_alike
     assert _costs(legacy.stdout) == _costs(fast.stdout)  # slsqp_fd is the original algorithm, bit for bit
     missing = _label(tmp_path, "train-v9_o9-000000")
     assert missing.returncode == 2 and "no scenario 'train-v9_o9-000000'" in missing.stderr
+
+
+def test_multinav_render_draws_paths_and_animations_of_any_controller(tmp_path):
+    from PIL import Image
+
+    raw = default_params_raw(tmp_path)
+    raw["expert"]["horizon"] = 5
+    raw["evaluate"] = {**raw["evaluate"], "max_steps": 12}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
+    rows = draw_split("test", [Combination(vehicles=2, obstacles=1, scenarios=1)], 0, LayoutParams())
+    write_scenarios(scenarios_to_table("test", rows), tmp_path / "test.parquet")
+
+    def render(controller, out):
+        files = ["--params", str(tmp_path / "params.yaml"), "--scenarios", str(tmp_path / "test.parquet")]
+        cmd = [sys.executable, "-m", "multinav", "render", "test-v2_o1-000000", controller, "--out", tmp_path / out]
+        return subprocess.run([*cmd, *files], capture_output=True, text=True)
+        return subprocess.run(cmd, capture_output=True, text=True)
+
+    for controller, out in (("pursuit", "p.png"), ("original", "o.gif"), ("expert", "e.gif")):
+        done = render(controller, out)
+        assert done.returncode == 0, done.stderr
+        assert f"{controller}: test-v2_o1-000000:" in done.stdout
+    assert Image.open(tmp_path / "p.png").size[0] > 100
+    assert Image.open(tmp_path / "o.gif").n_frames > 1 and Image.open(tmp_path / "e.gif").n_frames > 1
+    bad = render("pursuit", "p.svg")
+    assert bad.returncode == 2 and "write a .png" in bad.stderr and not (tmp_path / "p.svg").exists()

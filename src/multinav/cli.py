@@ -73,9 +73,9 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     from multinav.config import ConfigError, load_params
     from multinav.data.scenarios import read_scenarios
-    from multinav.evaluation.controllers import PURSUIT, checkpoint_file, evaluate_controller, summary_lines
+    from multinav.evaluation.controllers import evaluate_controller, summary_lines
     from multinav.evaluation.metrics import headline
-    from multinav.models.checkpoint import CheckpointError, load_checkpoint
+    from multinav.models.checkpoint import CheckpointError
 
     try:
         params = load_params(args.params)
@@ -86,11 +86,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
             update["scenarios_per_combination"] = args.per_combination
         chosen = {**params.evaluate.model_dump(mode="json"), **update}
         evaluate = params.evaluate.model_validate_json(json.dumps(chosen))
-        if args.controller in ("original", PURSUIT):
-            name, checkpoint = args.controller, None
-        else:
-            checkpoint = checkpoint_file(args.controller)
-            name = load_checkpoint(checkpoint)[1]["architecture"]
+        name, checkpoint = _controller(args.controller)
         rows = read_scenarios(args.scenarios)
         summaries = {r.key: r.summary for r in evaluate_controller(name, checkpoint, evaluate, params.world, rows)}
     except (ConfigError, CheckpointError, ValueError, OSError) as err:
@@ -158,7 +154,70 @@ def label_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _controller(spec: str) -> tuple[str, object]:
+    """(controller name, checkpoint) of ``original``, ``pursuit`` or a checkpoint file or folder."""
+    from multinav.evaluation.controllers import PURSUIT, checkpoint_file
+    from multinav.models.checkpoint import load_checkpoint
+
+    if spec in ("original", PURSUIT):
+        return spec, None
+    checkpoint = checkpoint_file(spec)
+    return load_checkpoint(checkpoint)[1]["architecture"], checkpoint
+
+
+def render_command(args: argparse.Namespace) -> int:
+    """Draw one scenario driven by a checkpoint, original, pursuit or the expert: the paths (.png)
+    or an animation (.gif), with red marks at collisions."""
+    import numpy as np
+
+    from multinav.config import ConfigError, load_params
+    from multinav.data.scenarios import read_scenarios
+    from multinav.models.checkpoint import CheckpointError
+    from multinav.reporting import figures
+    from multinav.world.geometry import Footprint
+
+    try:
+        if args.out.suffix not in (".png", ".gif"):
+            raise ValueError(f"{args.out}: write a .png (paths) or a .gif (animation)")
+        params = load_params(args.params)
+        found = [row for row in read_scenarios(args.scenarios) if row[0] == args.scenario]
+        if not found:
+            raise ValueError(f"{args.scenarios}: no scenario {args.scenario!r}")
+        sid, seed, scenario = found[0]
+        controller = None if args.controller == "expert" else _controller(args.controller)
+    except (ConfigError, CheckpointError, ValueError, OSError) as err:
+        print(f"multinav render: {err}", file=sys.stderr)
+        return 2
+    if controller is None:  # the expert's own closed loop, without the label stage's state noise
+        from multinav.expert.labeling import label_one
+        from multinav.training.mining import mined_label_params
+
+        traj = label_one(mined_label_params(params, params.evaluate.max_steps), sid, seed, scenario)
+        states = np.concatenate([traj.states, traj.final_state[None]])
+    else:
+        from multinav.evaluation.closed_loop import StopRule, rollout
+        from multinav.evaluation.controllers import load_controller
+        from multinav.world.batch import SceneBatch
+        from multinav.world.dynamics import BicycleModel
+
+        policy, _ = load_controller(*controller, params.world)
+        run = rollout(policy, SceneBatch.from_scenarios([scenario]), BicycleModel.from_params(params.world),
+                      params.evaluate.max_steps, StopRule.from_params(params.evaluate))  # fmt: skip
+        states = run.states[0, : run.steps[0] + 1, : scenario.n_vehicles]
+    footprint, title = Footprint.from_params(params.world), f"{args.controller}: {sid}"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.out.suffix == ".gif":
+        figures.episode_gif(states, scenario.targets, scenario.obstacles, footprint, args.out, title=title,
+                            every=params.report.gif_every)  # fmt: skip
+    else:
+        figures.trajectory_comparison({args.controller: (states, scenario.targets, scenario.obstacles)}, footprint,
+                                      args.out, sid)  # fmt: skip
+    print(f"{title}: {len(states) - 1} steps -> {args.out}")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "render": render_command,
     "label": label_command,
     "compare": compare_command,
     "evaluate": evaluate_command,
@@ -197,6 +256,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--steps", type=int, help="default: label.steps")
     p.add_argument("--solver", help="default: expert.solver")
+    p = sub.add_parser("render", help=render_command.__doc__)
+    p.add_argument("scenario", help="a scenario id, e.g. test-v6_o2-000000")
+    p.add_argument("controller", help="a checkpoint file or folder, original, pursuit or expert")
+    p.add_argument("--out", type=Path, required=True, help="a .png (paths) or .gif (animation)")
+    p.add_argument("--scenarios", type=Path, default=Path("data/scenarios/test.parquet"))
+    p.add_argument("--params", default="params.yaml", help="its world, evaluate and report blocks are used")
     p = sub.add_parser("validate", help=validate_command.__doc__)
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--stamp", type=Path, help="write this file when valid (the `validate` stage's output)")
