@@ -31,7 +31,7 @@ those rows add no motion and no new collision.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -139,19 +139,6 @@ def chunked(policy: Policy, scenes: int | None) -> Policy:
     return ChunkedPolicy(policy, scenes)
 
 
-def _trimmed(batch: SceneBatch, rows: np.ndarray, states: np.ndarray) -> SceneBatch:
-    """The scenes ``rows`` of ``batch`` at ``states``, without trailing all-padding slots."""
-    n = max(int(batch.vehicle_mask[rows].sum(1).max()), 1)
-    m = int(batch.obstacle_mask[rows].sum(1).max()) if batch.obstacle_mask.shape[1] else 0
-    return SceneBatch(
-        states[:, :n],
-        batch.targets[rows, :n],
-        batch.vehicle_mask[rows, :n],
-        batch.obstacles[rows, :m],
-        batch.obstacle_mask[rows, :m],
-    )
-
-
 def _left_aligned(batch: SceneBatch) -> bool:
     """Whether real slots precede padded ones in every scene (as ``from_scenarios`` builds them)."""
     for mask in (batch.vehicle_mask, batch.obstacle_mask):
@@ -194,7 +181,7 @@ def rollout(
     active = np.arange(b)
     for t in range(max_steps):
         current = states[active, t]
-        scene = _trimmed(batch, active, current)
+        scene = replace(batch[active], states=current).trimmed()
         k = scene.states.shape[1]
         u = np.asarray(policy(scene), dtype=float)
         if u.shape != (len(active), k, 2):

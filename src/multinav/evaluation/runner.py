@@ -64,14 +64,7 @@ class CombinationResult:
 
 def _restrict(r: Rollouts, rows: np.ndarray, n: int, m: int) -> Rollouts:
     """Episodes ``rows`` of ``r``, trimmed to their n vehicle and m obstacle slots."""
-    s = r.scenes
-    scenes = SceneBatch(
-        s.states[rows, :n],
-        s.targets[rows, :n],
-        s.vehicle_mask[rows, :n],
-        s.obstacles[rows, :m],
-        s.obstacle_mask[rows, :m],
-    )
+    scenes = r.scenes[rows].trimmed(n, m)
     return Rollouts(r.states[rows, :, :n], r.controls[rows, :, :n], r.steps[rows], r.stopped[rows], scenes)
 
 

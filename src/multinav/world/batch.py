@@ -50,6 +50,14 @@ class SceneBatch:
             self.obstacle_mask[index],
         )
 
+    def trimmed(self, vehicles: int | None = None, obstacles: int | None = None) -> SceneBatch:
+        """The first ``vehicles`` vehicle and ``obstacles`` obstacle slots of every scene (default:
+        as many as the fullest scene uses, at least one vehicle): padding no scene needs dropped."""
+        n = vehicles if vehicles is not None else max(int(self.n_vehicles.max(initial=0)), 1)
+        m = obstacles if obstacles is not None else int(self.n_obstacles.max(initial=0))
+        return SceneBatch(self.states[:, :n], self.targets[:, :n], self.vehicle_mask[:, :n],
+                          self.obstacles[:, :m], self.obstacle_mask[:, :m])  # fmt: skip
+
     @classmethod
     def from_scenarios(cls, scenarios: Sequence[Scenario]) -> SceneBatch:
         """Pad ``scenarios`` into one batch, starting from their start states."""
