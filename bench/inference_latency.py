@@ -8,7 +8,9 @@ a fixed test-like scene of 6 vehicles and 2 obstacles:
 * ``forward_ms``: the module's own forward alone on a prebuilt graph, under
   ``torch.inference_mode`` (the straightforward implementation);
 * ``b1024_us_per_scene``: one control step of 1024 such scenes in one batch, in microseconds per
-  scene-step.
+  scene-step;
+* ``crowd``: the A-GNN's batch-1 step on 50 vehicles and 25 obstacles, dense graph against the
+  distance gate ``model.radius`` (``--radius``), edges and milliseconds of each and their ratio.
 
 Times are medians over rounds of CPU time of this process (``time.process_time``: robust to other
 processes on a shared machine; one thread), after warm-up. The released checkpoint's module
@@ -41,7 +43,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from multinav.config import LayoutParams  # noqa: E402
+from multinav.config import LayoutParams, ModelParams  # noqa: E402
 from multinav.models.graph import graph_from_batch  # noqa: E402
 from multinav.models.policy import Policy  # noqa: E402
 from multinav.models.registry import ARCHITECTURES, build_model  # noqa: E402
@@ -62,10 +64,33 @@ def cpu_ms(fn: Callable[[], object], calls: int, rounds: int, warmup: int) -> fl
     return statistics.median(per_call)
 
 
+def crowd_gate(radius: float, calls: int, rounds: int) -> dict:
+    """The A-GNN's batch-1 step on 50 vehicles and 25 obstacles in the growing arena (start
+    half-width 15 m and target reach 20 m, both times sqrt(50 / 6)), on the dense graph and with the
+    distance gate ``model.radius``, same weights, same run: the gate's edges and speed-up."""
+    grow = (50 / 6) ** 0.5
+    layout = LayoutParams(start_half_width=15.0 * grow, target_reach=20.0 * grow)
+    scene = SceneBatch.from_scenarios([sample_scenario(np.random.default_rng(50), 50, 25, layout, placement="test")])
+    torch.manual_seed(0)
+    dense = build_model("agnn").eval()
+    gated = build_model("agnn", ModelParams(radius=radius)).eval()
+    gated.load_state_dict(dense.state_dict())
+    out = {"scene": "v50_o25", "radius_m": radius}
+    for name, model in (("dense", dense), ("gated", gated)):
+        policy = Policy(model)
+        out[f"{name}_edges"] = policy.graph(scene).num_edges
+        out[f"{name}_step_ms"] = round(cpu_ms(lambda p=policy: p(scene), max(calls // 10, 3), rounds, warmup=3), 3)
+    out["speedup"] = round(out["dense_step_ms"] / out["gated_step_ms"], 2)
+    print(f"agnn v50_o25: dense {out['dense_edges']} edges {out['dense_step_ms']:.2f} ms, gate {radius:g} m "
+          f"{out['gated_edges']} edges {out['gated_step_ms']:.2f} ms: {out['speedup']:.1f}x", flush=True)  # fmt: skip
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--big-batch", type=int, default=1024)
+    parser.add_argument("--radius", type=float, default=10.0, help="the crowd scene's distance gate (m)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     warnings.filterwarnings("ignore")
@@ -99,6 +124,8 @@ def main() -> None:
             flush=True,
         )
 
+    crowd = crowd_gate(args.radius, calls, rounds)
+
     torch.set_flush_denormal(True)
     with torch.inference_mode():
         model = models["original"]
@@ -118,6 +145,7 @@ def main() -> None:
                 "b1024_us_per_scene": {k: round(v, 2) for k, v in big_step.items()},
                 "original_forward_ms_flush_denormal": round(flushed, 4),
                 "speedup_agnn": round(speedup, 2),
+                "crowd": crowd,
             }
         )
     )
