@@ -156,7 +156,11 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
-    params, data, out = _mining_params(tmp_path), synthetic_set(), tmp_path / "mined"
+    from multinav.config import STAGE_PARAMS, StageParams
+
+    declared = tuple(key.format(arch="mlp") for key in STAGE_PARAMS["mine"])
+    params = StageParams(_mining_params(tmp_path), "mine", declared)  # reads only what mine@mlp declares
+    data, out = synthetic_set(), tmp_path / "mined"
     summary = mine_rounds("mlp", params, data, "labels", out, log=lambda _: None)
     assert [r["round"] for r in summary["rounds"]] == [1, 2]
     assert (out / "r0/model/best.pt").is_file() and (out / "r1/model/best.pt").is_file()

@@ -618,9 +618,16 @@ class StageParams:
 
     def model_for(self, arch: str) -> ModelParams:
         for key in ("model", f"architectures.{arch}"):
-            if not self._path and not _covered(key, self._declared):
+            if not _covered(key, self._declared):
                 raise UndeclaredParamsError(f"stage {self._stage} reads params key {key}, which it does not declare")
         return self._value.model_for(arch)
+
+    def model_copy(self, *, update: dict[str, Any]) -> StageParams:
+        """The view of a copy with the declared blocks in ``update`` replaced."""
+        for key in update:
+            if not _covered(f"{self._path}.{key}" if self._path else key, self._declared):
+                raise UndeclaredParamsError(f"stage {self._stage} replaces params key {key}, which it does not declare")
+        return StageParams(self._value.model_copy(update=update), self._stage, self._declared, self._path)
 
 
 def load_stage_params(path: str | Path, stage: str, **names: str) -> Params:
