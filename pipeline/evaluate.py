@@ -9,7 +9,6 @@ multinav.evaluation.metrics.headline), and logs one MLflow run.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from multinav.evaluation.controllers import controller_names, evaluate_controlle
 from multinav.evaluation.episodes import write_episodes
 from multinav.evaluation.metrics import headline
 from multinav.evaluation.runner import select_scenarios
+from multinav.files import write_json
 
 
 def main() -> None:
@@ -54,10 +54,9 @@ def main() -> None:
             write_episodes(res.episodes, args.out / f"{res.key}.parquet")
             summaries[res.key] = res.summary
     seconds = time.perf_counter() - start
-    for path, content in ((args.metrics, summaries), (args.summary, headline(summaries) if args.summary else None)):
-        if path:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(content, indent=2) + "\n")
+    write_json(args.metrics, summaries)
+    if args.summary:
+        write_json(args.summary, headline(summaries))
     print(f"{args.arch}: {total} episodes in {seconds:.1f} s -> {args.out}, {args.metrics}")
     print("\n".join(summary_lines(summaries)))
     if not args.no_mlflow:

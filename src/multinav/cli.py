@@ -52,6 +52,7 @@ the stages that declare the changed keys."""
 def validate_command(args: argparse.Namespace) -> int:
     """Check the whole params.yaml (every block and the references between them); exit 2 on errors."""
     from multinav.config import ConfigError, load_params
+    from multinav.files import atomic_write
 
     try:
         params = load_params(args.params)
@@ -59,8 +60,7 @@ def validate_command(args: argparse.Namespace) -> int:
         print(err, file=sys.stderr)
         return 2
     if args.stamp:
-        args.stamp.parent.mkdir(parents=True, exist_ok=True)
-        args.stamp.write_text(VALID_STAMP)
+        atomic_write(args.stamp, lambda tmp: tmp.write_text(VALID_STAMP))
     train, test = params.sample.train, params.sample.test
     print(f"{args.params}: valid (profile {params.profile}; {len(train)} training and {len(test)} test combinations)")
     return 0
@@ -75,6 +75,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     from multinav.data.scenarios import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller, summary_lines
     from multinav.evaluation.metrics import headline
+    from multinav.files import write_json
     from multinav.models.checkpoint import CheckpointError
 
     try:
@@ -98,15 +99,13 @@ def evaluate_command(args: argparse.Namespace) -> int:
     print("  mean: " + "  ".join(f"{k} {v:.4g}" for k, v in summary.items() if v is not None))
     for path, content in ((args.metrics, summaries), (args.summary, summary)):
         if path:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(content, indent=2) + "\n")
+            write_json(path, content)
     return 0
 
 
 def compare_command(args: argparse.Namespace) -> int:
     """Put metrics files (NAME=FILE) side by side row by row and count the rows a model leads."""
-    import json
-
+    from multinav.files import atomic_write, write_json
     from multinav.reporting.compare import comparison, parse_pairs
 
     try:
@@ -116,9 +115,8 @@ def compare_command(args: argparse.Namespace) -> int:
         return 2
     print(text)
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+        atomic_write(args.out, lambda tmp: tmp.write_text(text))
+        write_json(args.out.with_suffix(".json"), result)
     return 0
 
 
@@ -126,7 +124,6 @@ def label_command(args: argparse.Namespace) -> int:
     """Run the MPC expert on one scenario as the label stage does; print each step's solver status,
     iterations, cost and time. Writes nothing."""
     from multinav.config import ConfigError, load_params, parse_params
-    from multinav.data.scenarios import read_scenarios
     from multinav.expert.labeling import label_one
 
     try:
@@ -136,13 +133,10 @@ def label_command(args: argparse.Namespace) -> int:
         params = parse_params({**params.model_dump(mode="json"),
                                "label": {**params.label.model_dump(mode="json"), **update},
                                "expert": {**params.expert.model_dump(mode="json"), **expert}}, "options")  # fmt: skip
-        found = [row for row in read_scenarios(args.scenarios) if row[0] == args.scenario]
-        if not found:
-            raise ValueError(f"{args.scenarios}: no scenario {args.scenario!r}")
+        sid, seed, scenario = _scenario(args.scenarios, args.scenario)
     except (ConfigError, ValueError, OSError) as err:
         print(f"multinav label: {err}", file=sys.stderr)
         return 2
-    sid, seed, scenario = found[0]
     traj = label_one(params, sid, seed, scenario)
     print(f"{sid}: {scenario.n_vehicles} vehicles, {scenario.n_obstacles} obstacles, solver {params.expert.solver}")
     print(" step  status           iterations        cost        ms")
@@ -152,6 +146,16 @@ def label_command(args: argparse.Namespace) -> int:
     print(f"reached every goal: {traj.success}; stopped early: {traj.stopped_early}; "
           f"{traj.n_samples} samples in {traj.seconds.sum():.1f} s")  # fmt: skip
     return 0
+
+
+def _scenario(path: Path, scenario_id: str):
+    """The ``(id, seed, Scenario)`` row of ``scenario_id`` in a scenario table; ValueError if absent."""
+    from multinav.data.scenarios import read_scenarios
+
+    found = next((row for row in read_scenarios(path) if row[0] == scenario_id), None)
+    if found is None:
+        raise ValueError(f"{path}: no scenario {scenario_id!r}")
+    return found
 
 
 def _controller(spec: str) -> tuple[str, object]:
@@ -171,7 +175,6 @@ def render_command(args: argparse.Namespace) -> int:
     import numpy as np
 
     from multinav.config import ConfigError, load_params
-    from multinav.data.scenarios import read_scenarios
     from multinav.models.checkpoint import CheckpointError
     from multinav.reporting import figures
     from multinav.world.geometry import Footprint
@@ -180,10 +183,7 @@ def render_command(args: argparse.Namespace) -> int:
         if args.out.suffix not in (".png", ".gif"):
             raise ValueError(f"{args.out}: write a .png (paths) or a .gif (animation)")
         params = load_params(args.params)
-        found = [row for row in read_scenarios(args.scenarios) if row[0] == args.scenario]
-        if not found:
-            raise ValueError(f"{args.scenarios}: no scenario {args.scenario!r}")
-        sid, seed, scenario = found[0]
+        sid, seed, scenario = _scenario(args.scenarios, args.scenario)
         controller = None if args.controller == "expert" else _controller(args.controller)
     except (ConfigError, CheckpointError, ValueError, OSError) as err:
         print(f"multinav render: {err}", file=sys.stderr)

@@ -217,6 +217,7 @@ def _mine_one_round(policy: Policy, params: Params, round_: int, folder: Path, l
     import pyarrow.parquet as pq
 
     from multinav.data.labels import trajectories_to_table
+
     cfg = params.mine
     footprint = Footprint.from_params(params.world)
     by_combo: dict[str, list] = {}
