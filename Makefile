@@ -29,7 +29,7 @@ test: env
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest
 
 lint: env
-	$(BIN)/ruff check src pipeline tests bench experiments
+	$(BIN)/ruff check src pipeline tests bench
 
 clean-env:
 	rm -rf $(VENV)

@@ -79,12 +79,12 @@ stages:
         - data/mined/${item}:
             persist: true   # finished rounds survive a kill and a rerun
 
-  train:          # one stage per architecture: `dvc repro train@agnn`
-    foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
+  train:          # one stage per architecture (`dvc repro train@agnn`), each with its mined samples' source
+    foreach: ${mine.samples_from}
     do:
       cmd: >-
-        python pipeline/train.py --arch ${item} --params params.yaml --labels data/labels
-        --mined data/mined/${item} --out data/models/${item}
+        python pipeline/train.py --arch ${key} --params params.yaml --labels data/labels
+        --mined data/mined/${item} --out data/models/${key}
       deps:
         - data/params.valid
         - pipeline/train.py
@@ -95,13 +95,14 @@ stages:
       params:
         - train
         - model
-        - architectures.${item}
+        - architectures.${key}
         - world.pedal_max
         - world.steer_max
         - mine.enabled
         - mine.architectures
+        - mine.samples_from.${key}
       outs:
-        - data/models/${item}:
+        - data/models/${key}:
             persist: true   # last.pt lets an interrupted run resume
 
   evaluate:       # one stage per controller: `dvc repro evaluate@original`

@@ -1,8 +1,9 @@
 """Stage `train@{arch}`: imitation training of one architecture on the expert labels.
 
 Writes data/models/{arch}/best.pt, last.pt, loss_curve.png and history.json, and logs one MLflow
-run. With ``mine.enabled`` (a deviation) the mined samples of ``mine@{arch}`` join the training
-side. An interrupted run resumes from last.pt (the output is declared `persist: true`).
+run. With ``mine.enabled`` (a deviation) the mined samples of ``mine@{source}`` join the training
+side, the source being ``mine.samples_from.{arch}`` (the architecture itself by default). An
+interrupted run resumes from last.pt (the output is declared `persist: true`).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.training.labels import load_imitation_set, with_teacher
-from multinav.training.mining import combined_hash, mined_samples
+from multinav.training.mining import combined_hash, mined_samples, mined_source
 from multinav.training.run import run_training
 
 
@@ -21,18 +22,18 @@ def main() -> None:
     parser.add_argument("--arch", required=True, choices=TRAINABLE_ARCHITECTURES)
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--labels", type=Path, default=Path("data/labels"))
-    parser.add_argument("--mined", type=Path, default=None, help="mine@{arch}'s folder (used when mine.enabled)")
+    parser.add_argument("--mined", type=Path, default=None, help="mine@{source}'s folder (used when mine.enabled)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
 
     params = load_stage_params(args.params, "train", arch=args.arch)
     data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
     data = with_teacher(data, params.train.teacher, (params.world.pedal_max, params.world.steer_max))
-    extra = None
-    if params.mine.enabled and args.arch in params.mine.architectures:
+    extra, source = None, mined_source(params.mine, args.arch)
+    if source is not None:
         extra, mined_hash = mined_samples(args.mined, seed=params.train.seed)
         if not mined_hash:
-            raise SystemExit(f"train: mine.enabled, but {args.mined} holds no rounds (dvc repro mine@{args.arch})")
+            raise SystemExit(f"train: mine.enabled, but {args.mined} holds no rounds (dvc repro mine@{source})")
         data_hash = combined_hash(data_hash, mined_hash)
         print(f"train: {len(extra) if extra else 0} mined samples from {args.mined}")
     run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels), extra=extra)

@@ -212,7 +212,8 @@ def test_dvc_yaml_declares_exactly_the_params_each_stage_may_read(repo_root):
     assert set(stages) == set(STAGE_PARAMS)
     for name, stage in stages.items():
         declared = (stage.get("do", stage)).get("params", [])
-        want = [key.format(arch="${item}") for key in STAGE_PARAMS[name]]
+        arch = "${key}" if isinstance(stage.get("foreach"), str) else "${item}"  # a params map: its keys
+        want = [key.format(arch=arch) for key in STAGE_PARAMS[name]]
         assert sorted(declared) == sorted(want), name
 
 
@@ -236,3 +237,19 @@ def test_a_stage_cannot_read_a_key_it_does_not_declare(tmp_path):
     assert report.sample.train and report.expert.solver
     with pytest.raises(UndeclaredParamsError, match="sample.test"):
         _ = report.sample.test
+
+
+def test_a_data_share_trains_for_the_same_optimiser_steps(tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["train"] = {**raw.get("train", {}), "max_epochs": 10, "lr_patience": 3, "early_stop": 6}
+
+    def at(share):
+        return parse_params({**raw, "train": {**raw["train"], "data_fraction": share}}).train.at_share()
+
+    quarter = at(0.25)
+    assert (quarter.data_fraction, quarter.max_epochs, quarter.lr_patience, quarter.early_stop) == (0.25, 40, 12, 24)
+    whole = at(1.0)
+    assert (whole.max_epochs, whole.lr_patience, whole.early_stop) == (10, 3, 6)
+    assert at(0.3).max_epochs == 34  # ceil(10 / 0.3): 34 epochs of 0.3 of the data >= 10 of all of it
+    with pytest.raises(ConfigError, match="data_fraction"):
+        at(1.5)

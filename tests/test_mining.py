@@ -9,7 +9,7 @@ import pytest
 from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.config import parse_params
+from multinav.config import TRAINABLE_ARCHITECTURES, ConfigError, parse_params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Rollouts
 from multinav.expert.rollout import ExpertPolicy
@@ -185,3 +185,23 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     off = _mining_params(tmp_path, enabled=False)
     assert mine_rounds("mlp", off, None, "", tmp_path / "off") == {"mined": False, "rounds": []}
     assert mined_samples(tmp_path / "off", seed=0) == (None, "")
+
+
+def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
+    from multinav.config import STAGE_PARAMS, StageParams, UndeclaredParamsError
+    from multinav.training.mining import mined_source
+
+    def source(arch, **mine):
+        declared = tuple(key.format(arch=arch) for key in STAGE_PARAMS["train"])
+        return mined_source(StageParams(_mining_params(tmp_path, **mine), "train", declared).mine, arch)
+
+    assert source("mlp") == "mlp" and source("gain") is None  # own rounds; gain does not mine
+    shared = {"samples_from": {arch: "mlp" for arch in TRAINABLE_ARCHITECTURES}}
+    assert source("gain", **shared) == "mlp" and source("mlp", **shared) == "mlp"
+    assert source("gain", enabled=False, **shared) is None
+    declared = tuple(key.format(arch="gain") for key in STAGE_PARAMS["train"])
+    view = StageParams(_mining_params(tmp_path), "train", declared)
+    with pytest.raises(UndeclaredParamsError, match="mine.samples_from.mlp"):
+        _ = view.mine.samples_from["mlp"]  # train@gain may read its own entry only
+    with pytest.raises(ConfigError, match="samples_from must name every architecture"):
+        _mining_params(tmp_path, samples_from={"agnn": "agnn"})

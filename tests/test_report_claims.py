@@ -90,6 +90,7 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     from synthetic_labels import synthetic_set
 
     from multinav.config import parse_params
+    from multinav.models.checkpoint import load_checkpoint
     from multinav.reporting.imitation_fit import fit_table, validation_losses
     from multinav.training.run import run_training
 
@@ -110,6 +111,28 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     table = fit_table(losses, {"mlp": history})
     ratio = losses["mlp"] / losses["original"]
     assert f"| No Graph (MLP) | {losses['mlp']:.4f} | {ratio:.2f} | 2 | {history['best_epoch']} |" in table
+
+    # the obstacle bands: lone vehicles with obstacles only, each vehicle in the band of its gap
+    from multinav.reporting.imitation_fit import OBSTACLE_BANDS, control_errors, obstacle_breakdown
+    from multinav.training.dataset import nearest_obstacle_gap
+
+    assert obstacle_breakdown(params, data, tmp_path / "models") == {}  # no lone vehicle meets an obstacle
+    rng = np.random.default_rng(1)
+    lone = synthetic_set(n_trajectories=10, steps=6)
+    lone = lone.subset(np.flatnonzero(lone.vehicle_mask.sum(1) == 2))  # 2 vehicles, 1 obstacle
+    lone.vehicle_mask[:, 1] = False
+    lone.states[:, 0, :2] = lone.obstacles[:, 0, :2] + rng.uniform(-9, 9, (len(lone), 2))
+    bands = obstacle_breakdown(params, lone, tmp_path / "models")
+    assert set(bands) == {"mlp", "original"}
+    val = lone.split(params.train.val_fraction, params.train.seed, by=params.train.split)[1]
+    gap = nearest_obstacle_gap(val)[:, 0]
+    assert [b["vehicles"] for b in bands["mlp"]] == [int(((gap >= lo) & (gap < hi)).sum()) for lo, hi in OBSTACLE_BANDS]
+    model = load_checkpoint(tmp_path / "models" / "mlp" / "best.pt")[0]
+    errors = control_errors(model, val)[:, 0]
+    for band, (lo, hi) in zip(bands["mlp"], OBSTACLE_BANDS, strict=True):
+        sel = (gap >= lo) & (gap < hi)
+        expected = errors[sel, 1].mean() if sel.any() else None
+        assert band["steer"] == (None if expected is None else pytest.approx(expected))
 
 
 def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root, paper_as_ours):
@@ -245,3 +268,15 @@ def test_report_names_each_changed_option_and_the_models_it_applies_to(tmp_path)
         "  - `model.edge_geometry: true` for A-GNN, no U-Net",
         "  - `train.augment: true` for every model",
     ])
+
+
+def test_band_means_count_and_average_each_band_leaving_out_inf():
+    from multinav.reporting.imitation_fit import OBSTACLE_BANDS, band_means
+
+    gap = np.array([[0.5, np.inf], [1.5, np.inf], [3.0, 9.0], [20.0, np.inf]])
+    err = np.arange(16, dtype=float).reshape(4, 2, 2)  # (S, N, pedal/steer)
+    bands = band_means({"": err}, gap, OBSTACLE_BANDS)
+    assert [b["vehicles"] for b in bands] == [2, 1, 0, 2]
+    assert (bands[0]["pedal"], bands[0]["steer"]) == ((0 + 4) / 2, (1 + 5) / 2)
+    assert bands[2]["steer"] is None
+    assert bands[3]["steer"] == (11 + 13) / 2  # 9 m and 20 m

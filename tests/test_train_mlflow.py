@@ -1,5 +1,6 @@
 """MLflow tracking of a training run, against a temporary store."""
 
+import json
 import os
 import shutil
 import subprocess
@@ -80,6 +81,10 @@ def test_data_fraction_thins_the_training_split_only(params, tmp_path, monkeypat
     assert int(logged["full"]["data.trajectories_train"]) == 24
     assert int(logged["half"]["data.trajectories_train"]) == 12
     assert logged["half"]["train.data_fraction"] == "0.5"
+    # the same optimiser steps: twice the epochs on half the trajectories, as logged and as run
+    assert int(logged["half"]["train.max_epochs"]) == 2 * int(logged["full"]["train.max_epochs"])
+    ran = {n: len(json.loads((tmp_path / n / "history.json").read_text())["val_loss"]) for n in ("full", "half")}
+    assert ran["half"] == 2 * ran["full"]
 
 
 def test_the_store_belongs_to_the_repository_not_the_working_directory(tmp_path, monkeypatch):

@@ -120,6 +120,32 @@ def compare_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def sweep_command(args: argparse.Namespace) -> int:
+    """Table (and figure) of a sweep: DVC experiments grouped by one params key, one column per
+    model's summary metric; reads `dvc exp show --json` (or a saved copy of it)."""
+    import json
+
+    from multinav.files import atomic_write, write_json
+    from multinav.reporting.figures import sweep_curve
+    from multinav.reporting.paper import DISPLAY
+    from multinav.reporting.sweep import dvc_experiments, read_points, sweep, sweep_json, sweep_table
+
+    try:
+        listing = json.loads(args.listing.read_text()) if args.listing else dvc_experiments()
+        result = sweep(read_points(listing, baseline=not args.no_baseline), args.key, args.metric, args.models)
+        if args.figure:
+            sweep_curve(result, args.figure, DISPLAY)
+    except (ValueError, OSError) as err:
+        print(f"multinav sweep: {err}", file=sys.stderr)
+        return 2
+    text = f"{args.metric} by {args.key}\n\n" + sweep_table(result, DISPLAY) + "\n"
+    print(text, end="")
+    if args.out is not None:
+        atomic_write(args.out, lambda tmp: tmp.write_text(text))
+        write_json(args.out.with_suffix(".json"), sweep_json(result))
+    return 0
+
+
 def label_command(args: argparse.Namespace) -> int:
     """Run the MPC expert on one scenario as the label stage does; print each step's solver status,
     iterations, cost and time. Writes nothing."""
@@ -220,6 +246,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "render": render_command,
     "label": label_command,
     "compare": compare_command,
+    "sweep": sweep_command,
     "evaluate": evaluate_command,
     "params": params_command,
     "profile": profile_command,
@@ -241,6 +268,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lead", default="agnn", help="the model checked against all the others")
     p.add_argument("--paper", nargs="*", default=[], help="the paper's Table I columns to add (agnn, gain, ...)")
     p.add_argument("--out", type=Path, help="also write the markdown here (and the counts beside it as .json)")
+    p = sub.add_parser("sweep", help=sweep_command.__doc__)
+    p.add_argument("key", help="the params key the experiments vary, e.g. train.data_fraction or train.seed")
+    p.add_argument("--metric", default="success", help="a key of reports/summary/{arch}.json (default: success)")
+    p.add_argument("--models", nargs="+", default=[], help="columns (default: every summary found)")
+    p.add_argument("--from", dest="listing", type=Path, help="a saved `dvc exp show --json` instead of running it")
+    p.add_argument("--no-baseline", action="store_true", help="leave out the commit the experiments start from")
+    p.add_argument("--out", type=Path, help="also write the markdown here (and the numbers beside it as .json)")
+    p.add_argument("--figure", type=Path, help="draw the metric against the key (numbers only) as a .png")
     p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
     p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
     p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")

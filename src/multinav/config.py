@@ -306,9 +306,9 @@ class TrainParams(Block):
     proximity_radius: PositiveFloat = 10.0
     """Distance in m (vehicle centres) below which ``proximity_weight`` applies."""
     data_fraction: Annotated[float, Field(gt=0, le=1)] = 1.0
-    """Share of the training split's trajectories kept, drawn per (vehicles, obstacles)
-    combination; the validation split is unchanged. Below 1 only for learning curves
-    (experiments/data_scaling.py)."""
+    """Share f of the training split's trajectories kept, drawn per (vehicles, obstacles)
+    combination; the validation split is unchanged. Below 1 only for learning curves: training
+    then runs the same number of optimiser steps as on all the data (:meth:`at_share`)."""
     augment: bool = False
     """Deviation, off by default (the original has it, switched off): every training minibatch is
     moved rigidly, scene by scene, by a random rotation and shift (the validation set is not)."""
@@ -317,6 +317,21 @@ class TrainParams(Block):
     released checkpoint's controls on the same states (the distillation test: a deviation that
     separates the training recipe from the labels)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
+
+    def at_share(self) -> TrainParams:
+        """The schedule actually run at ``data_fraction`` f: ``max_epochs / f`` epochs (rounded
+        up) and both patiences scaled by ``1 / f`` (rounded), so that a learning curve compares
+        shares of data at equal optimiser steps, not at equal epochs. f = 1 is unchanged."""
+        f = self.data_fraction
+        if f == 1:
+            return self
+        return self.model_copy(
+            update={
+                "max_epochs": math.ceil(self.max_epochs / f),
+                "lr_patience": round(self.lr_patience / f),
+                "early_stop": round(self.early_stop / f),
+            }
+        )
 
 
 # ----------------------------------------------------------------------------------------- model
@@ -384,6 +399,10 @@ class MineParams(Block):
     """``train@{arch}`` also trains on the samples ``mine@{arch}`` found, for the architectures below."""
     architectures: list[ArchName] = ["agnn"]
     """Which architectures mine (``mine@{arch}`` of the others writes nothing)."""
+    samples_from: dict[ArchName, ArchName] = {arch: arch for arch in TRAINABLE_ARCHITECTURES}
+    """Whose mined samples ``train@{arch}`` adds, per architecture: its own by default; every
+    entry ``agnn`` trains all of them on the A-GNN's rounds (one data set for every model, as the
+    paper compares them). dvc.yaml's train stages come from this map, so it names every one."""
     rounds: PositiveInt = 1
     """Round r mines with the model trained on the labels and rounds 1..r-1."""
     scenarios_per_combination: PositiveInt = 300
@@ -399,6 +418,9 @@ class MineParams(Block):
     def _n_jobs(self) -> MineParams:
         if self.n_jobs == 0 or self.n_jobs < -1:
             raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {self.n_jobs}")
+        missing = [arch for arch in TRAINABLE_ARCHITECTURES if arch not in self.samples_from]
+        if missing:
+            raise ValueError(f"samples_from must name every architecture (dvc.yaml's train stages); missing {missing}")
         return self
 
 
@@ -575,7 +597,7 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "label": ("world", "expert", "label"),
     "mine": ("mine", "sample", "world", "expert", "label", "train", "model", "architectures.{arch}", "evaluate"),
     "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max", "mine.enabled",
-              "mine.architectures"),
+              "mine.architectures", "mine.samples_from.{arch}"),
     "evaluate": ("evaluate", "world"),
     "runtime": ("runtime", "expert", "world"),
     "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",
@@ -609,12 +631,21 @@ class StageParams:
         key = f"{self._path}.{name}" if self._path else name
         if _covered(key, self._declared):
             return value
-        if isinstance(value, BaseModel) and any(d.startswith(key + ".") for d in self._declared):
+        if isinstance(value, BaseModel | dict) and any(d.startswith(key + ".") for d in self._declared):
             return StageParams(value, self._stage, self._declared, key)
         raise UndeclaredParamsError(
             f"stage {self._stage} reads params key {key}, which it does not declare "
             f"(multinav.config.STAGE_PARAMS and dvc.yaml: {', '.join(self._declared)})"
         )
+
+    def __getitem__(self, name: str):
+        """An entry of a dict-valued key (``mine.samples_from.gain``), under the same rule."""
+        if not isinstance(self._value, dict):
+            raise TypeError(f"params key {self._path} is not a mapping")
+        key = f"{self._path}.{name}"
+        if not _covered(key, self._declared):
+            raise UndeclaredParamsError(f"stage {self._stage} reads params key {key}, which it does not declare")
+        return self._value[name]
 
     def model_for(self, arch: str) -> ModelParams:
         for key in ("model", f"architectures.{arch}"):

@@ -1,5 +1,5 @@
-"""Figures of the report: scenes, trajectories with collision markers, an episode GIF and the
-A-GNN's attention heatmaps.
+"""Figures of the report: scenes, trajectories with collision markers, an episode GIF, the
+A-GNN's attention heatmaps and a sweep's curve.
 
 Drawing follows the original's conventions (ORIGINAL_IMPLEMENTATION.md section 8): vehicles are
 filled 1.0 x 2.5 m rectangles with a heading arrow, targets dash-dot outlines, obstacles filled
@@ -199,3 +199,29 @@ def attention_heatmaps(
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def sweep_curve(result: dict, out: Path, display: dict[str, str] | None = None) -> Path:
+    """A sweep (:func:`multinav.reporting.sweep.sweep`): its metric against the swept key's value,
+    one line per model, error bars where a value has several points; the values must be numbers."""
+    values = result["values"]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        raise ValueError(f"{result['key']} takes values that are not numbers: no figure")
+    display = display or {}
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for model in result["models"]:
+        cells = [result["cells"][v][model] for v in values]
+        xs = [v for v, c in zip(values, cells, strict=True) if c.mean is not None]
+        kept = [c for c in cells if c.mean is not None]
+        if kept:
+            ax.errorbar(xs, [c.mean for c in kept], yerr=[c.sd for c in kept], marker="o", capsize=3,
+                        label=display.get(model, model))  # fmt: skip
+    ax.set_xlabel(result["key"])
+    ax.set_ylabel(result["metric"])
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

@@ -1,5 +1,6 @@
 """How well each model imitates the expert: the validation loss of every trained model beside the
-released checkpoint's loss on the same validation samples.
+released checkpoint's loss on the same validation samples, and the error by distance to the
+nearest vehicle and to the nearest obstacle.
 
 The released weights were trained by the authors on the paper's full 2.5 M samples of their own
 expert. A loss on our labels close to our models' says the two experts label the states our expert
@@ -16,13 +17,17 @@ import torch
 
 from multinav.config import Params
 from multinav.reporting.paper import DISPLAY
-from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
+from multinav.training.dataset import ImitationSet, nearest_obstacle_gap, nearest_vehicle_distance
 from multinav.training.labels import vehicle_controls
 from multinav.training.loop import evaluate_loss
 
 PROXIMITY_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, np.inf))
 """Distance to the nearest other vehicle, in m; the first band is inside the expert's 5 m vehicle
 margin, where its collision term acts."""
+
+OBSTACLE_BANDS = ((0.0, 2.0), (2.0, 4.0), (4.0, 8.0), (8.0, np.inf))
+"""Distance from a vehicle's centre to the nearest obstacle's edge, in m (the expert's obstacle
+margin is 3 m)."""
 
 
 def _models(params: Params, models_dir: Path) -> dict[str, torch.nn.Module]:
@@ -47,27 +52,53 @@ def interaction_response(model: torch.nn.Module, data: ImitationSet, batch_size:
     return np.abs(joint - vehicle_controls(model, data, batch_size, vehicle_edges=False))
 
 
+def band_means(measures: dict[str, np.ndarray], distance: np.ndarray, bands) -> list[dict]:
+    """Per band ``(lo, hi)`` of ``distance`` (S, N; inf excludes a vehicle): the count of vehicles
+    and the mean of each (S, N, 2) measure's pedal and steering, as ``{prefix}pedal`` and
+    ``{prefix}steer`` for each ``prefix`` key of ``measures`` (None in an empty band)."""
+    out = []
+    for lo, hi in bands:
+        sel = (distance >= lo) & (distance < hi)
+        entry = {"band": [lo, hi], "vehicles": int(sel.sum())}
+        for prefix, values in measures.items():
+            for column, name in enumerate(("pedal", "steer")):
+                entry[prefix + name] = float(values[sel, column].mean()) if sel.any() else None
+        out.append(entry)
+    return out
+
+
 def proximity_breakdown(params: Params, data: ImitationSet, models_dir: Path) -> dict[str, list[dict]]:
     """Per model and band of :data:`PROXIMITY_BANDS`, on the validation split's vehicles of
     multi-vehicle scenes: the mean squared pedal and steering error (``pedal``, ``steer``) and the
     mean response to the other vehicles (``response_pedal``, ``response_steer``), with the count."""
     _, val_set = data.split(params.train.val_fraction, params.train.seed, by=params.train.split)
     nearest = nearest_vehicle_distance(val_set)
-    bands = [(lo, hi, (nearest >= lo) & (nearest < hi)) for lo, hi in PROXIMITY_BANDS]
-    result = {}
-    for arch, model in _models(params, models_dir).items():
-        measures = {
-            "": control_errors(model, val_set, params.train.batch_size),
-            "response_": interaction_response(model, val_set, params.train.batch_size),
-        }
-        result[arch] = []
-        for lo, hi, sel in bands:
-            entry = {"band": [lo, hi], "vehicles": int(sel.sum())}
-            for prefix, values in measures.items():
-                for column, name in enumerate(("pedal", "steer")):
-                    entry[prefix + name] = float(values[sel, column].mean()) if sel.any() else None
-            result[arch].append(entry)
-    return result
+    batch = params.train.batch_size
+    return {
+        arch: band_means(
+            {"": control_errors(model, val_set, batch), "response_": interaction_response(model, val_set, batch)},
+            nearest,
+            PROXIMITY_BANDS,
+        )
+        for arch, model in _models(params, models_dir).items()
+    }
+
+
+def obstacle_breakdown(params: Params, data: ImitationSet, models_dir: Path) -> dict[str, list[dict]]:
+    """Per model and band of :data:`OBSTACLE_BANDS`, on the validation split's single-vehicle
+    scenes with obstacles: the mean squared pedal and steering error by the distance from the
+    vehicle's centre to the nearest obstacle's edge. A lone vehicle meets no other vehicle, so the
+    near bands are where the expert's obstacle avoidance shows in the labels."""
+    _, val_set = data.split(params.train.val_fraction, params.train.seed, by=params.train.split)
+    lone = val_set.subset(np.flatnonzero((val_set.vehicle_mask.sum(1) == 1) & val_set.obstacle_mask.any(1)))
+    if not len(lone):
+        return {}
+    gap = nearest_obstacle_gap(lone)
+    batch = params.train.batch_size
+    return {
+        arch: band_means({"": control_errors(model, lone, batch)}, gap, OBSTACLE_BANDS)
+        for arch, model in _models(params, models_dir).items()
+    }
 
 
 def proximity_table(breakdown: dict[str, list[dict]], prefix: str = "", nearest: str = "nearest vehicle") -> str:

@@ -18,7 +18,13 @@ from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section
 from multinav.reporting.failures import failure_breakdown, failure_table
-from multinav.reporting.imitation_fit import fit_table, proximity_breakdown, proximity_table, validation_losses
+from multinav.reporting.imitation_fit import (
+    fit_table,
+    obstacle_breakdown,
+    proximity_breakdown,
+    proximity_table,
+    validation_losses,
+)
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
 from multinav.world.geometry import Footprint
 
@@ -132,13 +138,14 @@ def build_report(
         "\n## The paper's claims, checked on this run\n",
         claims_section(metrics),
     ]
-    losses, proximity = {}, {}
+    losses, proximity, near_obstacles = {}, {}, {}
     if labels and any(models_dir.glob("*/best.pt")):
         from multinav.training.labels import load_imitation_set
 
         data = load_imitation_set(labels_dir, seed=params.train.seed)[0]
         losses = validation_losses(params, data, models_dir)
         proximity = proximity_breakdown(params, data, models_dir)
+        near_obstacles = obstacle_breakdown(params, data, models_dir)
     if losses:
         sections += [
             "\n## Imitation: each model's validation loss beside the released checkpoint's\n",
@@ -164,6 +171,15 @@ def build_report(
             "A controller that avoids the others reacts most to the nearest ones; 0 means the other "
             "vehicles are ignored (the MLP has no edges).\n",
             proximity_table(proximity, prefix="response_"),
+        ]
+    if near_obstacles:
+        sections += [
+            "\n### Error by distance to the nearest obstacle\n",
+            "Mean squared error of the steering / pedal label on the validation split's "
+            "single-vehicle scenes with obstacles, grouped by the distance from the vehicle's centre "
+            "to the nearest obstacle's edge. A lone vehicle meets no other vehicle, so the near bands "
+            "are where the expert's obstacle avoidance (3 m margin) shows in the labels.\n",
+            proximity_table(near_obstacles, nearest="nearest obstacle edge"),
         ]
     sections += [
         "\n## Table I: the five models\n",
@@ -213,9 +229,7 @@ def build_report(
 
     # Figures: every model on one scenario, a GIF of the A-GNN, its attention over time.
     figure_lines = ["\n## Figures\n"]
-    trained = [
-        a for a in (*TABLE1_MODELS, "agnn_no_concat", "agnn_no_unet", "original") if (eval_dir / a).exists()
-    ]
+    trained = [a for a in (*TABLE1_MODELS, "agnn_no_concat", "agnn_no_unet", "original") if (eval_dir / a).exists()]
     panels, scene_id = {}, None
     for arch in trained:
         ep = _episode(eval_dir, arch, cfg.figure_combination, cfg.figure_index)
@@ -234,18 +248,14 @@ def build_report(
         if ep is not None:
             figures.episode_gif(*ep[1:], footprint, figs / "episode.gif", title=f"{DISPLAY[gif_arch]}: {ep[0]}",
                                 every=cfg.gif_every)  # fmt: skip
-            figure_lines.append(
-                f"One episode of the {DISPLAY[gif_arch]}:\n\n![episode](figures/episode.gif)\n"
-            )
+            figure_lines.append(f"One episode of the {DISPLAY[gif_arch]}:\n\n![episode](figures/episode.gif)\n")
         ep = _episode(eval_dir, gif_arch, cfg.attention_combination, cfg.attention_index)
         source = "original" if gif_arch == "original" else models_dir / gif_arch / "best.pt"
         if ep is not None and (gif_arch == "original" or Path(source).exists()):
             scene, states, targets, obstacles = ep
             logits = attention_over_episode(Policy.load(source), states, targets, obstacles)
             times = np.linspace(0, len(states) - 1, 4).round().astype(int).tolist()
-            figures.attention_heatmaps(
-                states, targets, obstacles, logits, footprint, figs / "attention.png", times
-            )
+            figures.attention_heatmaps(states, targets, obstacles, logits, footprint, figs / "attention.png", times)
             figure_lines.append(
                 f"Attention logits of the {DISPLAY[gif_arch]} (mean over its four graph layers) on `{scene}`: "
                 "row i, column j is how much vehicle i attends to vehicle or obstacle j; darker is lower.\n\n"
@@ -256,9 +266,7 @@ def build_report(
         if curve.exists():
             (figs / f"loss_{arch}.png").write_bytes(curve.read_bytes())
     if histories:
-        figure_lines.append(
-            "Training curves: " + ", ".join(f"[{a}](figures/loss_{a}.png)" for a in histories) + "\n"
-        )
+        figure_lines.append("Training curves: " + ", ".join(f"[{a}](figures/loss_{a}.png)" for a in histories) + "\n")
     sections += figure_lines
     sections.append(f"\n_Paper numbers: {paper_results()['source']}._\n")
     readme = out_dir / "README.md"

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multinav.config import Params
+from multinav.config import MineParams, Params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
@@ -130,7 +130,7 @@ SUMMARY = "summary.json"
 
 def mining_settings(params: Params, arch: str) -> dict:
     """What the mined samples of ``arch`` depend on; a change starts the rounds afresh."""
-    mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "n_jobs"})
+    mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "samples_from", "n_jobs"})
     blocks = {name: getattr(params, name).model_dump(mode="json")
               for name in ("sample", "world", "expert", "train", "evaluate")}  # fmt: skip
     label = params.label.model_dump(mode="json", exclude={"n_jobs", "backend", "scheduler_address"})
@@ -203,6 +203,13 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
     summary = {"mined": True, "rounds": rounds}
     write_json(out_dir / SUMMARY, summary)
     return summary
+
+
+def mined_source(mine: MineParams, arch: str) -> str | None:
+    """The architecture whose mined samples ``train@{arch}`` adds (``mine.samples_from``), or
+    None: mining is off, or that architecture does not mine."""
+    source = mine.samples_from[arch]
+    return source if mine.enabled and source in mine.architectures else None
 
 
 def combined_hash(data_hash: str, mined_hash: str) -> str:

@@ -57,7 +57,7 @@ def run_training(
 
     from multinav.models.registry import build_model
 
-    cfg, model_cfg = params.train, params.model_for(arch)
+    cfg, model_cfg = params.train.at_share(), params.model_for(arch)
     out_dir = Path(out_dir)
     train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
     train_set = train_set.keep_trajectories(cfg.data_fraction, cfg.seed)

@@ -1,0 +1,168 @@
+"""A sweep's table and figure from DVC experiments (``multinav sweep``).
+
+A sweep is a set of DVC experiments that differ in one params key, for example
+
+    dvc exp run --queue -S train.data_fraction=0.25 evaluate@agnn evaluate@mlp
+    dvc exp run --queue -S train.seed=1
+    dvc queue start
+
+Each experiment commits its ``reports/summary/{arch}.json`` (the evaluate stage's headline
+metrics), so ``dvc exp show --json`` holds every point: the key's value in ``params.yaml`` and
+every model's summary. This module reads that listing, groups the points by the key's value and
+writes one line per value, one column per model. Several points at one value (seeds at a data
+share, say) give the mean, the sample standard deviation and their count.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+SUMMARY_DIR = "reports/summary/"
+"""Where the evaluate stage writes its headline metrics, one ``{arch}.json`` per controller."""
+
+
+@dataclass(frozen=True)
+class Point:
+    """One experiment (or the baseline commit): its name, params and summaries by model."""
+
+    name: str
+    params: dict[str, object]
+    """Dotted keys of ``params.yaml``: ``{"train.data_fraction": 0.25, ...}``."""
+    summaries: dict[str, dict[str, float | None]]
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out |= _flatten(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _point(name: str, data: dict) -> Point:
+    params = _flatten(data.get("params", {}).get("params.yaml", {}).get("data", {}) or {})
+    summaries = {}
+    for path, entry in (data.get("metrics") or {}).items():
+        if path.startswith(SUMMARY_DIR) and path.endswith(".json") and entry.get("data"):
+            summaries[Path(path).stem] = entry["data"]
+    return Point(name, params, summaries)
+
+
+def read_points(listing: list[dict], baseline: bool = True) -> list[Point]:
+    """The points of a ``dvc exp show --json`` listing: every experiment of every listed commit,
+    and with ``baseline`` the commits themselves (the workspace is left out: it is a copy of one
+    of them or unfinished work). Experiments that failed or have no data are skipped."""
+    points = []
+    for commit in listing:
+        if commit.get("rev") == "workspace":
+            continue
+        if baseline and commit.get("data") and not commit.get("error"):
+            points.append(_point(commit.get("name") or commit["rev"][:7], commit["data"]))
+        for experiment in commit.get("experiments") or []:
+            for rev in experiment.get("revs") or []:
+                if rev.get("data") and not rev.get("error"):
+                    points.append(_point(rev.get("name") or rev["rev"][:7], rev["data"]))
+    return points
+
+
+def dvc_experiments(repo: Path = Path(".")) -> list[dict]:
+    """``dvc exp show --json`` of ``repo`` (every experiment of HEAD), parsed."""
+    done = subprocess.run(["dvc", "exp", "show", "--json"], cwd=repo, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ValueError(f"dvc exp show failed: {done.stderr.strip() or done.stdout.strip()}")
+    return json.loads(done.stdout)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """The metric of one model at one value of the swept key, over the points there."""
+
+    mean: float | None
+    sd: float | None
+    n: int
+
+    def __str__(self) -> str:
+        if self.mean is None:
+            return "–"
+        if self.n == 1:
+            return f"{self.mean:.3f}"
+        return f"{self.mean:.3f} ± {self.sd:.3f} ({self.n})"
+
+
+def _cell(values: Sequence[float]) -> Cell:
+    if not values:
+        return Cell(None, None, 0)
+    mean = sum(values) / len(values)
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1)) if len(values) > 1 else 0.0
+    return Cell(mean, sd, len(values))
+
+
+def _order(value: object) -> tuple:
+    """Numbers first, in order, then everything else by its text."""
+    number = isinstance(value, (int, float))
+    return (not number, value if number else 0, "" if number else str(value))
+
+
+def sweep(points: Iterable[Point], key: str, metric: str, models: Sequence[str] = ()) -> dict:
+    """``{"key", "metric", "models", "values", "cells": {value: {model: Cell}}, "points": {value:
+    [names]}}``: the points grouped by their value of ``key`` (sorted), the mean of ``metric`` per
+    model in each group, and the mean over all points per model (``"all"``). ``models`` defaults to
+    every model that has a summary in some point. A ``ValueError`` names a key or metric no point has."""
+    points = list(points)
+    if not points:
+        raise ValueError("no finished experiments to read (run `dvc exp run --queue ...` and `dvc queue start`)")
+    if not any(key in p.params for p in points):
+        raise ValueError(f"no experiment has the params key {key!r}")
+    models = list(models) or sorted({m for p in points for m in p.summaries})
+    present = {name for p in points for s in p.summaries.values() for name in s}
+    if metric not in present:
+        raise ValueError(f"no summary has the metric {metric!r} (there are: {', '.join(sorted(present)) or 'none'})")
+    groups: dict[object, list[Point]] = {}
+    for p in points:
+        if key in p.params:
+            groups.setdefault(p.params[key], []).append(p)
+    values = sorted(groups, key=_order)
+
+    def column(group: list[Point], model: str) -> Cell:
+        found = [p.summaries.get(model, {}).get(metric) for p in group]
+        return _cell([float(v) for v in found if v is not None])
+
+    cells = {v: {m: column(groups[v], m) for m in models} for v in values}
+    cells["all"] = {m: column([p for v in values for p in groups[v]], m) for m in models}
+    return {
+        "key": key,
+        "metric": metric,
+        "models": models,
+        "values": values,
+        "cells": cells,
+        "points": {v: [p.name for p in groups[v]] for v in values},
+    }
+
+
+def sweep_table(result: dict, display: dict[str, str] | None = None) -> str:
+    """Markdown: one line per value of the key, one column per model, the mean over all last."""
+    display = display or {}
+    models = result["models"]
+    lines = [
+        f"| {result['key']} | experiments | " + " | ".join(display.get(m, m) for m in models) + " |",
+        "|---|---|" + "---:|" * len(models),
+    ]
+    for value in result["values"]:
+        names = ", ".join(result["points"][value])
+        lines.append(f"| {value} | {names} | " + " | ".join(str(result["cells"][value][m]) for m in models) + " |")
+    lines.append("| all | | " + " | ".join(str(result["cells"]["all"][m]) for m in models) + " |")
+    return "\n".join(lines)
+
+
+def sweep_json(result: dict) -> dict:
+    """``result`` with plain values, for a JSON file beside the table."""
+    cells = {str(v): {m: vars(c) for m, c in row.items()} for v, row in result["cells"].items()}
+    points = {str(value): names for value, names in result["points"].items()}
+    return {**result, "cells": cells, "points": points}
