@@ -2,6 +2,7 @@
 runs from them, and the mined samples in training."""
 
 import math
+import sys
 
 import mlflow
 import numpy as np
@@ -205,3 +206,23 @@ def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
         _ = view.mine.samples_from["mlp"]  # train@gain may read its own entry only
     with pytest.raises(ConfigError, match="samples_from must name every architecture"):
         _mining_params(tmp_path, samples_from={"agnn": "agnn"})
+
+
+def test_dvc_builds_each_train_stage_on_its_sources_folder(tmp_path, repo_root):
+    import shutil
+    import subprocess
+
+    import yaml
+    from dvc.repo import Repo
+
+    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    raw["mine"]["samples_from"]["gain"] = "agnn"
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
+    shutil.copy(repo_root / "dvc.yaml", tmp_path / "dvc.yaml")
+    subprocess.run([sys.executable, "-m", "dvc", "init", "--no-scm", "-q"], cwd=tmp_path, check=True)
+    with Repo(str(tmp_path)) as repo:
+        stages = {s.name: s for s in repo.index.stages}
+        deps = {name: {d.def_path for d in stages[name].deps} for name in ("train@gain", "train@mlp")}
+        assert "data/mined/agnn" in deps["train@gain"] and "data/mined/gain" not in deps["train@gain"]
+        assert "data/mined/mlp" in deps["train@mlp"]
+        assert "--mined data/mined/agnn --out data/models/gain" in stages["train@gain"].cmd
