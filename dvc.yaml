@@ -198,3 +198,6 @@ stages:
           cache: false
       - reports/figures/episode.gif:
           cache: false
+
+metrics:   # committed variants (multinav variant), beside the main run in `dvc metrics show`
+  - reports/variants/ipopt_edge_geometry/summary

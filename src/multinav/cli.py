@@ -146,6 +146,20 @@ def sweep_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def variant_command(args: argparse.Namespace) -> int:
+    """Keep a run's params and metrics as a committed variant in reports/variants/NAME/, listed
+    in dvc.yaml's metrics so `dvc metrics show` and `dvc exp show` put it beside the main run."""
+    from multinav.reporting.variants import save_variant
+
+    try:
+        out = save_variant(args.name, args.params, args.metrics)
+    except (ValueError, OSError) as err:
+        print(f"multinav variant: {err}", file=sys.stderr)
+        return 2
+    print(f"{args.name}: {args.params} and {args.metrics} -> {out} (listed in dvc.yaml's metrics)")
+    return 0
+
+
 def label_command(args: argparse.Namespace) -> int:
     """Run the MPC expert on one scenario as the label stage does; print each step's solver status,
     iterations, cost and time. Writes nothing."""
@@ -247,6 +261,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "label": label_command,
     "compare": compare_command,
     "sweep": sweep_command,
+    "variant": variant_command,
     "evaluate": evaluate_command,
     "params": params_command,
     "profile": profile_command,
@@ -276,6 +291,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-baseline", action="store_true", help="leave out the commit the experiments start from")
     p.add_argument("--out", type=Path, help="also write the markdown here (and the numbers beside it as .json)")
     p.add_argument("--figure", type=Path, help="draw the metric against the key (numbers only) as a .png")
+    p = sub.add_parser("variant", help=variant_command.__doc__)
+    p.add_argument("name", help="lower-case letters, digits and underscores, e.g. edge_geometry")
+    p.add_argument("--params", type=Path, default=Path("params.yaml"), help="the params of the run")
+    p.add_argument("--metrics", type=Path, default=Path("reports/metrics"), help="its per-combination metrics")
     p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
     p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
     p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")

@@ -1,0 +1,89 @@
+"""Variants: committed results of configurations other than the main run's (``multinav variant``).
+
+The main run is what ``params.yaml`` and ``dvc.lock`` describe; its metrics are
+``reports/metrics/`` and ``reports/summary/``. A variant (edge geometry, mining, the previous
+labels) is a run of another configuration whose results are kept beside it:
+
+    reports/variants/{name}/params.yaml         the params that produced it
+    reports/variants/{name}/metrics/{arch}.json  per combination, as reports/metrics/
+    reports/variants/{name}/summary/{arch}.json  the means over the rows, as reports/summary/
+
+Each ``summary`` folder is listed among dvc.yaml's top-level ``metrics``, so ``dvc metrics show``,
+``dvc metrics diff`` and ``dvc exp show`` put every variant beside the main run.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import yaml
+
+from multinav.config import combination_counts
+from multinav.evaluation.metrics import headline
+from multinav.files import atomic_write, write_json
+
+VARIANTS = Path("reports/variants")
+NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
+
+
+def per_combination_metrics(metrics_dir: Path) -> dict[str, dict]:
+    """``{controller: metrics}`` of every per-combination metrics JSON in ``metrics_dir`` (files
+    whose keys are all ``v{N}_o{M}``; runtime and label timing files are left out)."""
+    found = {}
+    for path in sorted(Path(metrics_dir).glob("*.json")):
+        content = json.loads(path.read_text())
+        if not isinstance(content, dict) or not content:
+            continue
+        try:
+            for key in content:
+                combination_counts(key)
+        except ValueError:
+            continue
+        found[path.stem] = content
+    return found
+
+
+def register(dvc_yaml: Path, entry: str) -> bool:
+    """Add ``entry`` to the top-level ``metrics`` list of ``dvc_yaml`` (kept last in the file);
+    False if it is listed already. The file is checked to parse with the entry before it is
+    replaced."""
+    text = dvc_yaml.read_text()
+    listed = yaml.safe_load(text).get("metrics") or []
+    if entry in listed:
+        return False
+    lines = text.rstrip("\n").splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("metrics:")), None)
+    if start is not None:
+        if any(line.strip() and not line.lstrip().startswith(("- ", "#")) for line in lines[start + 1 :]):
+            raise ValueError(f"{dvc_yaml}: the top-level metrics list must come last to add {entry}")
+        new = text.rstrip("\n") + f"\n  - {entry}\n"
+    else:
+        head = "metrics:   # committed variants (multinav variant), beside the main run in `dvc metrics show`"
+        new = text.rstrip("\n") + f"\n\n{head}\n  - {entry}\n"
+    if entry not in (yaml.safe_load(new).get("metrics") or []):
+        raise ValueError(f"{dvc_yaml}: could not add {entry} to its metrics")
+    atomic_write(dvc_yaml, lambda tmp: tmp.write_text(new))
+    return True
+
+
+def save_variant(name: str, params_file: Path, metrics_dir: Path, root: Path = Path(".")) -> Path:
+    """Copy a run's params and per-combination metrics into ``reports/variants/{name}/``, write
+    each controller's summary (:func:`multinav.evaluation.metrics.headline`) and list the summary
+    folder in dvc.yaml. A ``ValueError`` names bad input before anything is written."""
+    if not NAME.match(name):
+        raise ValueError(f"{name!r}: a variant's name is lower-case letters, digits and underscores")
+    if not Path(params_file).is_file():
+        raise ValueError(f"{params_file}: no such params file")
+    metrics = per_combination_metrics(metrics_dir) if Path(metrics_dir).is_dir() else {}
+    if not metrics:
+        raise ValueError(f"{metrics_dir}: no per-combination metrics files")
+    out = root / VARIANTS / name
+    atomic_write(out / "params.yaml", lambda tmp: shutil.copyfile(params_file, tmp))
+    for controller, rows in metrics.items():
+        write_json(out / "metrics" / f"{controller}.json", rows)
+        write_json(out / "summary" / f"{controller}.json", headline(rows))
+    register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
+    return out

@@ -1,0 +1,86 @@
+"""multinav variant: a run's params and metrics kept in reports/variants/, seen by the real `dvc metrics show`."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from multinav.cli import main
+from multinav.reporting.variants import register, save_variant
+
+ROWS = {
+    "v1_o0": {"success_to_goal": 1.0, "collision_rate": None, "step_efficiency": None, "all_success_share": 1.0},
+    "v3_o1": {"success_to_goal": 0.5, "collision_rate": 0.02, "step_efficiency": 0.9, "all_success_share": 0.25},
+    "v4_o0": {"success_to_goal": 0.2, "collision_rate": 0.04, "step_efficiency": 0.7, "all_success_share": 0.0},
+}
+
+
+@pytest.fixture
+def run(tmp_path, repo_root):
+    """A repository root with the real dvc.yaml and a finished run's params and metrics."""
+    shutil.copy(repo_root / "dvc.yaml", tmp_path / "dvc.yaml")
+    (tmp_path / "run" / "metrics").mkdir(parents=True)
+    (tmp_path / "run" / "params.yaml").write_text("train:\n  seed: 3\n")
+    (tmp_path / "run" / "metrics" / "agnn.json").write_text(json.dumps(ROWS))
+    (tmp_path / "run" / "metrics" / "runtime.json").write_text(json.dumps({"agnn": {"ms": 1.0}}))
+    (tmp_path / "run" / "metrics" / "label_timing.json").write_text(json.dumps({"ms_per_step": 3.0}))
+    return tmp_path
+
+
+def test_a_variant_keeps_params_metrics_and_the_means_over_the_rows(run):
+    out = save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    assert (out / "params.yaml").read_text() == "train:\n  seed: 3\n"
+    assert sorted(p.name for p in (out / "metrics").iterdir()) == ["agnn.json"]  # runtime and timing left out
+    assert json.loads((out / "metrics" / "agnn.json").read_text()) == ROWS
+    summary = json.loads((out / "summary" / "agnn.json").read_text())
+    assert summary["success"] == pytest.approx((1.0 + 0.5 + 0.2) / 3)
+    assert summary["success_3plus"] == pytest.approx((0.5 + 0.2) / 2)
+    assert summary["collisions_per_m"] == pytest.approx(0.03)  # the row without a rate is left out
+    assert summary["rows"] == 3
+    listed = yaml.safe_load((run / "dvc.yaml").read_text())
+    assert listed["metrics"].count("reports/variants/edge_geometry/summary") == 1
+    assert set(listed["stages"]) >= {"train", "evaluate", "report"}  # the stages are untouched
+
+    save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)  # again
+    save_variant("mined", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    listed = yaml.safe_load((run / "dvc.yaml").read_text())["metrics"]
+    assert listed == ["reports/variants/edge_geometry/summary", "reports/variants/mined/summary"]
+
+
+def test_dvc_metrics_show_lists_the_variant_beside_the_main_run(run, repo_root):
+    save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    shutil.copy(repo_root / "params.yaml", run / "params.yaml")  # dvc.yaml's train stages come from it
+    subprocess.run([sys.executable, "-m", "dvc", "init", "--no-scm", "-q"], cwd=run, check=True)
+    shown = subprocess.run([sys.executable, "-m", "dvc", "metrics", "show", "--json"], cwd=run,
+                           capture_output=True, text=True, check=True)  # fmt: skip
+    (workspace,) = json.loads(shown.stdout).values()
+    data = workspace["data"]["reports/variants/edge_geometry/summary/agnn.json"]["data"]
+    assert data["success"] == pytest.approx(1.7 / 3)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["Edge-Geometry"], "lower-case letters"),
+        (["ok", "--params", "absent.yaml"], "absent.yaml: no such params file"),
+        (["ok", "--params", "run/params.yaml", "--metrics", "run/params.yaml"], "no per-combination metrics"),
+    ],
+)
+def test_bad_input_is_named_and_nothing_is_written(run, monkeypatch, capsys, argv, message):
+    monkeypatch.chdir(run)
+    before = (run / "dvc.yaml").read_text()
+    assert main(["variant", *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not (run / "reports").exists()
+    assert (run / "dvc.yaml").read_text() == before
+
+
+def test_a_metrics_list_that_is_not_last_is_refused(tmp_path):
+    dvc_yaml = tmp_path / "dvc.yaml"
+    dvc_yaml.write_text("metrics:\n  - a/summary\nstages:\n  s:\n    cmd: echo\n")
+    with pytest.raises(ValueError, match="must come last"):
+        register(dvc_yaml, "b/summary")
+    assert register(dvc_yaml, "a/summary") is False  # listed already: nothing to do
