@@ -170,3 +170,50 @@ def test_obstacle_widening_and_the_reference_batch_size_act():
         np.testing.assert_array_equal(a.starts, b.starts)
         found += not np.array_equal(a.obstacles, b.obstacles)
     assert found > 0
+
+
+def _one_at_a_time_test_obstacles(rng, starts, targets, m, layout):
+    """Section 4.5 as the original writes it: redraw each invalid (vehicle, slot) candidate on
+    its own (across, along, radius), widening by the scenario's own round count."""
+    direction = targets[:, :2] - starts[:, :2]
+    length = np.linalg.norm(direction, axis=1)
+    unit = direction / np.maximum(length, 1e-12)[:, None]
+    left = np.stack([-unit[:, 1], unit[:, 0]], 1)
+    lat, margin, radii = layout.obstacle_lateral, layout.obstacle_longitudinal_margin, layout.obstacle_radius
+
+    def draw(v, widen):
+        across = rng.uniform(0.0, lat + widen, 1)
+        along = rng.uniform(-(margin + widen), length[[v]] + margin + widen)
+        radius = rng.uniform(radii.low, radii.high, 1)
+        return np.r_[starts[v, :2] + along * unit[v] + across * left[v], radius]
+
+    def clear(disc):
+        anchors = np.concatenate([starts[:, :2], targets[:, :2]])
+        return np.linalg.norm(anchors - disc[:2], axis=1).min() - disc[2] - layout.obstacle_clearance > 0
+
+    owner = np.repeat(np.arange(len(starts)), m)
+    lat_draws = rng.uniform(0.0, lat, len(owner))
+    along_draws = rng.uniform(-margin, length[owner] + margin)
+    radius_draws = rng.uniform(radii.low, radii.high, len(owner))
+    centre = starts[owner, :2] + along_draws[:, None] * unit[owner] + lat_draws[:, None] * left[owner]
+    cand = np.column_stack([centre, radius_draws])
+    rounds = 0
+    while not all(clear(c) for c in cand):
+        rounds += 1
+        widen = float(np.floor(layout.widen_step * rounds / layout.widen_every))
+        for i in [i for i, c in enumerate(cand) if not clear(c)]:
+            cand[i] = draw(owner[i], widen)
+    return cand[rng.choice(len(cand), m, replace=False)]
+
+
+@pytest.mark.parametrize(("n", "m"), [(2, 3), (6, 2), (20, 5), (30, 10)])
+def test_test_obstacles_redraw_at_once_exactly_as_one_at_a_time(n, m):
+    from multinav.world.scenarios import sample_collision_vehicles, sample_obstacles
+
+    grow = np.sqrt(max(n, 6) / 6)
+    layout = LayoutParams(start_half_width=15 * grow, target_reach=20 * grow, scene_shift=0.0)
+    for seed in range(3):
+        starts, targets = sample_collision_vehicles(np.random.default_rng(seed), n, layout)
+        ours = sample_obstacles(np.random.default_rng([seed, 1]), starts, targets, m, layout, "test")
+        reference = _one_at_a_time_test_obstacles(np.random.default_rng([seed, 1]), starts, targets, m, layout)
+        np.testing.assert_array_equal(ours, reference)  # bit for bit: the same stream, the same order

@@ -208,6 +208,17 @@ def sample_obstacles(
     lat, margin = layout.obstacle_lateral, layout.obstacle_longitudinal_margin
     r_lo, r_hi = layout.obstacle_radius.low, layout.obstacle_radius.high
 
+    def redrawn(vehicles: np.ndarray, widen: float) -> np.ndarray:
+        """One test candidate per entry of ``vehicles``: the draws of ``candidates(1, [v], widen)``
+        called for each in turn (across, along, radius from one stream, in that order), at once."""
+        u = rng.random((len(vehicles), 3))
+        low = -(margin + widen)
+        across = 0.0 + (lat + widen) * u[:, 0]
+        along = low + ((length[vehicles] + margin + widen) - low) * u[:, 1]
+        radius = r_lo + (r_hi - r_lo) * u[:, 2]
+        center = starts[vehicles, :2] + along[:, None] * unit[vehicles] + across[:, None] * left[vehicles]
+        return np.column_stack([center, radius])
+
     def candidates(k_per_vehicle: int, vehicles: np.ndarray, widen: float):
         k = len(vehicles) * k_per_vehicle
         veh = np.repeat(vehicles, k_per_vehicle)
@@ -244,7 +255,7 @@ def sample_obstacles(
             return cand[rng.choice(len(cand), m, replace=False)]
         widen = widening(rounds) if widening is not None else _widening(rounds, layout)
         redo = np.nonzero(bad)[0]
-        fresh = np.concatenate([candidates(1, veh[[i]], widen) for i in redo])
+        fresh = redrawn(veh[redo], widen)
         cand[redo] = fresh
         bad[redo] = ~obstacle_is_clear(fresh[:, :2], fresh[:, 2], starts, targets, layout.obstacle_clearance)
     raise RuntimeError(f"could not place {m} obstacles")
