@@ -17,6 +17,7 @@ stages:
       - evaluate
       - runtime
       - report
+      - scale
     outs:
       - data/params.valid:
           persist: true   # a failed validation keeps the stamp: nothing downstream sees a change
@@ -141,6 +142,51 @@ stages:
             cache: false
       metrics:            # `dvc metrics show`: one line per controller
         - reports/summary/${key}.json:
+            cache: false
+
+  sample_scale:   # beyond the paper: the scale grid's layouts, 8 to 50 vehicles (scale.fixed, scale.growing)
+    cmd: python pipeline/sample_scale.py --params params.yaml --out data/scenarios/scale.parquet
+    deps:
+      - data/params.valid
+      - pipeline/sample_scale.py
+      - src/multinav/world/scenarios.py
+      - src/multinav/data/scenarios.py
+    params:
+      - sample.seed
+      - sample.layout
+      - scale
+    outs:
+      - data/scenarios/scale.parquet
+
+  scale:          # the scale grid in closed loop, for the controllers in scale.controllers
+    foreach:
+      original: {model: src/multinav/models/weights/original_IterGNN_UAttentionConv.pth}
+      pursuit: {model: src/multinav/evaluation/policies.py}
+      agnn: {model: data/models/agnn}
+      gain: {model: data/models/gain}
+      transformer: {model: data/models/transformer}
+      edgeconv: {model: data/models/edgeconv}
+      mlp: {model: data/models/mlp}
+      agnn_no_concat: {model: data/models/agnn_no_concat}
+      agnn_no_unet: {model: data/models/agnn_no_unet}
+    do:
+      cmd: >-
+        python pipeline/scale.py --arch ${key} --params params.yaml
+        --scenarios data/scenarios/scale.parquet --model ${item.model} --metrics reports/metrics/scale/${key}.json
+      deps:
+        - data/params.valid
+        - pipeline/scale.py
+        - src/multinav/evaluation
+        - src/multinav/models
+        - src/multinav/world
+        - data/scenarios/scale.parquet
+        - ${item.model}
+      params:
+        - scale
+        - evaluate
+        - world
+      outs:
+        - reports/metrics/scale/${key}.json:
             cache: false
 
   runtime:        # per-step wall time of the expert and every model, one run, batch 1

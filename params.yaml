@@ -166,3 +166,17 @@ report:           # which test episodes the figures show
   attention_combination: v3_o2
   attention_index: 0
   gif_every: 2
+
+scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale
+  controllers: [agnn, original]   # which scale@{arch} evaluate; the others write {}
+  scenarios_per_combination: 200
+  fixed:          # a 50 m start square at every count, no scene shift
+    start_half_width: 25.0
+    target_reach: 20.0
+    grows_from: null
+    combinations: [v8_o0, v10_o0, v12_o0, v15_o0, v20_o0]
+  growing:        # both lengths x sqrt(N / 6): the density of the 6-vehicle test layouts
+    start_half_width: 15.0
+    target_reach: 20.0
+    grows_from: 6
+    combinations: [v10_o0, v20_o0, v50_o0, v50_o25]

@@ -17,7 +17,13 @@ from tqdm import tqdm
 
 from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
-from multinav.evaluation.controllers import controller_names, evaluate_controller, summary_lines
+from multinav.evaluation.controllers import (
+    controller_names,
+    evaluate_controller,
+    flat_metrics,
+    log_evaluation,
+    summary_lines,
+)
 from multinav.evaluation.episodes import write_episodes
 from multinav.evaluation.metrics import headline
 from multinav.evaluation.runner import select_scenarios
@@ -60,27 +66,9 @@ def main() -> None:
     print(f"{args.arch}: {total} episodes in {seconds:.1f} s -> {args.out}, {args.metrics}")
     print("\n".join(summary_lines(summaries)))
     if not args.no_mlflow:
-        _log_run(args, params, summaries, seconds)
-
-
-def _log_run(args, params, summaries: dict, seconds: float) -> None:
-    import mlflow
-
-    from multinav.evaluation.controllers import provenance
-    from multinav.training.tracking import git_commit, log_params, open_experiment
-
-    open_experiment(mlflow, "evaluate")
-    with mlflow.start_run(run_name=f"evaluate-{args.arch}"):
-        mlflow.set_tags({"stage": "evaluate", "arch": args.arch, "git_commit": git_commit(),
-                         **provenance(args.arch, args.model)})  # fmt: skip
-        log_params(mlflow, {"evaluate": params.evaluate.model_dump(), "arch": args.arch})
-        metrics = {"eval/seconds": seconds}
-        for key, s in summaries.items():
-            for name, value in s.items():
-                if isinstance(value, int | float):
-                    metrics[f"eval/{key}/{name}"] = float(value)
-        mlflow.log_metrics(metrics)
-        mlflow.log_artifact(str(args.metrics))
+        metrics = {"eval/seconds": seconds, **flat_metrics("eval", summaries)}
+        log_evaluation(f"evaluate-{args.arch}", args.arch, args.model, {"evaluate": cfg.model_dump()}, metrics,
+                       args.metrics)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -58,3 +58,6 @@ evaluate:
 runtime:
   scenarios_per_combination: 2
   steps: 20
+
+scale:
+  scenarios_per_combination: 4

@@ -62,3 +62,6 @@ evaluate:
 runtime:
   scenarios_per_combination: 10
   steps: 30
+
+scale:
+  scenarios_per_combination: 200

@@ -59,3 +59,6 @@ evaluate:
 runtime:
   scenarios_per_combination: 100
   steps: 30
+
+scale:
+  scenarios_per_combination: 500

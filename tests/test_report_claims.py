@@ -155,6 +155,16 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
     assert "- evaluation: 7 test scenarios per combination" in text
     assert "## Imitation" not in text  # no labels, no checkpoints: nothing to compare
     assert "| 3* | 2* | **0.930** / 0.930 |" in text
+    assert "## Beyond the paper" not in text  # no scale metrics yet
+
+    (metrics / "scale").mkdir()
+    row = {"success_to_goal": 0.6, "all_success_share": 0.2, "collision_rate": 0.001, "start_half_width": 25.0,
+           "max_steps": 300}  # fmt: skip
+    (metrics / "scale" / "agnn.json").write_text(json.dumps({"fixed": {"v20_o0": row}}))
+    (metrics / "scale" / "mlp.json").write_text("{}")
+    text = build_report(params, metrics, empty, empty, empty, tmp_path / "out").read_text()
+    assert "## Beyond the paper: 8 to 50 vehicles" in text
+    assert "| fixed | 20 | 0 | 50 m, 300 | 0.600 / 0.200 / 1.00e-03 | 0.16 | 0.38 |" in text  # with the anchors
 
 
 def test_nearest_vehicle_distance_by_brute_force():

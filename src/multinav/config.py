@@ -497,6 +497,63 @@ class ReportParams(Block):
     """Frame stride of the GIF (1 = every simulation step)."""
 
 
+# ----------------------------------------------------------------------------------------- scale
+ControllerName = Literal[(*TRAINABLE_ARCHITECTURES, "original", "pursuit")]
+
+
+class ArenaParams(Block):
+    """One arena of the scale grid: the collision-prone placement (starts ``min_separation``
+    apart, each target past the starts' centre) with starts in a square of half-width
+    ``start_half_width``, targets up to ``target_reach`` past the centre, no scene shift."""
+
+    start_half_width: PositiveFloat
+    target_reach: PositiveFloat
+    grows_from: PositiveInt | None = None
+    """``null``: the same arena at every count. N0: both lengths grow by √(N / N0), which keeps the
+    density that N0 vehicles have at the lengths above."""
+    combinations: list[CombinationKey]
+
+    def growth(self, vehicles: int) -> float:
+        """The factor on both lengths at ``vehicles`` vehicles."""
+        return math.sqrt(vehicles / self.grows_from) if self.grows_from else 1.0
+
+    def layout(self, base: LayoutParams, vehicles: int) -> LayoutParams:
+        """``base`` (the ``sample.layout`` geometry) in this arena at ``vehicles`` vehicles."""
+        grow = self.growth(vehicles)
+        update = {"start_half_width": self.start_half_width * grow, "target_reach": self.target_reach * grow}
+        return base.model_copy(update={**update, "scene_shift": 0.0})
+
+    def max_steps(self, vehicles: int) -> int:
+        """The step budget of an episode here (:func:`arena_max_steps`)."""
+        return arena_max_steps(self.start_half_width * self.growth(vehicles))
+
+
+def arena_max_steps(start_half_width: float) -> int:
+    """The step budget of an episode in an arena whose start square has side L = 2 w:
+    100 · ⌈1 + L / 30 m⌉. It gives the paper's 200 steps at its 30 m square, 300 at 50 m and 400
+    in the 87 m square of 50 vehicles at the test density."""
+    return 100 * math.ceil(1 + 2 * start_half_width / 30.0)
+
+
+class ScaleParams(Block):
+    """The ``sample_scale`` and ``scale@{arch}`` stages: beyond the paper, 8 to 50 vehicles."""
+
+    controllers: list[ControllerName] = ["agnn", "original"]
+    """Which ``scale@{arch}`` stages evaluate (the others write an empty file)."""
+    scenarios_per_combination: PositiveInt = 200
+    fixed: ArenaParams = ArenaParams(
+        start_half_width=25.0, target_reach=20.0, combinations=["v8_o0", "v10_o0", "v12_o0", "v15_o0", "v20_o0"]
+    )
+    """A 50 m x 50 m start square at every count (the authors' follow-up work)."""
+    growing: ArenaParams = ArenaParams(
+        start_half_width=15.0, target_reach=20.0, grows_from=6, combinations=["v10_o0", "v20_o0", "v50_o0", "v50_o25"]
+    )
+    """The density of the 6-vehicle test layouts at every count."""
+
+    def arenas(self) -> dict[str, ArenaParams]:
+        return {"fixed": self.fixed, "growing": self.growing}
+
+
 # ------------------------------------------------------------------------------------------ root
 class Params(Block):
     """The whole of ``params.yaml``."""
@@ -515,6 +572,7 @@ class Params(Block):
     evaluate: EvaluateParams = EvaluateParams()
     runtime: RuntimeParams = RuntimeParams()
     report: ReportParams = ReportParams()
+    scale: ScaleParams = ScaleParams()
 
     def model_for(self, arch: str) -> ModelParams:
         """The model settings of ``arch``: the shared block with its overrides applied."""
@@ -541,6 +599,16 @@ class Params(Block):
             count = min(test[key], self.evaluate.scenarios_per_combination or test[key])
             if index >= count:
                 raise ValueError(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
+        return self
+
+    @model_validator(mode="after")
+    def _scale_grid_fits(self) -> Params:
+        for name, arena in self.scale.arenas().items():
+            for key in arena.combinations:
+                vehicles = combination_counts(key)[0]
+                capacity = arena.layout(self.sample.layout, vehicles).vehicle_capacity()
+                if vehicles > capacity:
+                    raise ValueError(f"scale.{name}.combinations: {key}: at most {capacity} vehicles fit this arena")
         return self
 
     @model_validator(mode="after")
@@ -600,6 +668,8 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
               "mine.architectures", "mine.samples_from.{arch}"),
     "evaluate": ("evaluate", "world"),
     "runtime": ("runtime", "expert", "world"),
+    "sample_scale": ("sample.seed", "sample.layout", "scale"),
+    "scale": ("scale", "evaluate", "world"),
     "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",
                "expert.horizon", "expert.solver", "evaluate.max_steps"),
 }  # fmt: skip

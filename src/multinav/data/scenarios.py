@@ -30,11 +30,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from multinav.config import Combination, LayoutParams
+from multinav.config import Combination, LayoutParams, ScaleParams, combination_counts
 from multinav.files import atomic_write
 from multinav.world.scenarios import Placement, Scenario, sample_scenario
 
-SPLIT_CODES = {"train": 0, "test": 1, "mine": 2}  # mine: collision mining (training placement)
+SPLIT_CODES = {"train": 0, "test": 1, "mine": 2, "scale-fixed": 3, "scale-growing": 4}
+"""Seed streams: mine is collision mining (training placement), scale-* the scale grid's arenas."""
 
 SCENARIO_SCHEMA = pa.schema(
     [
@@ -81,7 +82,29 @@ def draw_split(
             yield f"{split}-{combo.key}-{index:06d}", seed, scenario
 
 
-def scenarios_to_table(split: str, rows: Iterable[tuple[str, int, Scenario]]) -> pa.Table:
+def draw_scale(scale: ScaleParams, root_seed: int, layout: LayoutParams) -> Iterator[tuple[str, int, Scenario]]:
+    """Yield ``(id, seed, scenario)`` for the scale grid: per arena (split ``scale-{arena}``) and
+    combination, ``scale.scenarios_per_combination`` collision-prone layouts in the arena's
+    geometry (:meth:`~multinav.config.ArenaParams.layout`), test obstacle placement."""
+    for name, arena in scale.arenas().items():
+        split = f"scale-{name}"
+        for key in arena.combinations:
+            vehicles, obstacles = combination_counts(key)
+            geometry = arena.layout(layout, vehicles)
+            for index in range(scale.scenarios_per_combination):
+                seed = scenario_seed(root_seed, split, vehicles, obstacles, index)
+                rng = np.random.default_rng(seed)
+                scenario = sample_scenario(rng, vehicles, obstacles, geometry, collision_mode=True, placement="test")
+                yield f"{split}-{key}-{index:06d}", seed, scenario
+
+
+def scenario_split(scenario_id: str) -> str:
+    """The split of a scenario id ``{split}-v{N}_o{M}-{index}`` (``scale-fixed-v8_o0-000003``)."""
+    return scenario_id.rsplit("-", 2)[0]
+
+
+def scenarios_to_table(split: str | None, rows: Iterable[tuple[str, int, Scenario]]) -> pa.Table:
+    """The scenario table of ``rows``; ``split`` None takes each row's split from its id."""
     ids, seeds, scenarios = [], [], []
     for scenario_id, seed, scenario in rows:
         ids.append(scenario_id)
@@ -90,7 +113,7 @@ def scenarios_to_table(split: str, rows: Iterable[tuple[str, int, Scenario]]) ->
     return pa.table(
         {
             "id": ids,
-            "split": [split] * len(ids),
+            "split": [split] * len(ids) if split else [scenario_split(i) for i in ids],
             "n_vehicles": [s.n_vehicles for s in scenarios],
             "n_obstacles": [s.n_obstacles for s in scenarios],
             "starts": [s.starts.tolist() for s in scenarios],

@@ -121,3 +121,25 @@ def summary_lines(summaries: dict[str, dict]) -> list[str]:
         eff = "-" if s["step_efficiency"] is None else f"{s['step_efficiency']:.3f}"
         lines.append(f"  {key}: success {s['success_to_goal']:.4f}  collisions/m {rate}  step eff {eff}")
     return lines
+
+
+def log_evaluation(run_name: str, name: str, checkpoint, logged: dict, metrics: dict[str, float], artifact) -> None:
+    """One MLflow run in the experiment ``evaluate``: the controller, its provenance, the
+    ``logged`` params, ``metrics`` (flat names) and the metrics file ``artifact``."""
+    import mlflow
+
+    from multinav.training.tracking import git_commit, log_params, open_experiment
+
+    open_experiment(mlflow, "evaluate")
+    with mlflow.start_run(run_name=run_name):
+        mlflow.set_tags({"stage": run_name.split("-")[0], "arch": name, "git_commit": git_commit(),
+                         **provenance(name, checkpoint)})  # fmt: skip
+        log_params(mlflow, {**logged, "arch": name})
+        mlflow.log_metrics(metrics)
+        mlflow.log_artifact(str(artifact))
+
+
+def flat_metrics(prefix: str, rows: dict[str, dict]) -> dict[str, float]:
+    """``{prefix}/{row}/{field}`` for every number of every row (MLflow metric names)."""
+    return {f"{prefix}/{key}/{field}": float(value) for key, row in rows.items() for field, value in row.items()
+            if isinstance(value, int | float) and not isinstance(value, bool)}  # fmt: skip

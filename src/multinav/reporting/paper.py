@@ -6,6 +6,8 @@
 - ``runtime_seconds_per_step``: supplementary Table III, MPC and A-GNN seconds per step;
 - ``original_code_on_checkpoint``: the authors' own inference and metrics code with the released
   checkpoint, run on this project's machine kind on 300 scenarios per combination (12 rows).
+
+``scale_anchors.json`` holds the numbers beyond the paper that the scale grid is read against.
 """
 
 from __future__ import annotations
@@ -39,3 +41,11 @@ def paper_results() -> dict[str, Any]:
 def is_unseen(key: str) -> bool:
     """Whether the paper's training mix lacked this combination (the asterisked rows)."""
     return key in paper_results()["unseen_in_training"]
+
+
+@cache
+def scale_anchors() -> dict[str, Any]:
+    """Published success rates at 8-50 vehicles (``scale_anchors.json``): ``{arena: {key: {name: value}}}``
+    and their ``source``."""
+    text = resources.files("multinav.reporting").joinpath("scale_anchors.json").read_text()
+    return json.loads(text)

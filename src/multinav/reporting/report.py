@@ -25,7 +25,7 @@ from multinav.reporting.imitation_fit import (
     proximity_table,
     validation_losses,
 )
-from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results
+from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results, scale_anchors
 from multinav.world.geometry import Footprint
 
 
@@ -213,6 +213,19 @@ def build_report(
             "obstacles (0.899, 0.813, 0.736) are what the training sampler (both sides) gives: "
             "0.900, 0.826, 0.716 on 500 scenarios each.\n",
             tables.fidelity_table(metrics["original"]),
+        ]
+    scale = {p.stem: json.loads(p.read_text()) for p in sorted((metrics_dir / "scale").glob("*.json"))}
+    if any(scale.values()):
+        anchors = scale_anchors()
+        sections += [
+            "\n## Beyond the paper: 8 to 50 vehicles\n",
+            "The scale grid (`sample_scale`, `scale@{arch}`): the collision-prone placement without a "
+            "scene shift in a fixed 50 m start square at 8-20 vehicles, and in an arena that grows with "
+            "the count (start half-width 15 m · √(N/6), target reach 20 m · √(N/6): the density of the "
+            "6-vehicle test layouts) at 10-50 vehicles; the step budget is 100 · ⌈1 + L / 30 m⌉ for a "
+            "start square of side L. Per controller: success-to-goal / share of episodes where every "
+            f"vehicle succeeds / collisions per metre. Published columns: {anchors['source']}.\n",
+            tables.scale_table(scale, anchors),
         ]
     if runtime:
         models = [m for m in ("agnn", "original", *TABLE1_MODELS[1:], "agnn_no_concat", "agnn_no_unet")

@@ -153,3 +153,33 @@ def runtime_table(runtime: Mapping[str, Mapping[str, float | None]], models: Seq
             cells.append(cell)
         lines.append(f"| {_row_label(key)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def scale_table(ours: Mapping[str, Mapping[str, Mapping[str, Mapping]]], anchors: Mapping[str, Mapping]) -> str:
+    """Markdown: the scale grid, one line per arena and combination; per controller of ``ours``
+    (``{controller: {arena: {key: summary}}}``) its success / all-success share / collisions per
+    metre, then the published ``anchors`` (``{arena: {key: {name: success}}}``) as columns."""
+    controllers = [c for c in ours if ours[c]]
+    rows = []
+    for arena in ("fixed", "growing"):
+        keys = {k for c in controllers for k in ours[c].get(arena, {})} | set(anchors.get(arena, {}))
+        rows += [(arena, key) for key in combination_order(keys)]
+    names = list(dict.fromkeys(n for arena in anchors.values() if isinstance(arena, Mapping)
+                               for entry in arena.values() for n in entry))  # fmt: skip
+    head = ["arena", "vehicles", "obstacles", "start square, steps"]
+    head += [f"{DISPLAY.get(c, c)}: success / all / coll. per m" for c in controllers] + names
+    lines = ["| " + " | ".join(head) + " |", "|---|---:|---:|---|" + "---:|" * (len(controllers) + len(names))]
+    for arena, key in rows:
+        v, o = combination_counts(key)
+        found = [ours[c].get(arena, {}).get(key) for c in controllers]
+        some = next((f for f in found if f), None)
+        size = f"{2 * some['start_half_width']:.0f} m, {some['max_steps']}" if some else "–"
+        cells = [
+            "–" if f is None else f"{f['success_to_goal']:.3f} / {f['all_success_share']:.3f} / "
+            f"{_fmt(f['collision_rate'], 'collision_rate')}"
+            for f in found
+        ]
+        published = anchors.get(arena, {}).get(key, {})
+        cells += ["–" if n not in published else f"{published[n]:g}" for n in names]
+        lines.append(f"| {arena} | {v} | {o} | {size} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

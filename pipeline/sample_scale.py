@@ -1,0 +1,38 @@
+"""Stage `sample_scale`: the scale grid's layouts (8 to 50 vehicles) -> data/scenarios/scale.parquet.
+
+Two arenas (``scale.fixed``, ``scale.growing``), each its own seed stream (splits ``scale-fixed``
+and ``scale-growing``), disjoint from the training and test scenarios; see multinav.evaluation.scale.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tqdm import tqdm
+
+from multinav.config import combination_counts, load_stage_params
+from multinav.data.scenarios import draw_scale, scenarios_to_table, write_scenarios
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--out", type=Path, default=Path("data/scenarios/scale.parquet"))
+    args = parser.parse_args()
+    params = load_stage_params(args.params, "sample_scale")
+    scale = params.scale
+    total = scale.scenarios_per_combination * sum(len(a.combinations) for a in scale.arenas().values())
+    rows = draw_scale(scale, params.sample.seed, params.sample.layout)
+    table = scenarios_to_table(None, tqdm(rows, total=total, desc="sample scale", unit="scn"))
+    write_scenarios(table, args.out)
+    for name, arena in scale.arenas().items():
+        for key in arena.combinations:
+            n = combination_counts(key)[0]
+            width, steps = arena.start_half_width * arena.growth(n), arena.max_steps(n)
+            print(f"scale-{name} {key}: start square {2 * width:.1f} m, {steps} steps")
+    print(f"{table.num_rows} scenarios -> {args.out}")
+
+
+if __name__ == "__main__":
+    main()

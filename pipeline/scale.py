@@ -1,0 +1,64 @@
+"""Stage `scale@{arch}`: closed loop on the scale grid -> reports/metrics/scale/{arch}.json.
+
+The JSON holds ``{arena: {v{N}_o{M}: summary}}``, each summary with the Table I fields plus
+``arena``, ``start_half_width`` and ``max_steps`` (multinav.evaluation.scale); a controller not
+in ``scale.controllers`` writes ``{}``. Logs one MLflow run in the experiment ``evaluate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from multinav.config import load_stage_params
+from multinav.data.scenarios import read_scenarios
+from multinav.evaluation.controllers import controller_names, flat_metrics, log_evaluation, summary_lines
+from multinav.evaluation.scale import evaluate_scale
+from multinav.files import write_json
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--arch", required=True, help="a registry architecture or 'pursuit'")
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--scenarios", type=Path, default=Path("data/scenarios/scale.parquet"))
+    parser.add_argument("--model", type=Path, help="checkpoint file or folder (trained archs)")
+    parser.add_argument("--metrics", type=Path, required=True)
+    parser.add_argument("--no-mlflow", action="store_true")
+    args = parser.parse_args()
+
+    params = load_stage_params(args.params, "scale")
+    if args.arch not in controller_names():
+        parser.error(f"unknown architecture {args.arch!r}; choose one of {', '.join(controller_names())}")
+    scale = params.scale
+    if args.arch not in scale.controllers:
+        write_json(args.metrics, {})
+        print(f"scale@{args.arch}: not in scale.controllers ({', '.join(scale.controllers)}); wrote {{}}")
+        return
+    rows = read_scenarios(args.scenarios)
+    total = scale.scenarios_per_combination * sum(len(a.combinations) for a in scale.arenas().values())
+    start = time.perf_counter()
+    try:
+        with tqdm(total=total, desc=f"scale {args.arch}", unit="ep") as bar:
+            result = evaluate_scale(args.arch, args.model, scale, params.evaluate, params.world, rows,
+                                    progress=bar.update)  # fmt: skip
+    except ValueError as err:
+        raise SystemExit(f"scale@{args.arch}: {err}") from None
+    seconds = time.perf_counter() - start
+    write_json(args.metrics, result)
+    print(f"scale@{args.arch}: {total} episodes in {seconds:.1f} s -> {args.metrics}")
+    for arena, rows_ in result.items():
+        print(f" {arena}:\n" + "\n".join(summary_lines(rows_)))
+    if not args.no_mlflow:
+        metrics = {"scale/seconds": seconds}
+        for arena, rows_ in result.items():
+            metrics |= flat_metrics(f"scale/{arena}", rows_)
+        log_evaluation(f"scale-{args.arch}", args.arch, args.model, {"scale": scale.model_dump()}, metrics,
+                       args.metrics)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
