@@ -10,7 +10,9 @@ a fixed test-like scene of 6 vehicles and 2 obstacles:
 * ``b1024_us_per_scene``: one control step of 1024 such scenes in one batch, in microseconds per
   scene-step;
 * ``crowd``: the A-GNN's batch-1 step on 50 vehicles and 25 obstacles, dense graph against the
-  distance gate ``model.radius`` (``--radius``), edges and milliseconds of each and their ratio.
+  distance gate ``model.radius`` (``--radius``), edges and milliseconds of each and their ratio;
+* ``edge_geometry``: the edge-geometry A-GNN's forward folded against its module, beside the
+  plain A-GNN folded, on the 6v2o scene and the gated crowd scene.
 
 Times are medians over rounds of CPU time of this process (``time.process_time``: robust to other
 processes on a shared machine; one thread), after warm-up. The released checkpoint's module
@@ -86,6 +88,36 @@ def crowd_gate(radius: float, calls: int, rounds: int) -> dict:
     return out
 
 
+def geometry_fold(scenes: dict[str, SceneBatch], radius: float, calls: int, rounds: int) -> dict:
+    """The edge-geometry A-GNN's forward on a prebuilt graph, folded (what the policy runs) against
+    the module itself, beside the plain A-GNN folded, same weights otherwise, same run; the crowd
+    scene with the distance gate."""
+    from multinav.models.inference import compile_controller
+
+    out = {}
+    for key, scene in scenes.items():
+        gate = radius if key == "v50_o25" else None
+        torch.manual_seed(0)
+        plain = build_model("agnn", ModelParams(radius=gate)).eval()
+        torch.manual_seed(0)
+        geometry = build_model("agnn", ModelParams(radius=gate, edge_geometry=True)).eval()
+        graph = Policy(geometry).graph(scene)
+        n = max(calls // (10 if gate else 4), 3)
+        forwards = {"folded_ms": compile_controller(geometry), "module_ms": geometry,
+                    "plain_folded_ms": compile_controller(plain)}  # fmt: skip
+        row: dict = {"edges": graph.num_edges}
+        with torch.inference_mode():
+            for name, forward in forwards.items():
+                row[name] = cpu_ms(lambda f=forward, g=graph: f(g.x, g.edge_index), n, rounds, warmup=3)
+        row = {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}
+        row["module_over_folded"] = round(row["module_ms"] / row["folded_ms"], 2)
+        row["folded_over_plain"] = round(row["folded_ms"] / row["plain_folded_ms"], 2)
+        out[key] = row
+        print(f"agnn + edge geometry {key}: folded {row['folded_ms']:.3f} ms, module {row['module_ms']:.3f} ms "
+              f"({row['module_over_folded']:.1f}x), plain A-GNN folded {row['plain_folded_ms']:.3f} ms", flush=True)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -125,6 +157,11 @@ def main() -> None:
         )
 
     crowd = crowd_gate(args.radius, calls, rounds)
+    grow = (50 / 6) ** 0.5
+    layout = LayoutParams(start_half_width=15.0 * grow, target_reach=20.0 * grow)
+    crowd_scene = SceneBatch.from_scenarios([sample_scenario(np.random.default_rng(50), 50, 25, layout,
+                                                             placement="test")])  # fmt: skip
+    geometry = geometry_fold({"v6_o2": one, "v50_o25": crowd_scene}, args.radius, calls, rounds)
 
     torch.set_flush_denormal(True)
     with torch.inference_mode():
@@ -146,6 +183,7 @@ def main() -> None:
                 "original_forward_ms_flush_denormal": round(flushed, 4),
                 "speedup_agnn": round(speedup, 2),
                 "crowd": crowd,
+                "edge_geometry": geometry,
             }
         )
     )

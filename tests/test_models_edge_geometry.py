@@ -91,7 +91,7 @@ def test_u_attention_models_use_the_geometry(name):
     assert not torch.allclose(a, b)
 
 
-def test_checkpoint_round_trip_and_the_unfolded_eval_forward(tmp_path):
+def test_checkpoint_round_trip_and_the_folded_eval_forward(tmp_path):
     model = randomise(build_model("agnn", GEOMETRY), seed=4)
     _, g = mixed_graph(1)
     with torch.no_grad():
@@ -99,7 +99,7 @@ def test_checkpoint_round_trip_and_the_unfolded_eval_forward(tmp_path):
     save_checkpoint(tmp_path / "m.pt", model, architecture="agnn", params=GEOMETRY)
     loaded, meta = load_checkpoint(tmp_path / "m.pt")
     assert meta["model_params"].edge_geometry
-    torch.testing.assert_close(compile_controller(loaded)(g.x, g.edge_index), expected)
+    torch.testing.assert_close(compile_controller(loaded)(g.x, g.edge_index), expected, rtol=1e-4, atol=2e-5)
 
 
 def test_other_architectures_refuse_it():

@@ -39,6 +39,41 @@ def test_folded_forward_equals_the_module(params, vehicle_edges):
                                rtol=1e-4, atol=2e-5)  # fmt: skip
 
 
+def unsaturated(model):
+    """``model`` whose decoder outputs are scaled into tanh's linear range, so that a difference
+    anywhere before it shows in the controls (randomised weights saturate nearly every output)."""
+    with torch.no_grad():
+        h = None
+
+        def grab(_, __, out):
+            nonlocal h
+            h = out
+
+        handle = model.decoder.register_forward_hook(grab)
+        _, g = mixed_graph(2)
+        model(g.x, g.edge_index)
+        handle.remove()
+        scale = 0.5 / h.abs().max().item()
+        last = model.decoder.norm if isinstance(model.decoder.norm, torch.nn.BatchNorm1d) else model.decoder.linear
+        last.weight.mul_(scale)  # the decoder's last affine map: its output scales by `scale`
+        last.bias.mul_(scale)
+    return model
+
+
+@pytest.mark.parametrize(
+    "params",
+    [ModelParams(edge_geometry=True), ModelParams(edge_geometry=True, norm="none"),
+     ModelParams(edge_geometry=True, latent=12, hidden=10), ModelParams()],  # fmt: skip
+)
+def test_folded_forward_with_edge_geometry_equals_the_module_before_saturation(params):
+    model = unsaturated(randomise(build_model("agnn", params), seed=7))
+    _, g = mixed_graph(2)
+    reference = module_eval(model, g)
+    assert (reference.abs() < 0.9 * model.bounds).all()  # the comparison sees every difference
+    torch.testing.assert_close(compile_controller(model)(g.x, g.edge_index), reference, rtol=1e-4, atol=2e-6)
+    assert compile_controller(model).__qualname__.startswith("_fused_controller")  # the folded path ran
+
+
 def test_folded_forward_of_the_checkpoint_and_snapshot_semantics():
     model = load_original()
     _, g = mixed_graph(3)

@@ -29,7 +29,9 @@ units that weight decay drove towards 0), and subnormal arithmetic is many times
 CPUs: the unfolded module runs the checkpoint about 5x slower than the same network with normal
 weights unless ``torch.set_flush_denormal(True)`` is set.
 
-Other architectures (and LayerNorm, and the ``edge_geometry`` option) fall back to the module
+With ``edge_geometry`` the per-edge attributes :math:`g_{ij}` are a third part of :math:`z`:
+they add :math:`G g_{ij}` to the first encoder layer and :math:`Q g_{ij}` to :math:`u_{ij}`,
+one small per-edge product each. Other architectures (and LayerNorm) fall back to the module
 itself under ``torch.inference_mode``.
 """
 
@@ -90,8 +92,8 @@ class _FusedUAttention:
     def __init__(self, conv: UAttention, post_norm: nn.Module):
         if not (conv.concat and conv.use_unet):
             raise NotFoldable("only the full U-Attention layer is folded")
-        c, cv, k = conv.in_channels, conv.out_channels, conv.latent
-        half, h1, h2 = k // 2, c, cv // 2
+        c, cv, k, ge = conv.in_channels, conv.out_channels, conv.latent, conv.edge_channels
+        half, h1, h2 = k // 2, (2 * c + ge) // 2, cv // 2
         unet = conv.unet
         e1w, e1b = _fold(unet.encoder1)
         e2w, e2b = _fold(unet.encoder2)
@@ -99,7 +101,7 @@ class _FusedUAttention:
         kow, kob = _fold(unet.key_out)
         vhw, vhb = _fold(unet.value_hidden)
         vow, vob = _fold(unet.value_out)
-        qa, qc = _norm_affine(conv.query_norm, 2 * c)
+        qa, qc = _norm_affine(conv.query_norm, 2 * c + ge)
         s_post, t_post = _norm_affine(post_norm, cv)
         rw = conv.lin_root.weight.to(_F64) * s_post[:, None]
         rb = conv.lin_root.bias.to(_F64) * s_post + t_post
@@ -108,16 +110,18 @@ class _FusedUAttention:
         # aggregation its last part [e1, 1, vh] (whose constant column sums the softmax terms).
         # Rows of g are the functionals applied to q, aligned with [kh, e1, 1].
         g = torch.cat([kow[:, :h1].T, kow[:, h1:].T, kob[None]]) / math.sqrt(k)
-        a1, a2 = qa[:c], qa[c:]
-        u_i = g[:, :c] * a1 - g[:, c:] * a2  # q = [a1 x_i; a2 (x_j - x_i)] + c
-        u_j = g[:, c:] * a2
+        a1, a2, a3 = qa[:c], qa[c : 2 * c], qa[2 * c :]
+        u_i = g[:, :c] * a1 - g[:, c : 2 * c] * a2  # q = [a1 x_i; a2 (x_j - x_i); a3 g_ij] + c
+        u_j = g[:, c : 2 * c] * a2
         u_0 = g @ qc
         # Node-level product columns: [target part (e1 pre, const 1, u) | source part | root].
         width = half + 1 + u_i.shape[0]
         one_row = torch.zeros(1, c, dtype=_F64)
-        w_target = torch.cat([e1w[:, :c] - e1w[:, c:], one_row, u_i])
+        w_target = torch.cat([e1w[:, :c] - e1w[:, c : 2 * c], one_row, u_i])
         b_target = torch.cat([e1b, torch.ones(1, dtype=_F64), u_0])
-        w_source = torch.cat([e1w[:, c:], one_row, u_j])
+        w_source = torch.cat([e1w[:, c : 2 * c], one_row, u_j])
+        # Edge attributes (edge geometry) enter both sums directly, per edge: (E, ge) @ (ge, width).
+        w_edge = torch.cat([e1w[:, 2 * c :], torch.zeros(1, ge, dtype=_F64), g[:, 2 * c :] * a3])
         w_node = torch.cat([w_target, w_source, rw])
         b_node = torch.cat([b_target, torch.zeros(width, dtype=_F64), rb])
         # e2 reads [e1, 1]: a zero column for the constant
@@ -130,12 +134,16 @@ class _FusedUAttention:
         self.e2w_t, self.e2b = f32(e2w.T), f32(e2b)
         self.kvw_t, self.kvb = f32(kvw.T), f32(kvb)
         self.vo_t = f32(vo.T)
+        self.w_edge_t = f32(w_edge.T) if ge else None
         self.width, self.half, self.h1 = width, half, h1
 
-    def __call__(self, x: torch.Tensor, source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, source: torch.Tensor, target: torch.Tensor,
+                 edge_attr: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
         n, w, h1, half = x.shape[0], self.width, self.h1, self.half
         node = torch.addmm(self.b_node, x, self.w_node_t)
         per_edge = node[:, :w].index_select(0, target) + node[:, w : 2 * w].index_select(0, source)
+        if self.w_edge_t is not None:
+            per_edge.addmm_(edge_attr, self.w_edge_t)
         e1 = per_edge[:, : half + 1].relu_()  # [e1, 1]
         u = per_edge[:, half + 1 :]
         e2 = torch.addmm(self.e2b, e1, self.e2w_t).relu_()
@@ -153,8 +161,8 @@ class _FusedUAttention:
 
 
 def _fused_controller(model: GraphController) -> Forward:
-    if model.edge_geometry:
-        raise NotFoldable("edge geometry is not folded")
+    from multinav.models.graph import edge_geometry
+
     enc_w, enc_b = (_to_float32(t) for t in _fold(model.encoder))
     dec_w, dec_b = (_to_float32(t) for t in _fold(model.decoder))
     enc_w_t, dec_w_t = enc_w.T.contiguous(), dec_w.T.contiguous()
@@ -165,14 +173,16 @@ def _fused_controller(model: GraphController) -> Forward:
         layers.append((_FusedUAttention(block.conv1, block.norm1),
                        _FusedUAttention(block.conv2, block.norm2)))  # fmt: skip
     bounds = model.bounds.detach().clone()
+    with_geometry = model.edge_geometry
 
     def forward(x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
         with torch.inference_mode():
             source, target = edge_index[0].contiguous(), edge_index[1].contiguous()
+            geometry = edge_geometry(x, edge_index) if with_geometry else None
             h = torch.addmm(enc_b, x, enc_w_t).relu_()
             for first, second in layers:
-                u = first(h, source, target).relu_()
-                h = second(u, source, target).add_(h).relu_()
+                u = first(h, source, target, geometry).relu_()
+                h = second(u, source, target, geometry).add_(h).relu_()
             return torch.addmm(dec_b, h, dec_w_t).tanh_().mul_(bounds)
 
     return forward
