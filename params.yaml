@@ -105,15 +105,15 @@ train:            # imitation training, one run per architecture (train@{arch})
   device: auto        # auto | cpu | cuda
 
 architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own
-                  # edge_geometry (a deviation, README): on for the four models that take it, as in the
-                  # committed report; {} everywhere gives the paper's models (reports/experiments/faithful_medium)
-  agnn: {edge_geometry: true}
+                  # {} everywhere: the paper's models as published; the edge-geometry variant (a deviation)
+                  # sets {edge_geometry: true} on agnn, transformer, agnn_no_concat, agnn_no_unet
+  agnn: {}
   gain: {}
-  transformer: {edge_geometry: true}
+  transformer: {}
   edgeconv: {}
   mlp: {}
-  agnn_no_concat: {edge_geometry: true}
-  agnn_no_unet: {edge_geometry: true}
+  agnn_no_concat: {}
+  agnn_no_unet: {}
 
 model:            # graph controllers; `original` (the released checkpoint) keeps its own shape
   hidden: 80      # node width d (blocks widen to 2d)
