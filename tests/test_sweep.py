@@ -3,11 +3,10 @@
 import json
 import math
 import os
-import shutil
-import subprocess
 import sys
 
 import pytest
+from dvc_repo import git_dvc_repo
 
 from multinav.cli import main
 from multinav.reporting.sweep import read_points, sweep, sweep_table
@@ -26,19 +25,7 @@ def repo(tmp_path_factory):
     """A git + DVC repository whose one stage writes two models' summaries from the params, with
     three experiments beside the baseline (f = 1, seed 0): f = 0.25 at seeds 0 and 1, f = 0.5."""
     root = tmp_path_factory.mktemp("sweep")
-    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
-    env["PATH"] = f"{os.path.dirname(sys.executable)}:{env['PATH']}"
-    dvc = shutil.which("dvc", path=env["PATH"])
-
-    def sh(*cmd):
-        out = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
-        assert out.returncode == 0, out.stdout + out.stderr
-        return out.stdout
-
-    sh("git", "init", "-q")
-    sh("git", "config", "user.email", "test@example.org")
-    sh("git", "config", "user.name", "test")
-    sh(dvc, "init", "-q")
+    sh, dvc = git_dvc_repo(root)
     (root / "params.yaml").write_text("train:\n  data_fraction: 1.0\n  seed: 0\n")
     (root / "stage.py").write_text(STAGE)
     (root / "reports" / "summary").mkdir(parents=True)

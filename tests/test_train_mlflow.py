@@ -2,7 +2,6 @@
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -11,6 +10,7 @@ from pathlib import Path
 import mlflow
 import pytest
 from default_params import default_params_raw
+from dvc_repo import git_dvc_repo
 from synthetic_labels import synthetic_set
 
 from multinav.config import STAGE_PARAMS, StageParams, parse_params
@@ -167,19 +167,7 @@ open("out.txt", "w").write(str(a))
 
 
 def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
-    env["PATH"] = f"{os.path.dirname(sys.executable)}:{env['PATH']}"
-    dvc = shutil.which("dvc", path=env["PATH"])
-
-    def sh(*cmd):
-        out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
-        assert out.returncode == 0, out.stdout + out.stderr
-        return out.stdout
-
-    sh("git", "init", "-q")
-    sh("git", "config", "user.email", "test@example.org")
-    sh("git", "config", "user.name", "test")
-    sh(dvc, "init", "-q")
+    sh, dvc = git_dvc_repo(tmp_path)
     (tmp_path / "params.yaml").write_text("a: 1\n")
     (tmp_path / "probe.py").write_text(PROBE_STAGE)
     (tmp_path / "dvc.yaml").write_text(
