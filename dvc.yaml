@@ -223,6 +223,7 @@ stages:
       - data/eval
       - data/labels
       - data/models
+      - reports/variants
     params:
       - report
       - train
@@ -237,6 +238,8 @@ stages:
     outs:
       - reports/README.md:
           cache: false
+      - reports/imitation.json:   # validation losses (multinav variant keeps them beside a variant)
+          cache: false
     plots:
       - reports/figures/trajectories.png:
           cache: false
@@ -247,3 +250,4 @@ stages:
 
 metrics:   # committed variants (multinav variant), beside the main run in `dvc metrics show`
   - reports/variants/ipopt_edge_geometry/summary
+  - reports/variants/ipopt_paper_models_e10/summary

@@ -111,6 +111,15 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     table = fit_table(losses, {"mlp": history})
     ratio = losses["mlp"] / losses["original"]
     assert f"| No Graph (MLP) | {losses['mlp']:.4f} | {ratio:.2f} | 2 | {history['best_epoch']} |" in table
+    # a committed variant's losses on its own labels, as one more column
+    (tmp_path / "variants" / "old").mkdir(parents=True)
+    (tmp_path / "variants" / "old" / "imitation.json").write_text(json.dumps({"losses": {"original": 0.4078}}))
+    from multinav.reporting.report import variant_imitation
+
+    table = fit_table(losses, {"mlp": history}, variant_imitation(tmp_path / "variants"))
+    assert table.splitlines()[0].endswith("| best epoch | old (its labels) |")
+    assert f"| released checkpoint | {losses['original']:.4f} | 1.00 | – | – | 0.4078 |" in table
+    assert table.splitlines()[2].endswith("| – |") or "No Graph (MLP)" not in table.splitlines()[2]
 
     # the obstacle bands: lone vehicles with obstacles only, each vehicle in the band of its gap
     from multinav.reporting.imitation_fit import OBSTACLE_BANDS, control_errors, obstacle_breakdown

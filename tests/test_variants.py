@@ -31,7 +31,10 @@ def run(tmp_path, repo_root):
 
 
 def test_a_variant_keeps_params_metrics_and_the_means_over_the_rows(run):
-    out = save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    (run / "run" / "imitation.json").write_text(json.dumps({"losses": {"agnn": 0.16}}))
+    out = save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run,
+                       imitation=run / "run" / "imitation.json")  # fmt: skip
+    assert json.loads((out / "imitation.json").read_text()) == {"losses": {"agnn": 0.16}}
     assert (out / "params.yaml").read_text() == "train:\n  seed: 3\n"
     assert sorted(p.name for p in (out / "metrics").iterdir()) == ["agnn.json"]  # runtime and timing left out
     assert json.loads((out / "metrics" / "agnn.json").read_text()) == ROWS
@@ -47,7 +50,8 @@ def test_a_variant_keeps_params_metrics_and_the_means_over_the_rows(run):
     save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)  # again
     save_variant("mined", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
     listed = yaml.safe_load((run / "dvc.yaml").read_text())["metrics"]
-    assert listed == ["reports/variants/edge_geometry/summary", "reports/variants/mined/summary"]
+    assert listed[-2:] == ["reports/variants/edge_geometry/summary", "reports/variants/mined/summary"]
+    assert listed.count("reports/variants/edge_geometry/summary") == 1  # listed once, saved twice
 
 
 def test_dvc_metrics_show_lists_the_variant_beside_the_main_run(run, repo_root):
@@ -67,6 +71,8 @@ def test_dvc_metrics_show_lists_the_variant_beside_the_main_run(run, repo_root):
         (["Edge-Geometry"], "lower-case letters"),
         (["ok", "--params", "absent.yaml"], "absent.yaml: no such params file"),
         (["ok", "--params", "run/params.yaml", "--metrics", "run/params.yaml"], "no per-combination metrics"),
+        (["ok", "--params", "run/params.yaml", "--metrics", "run/metrics", "--imitation", "run/metrics/agnn.json"],
+         "not the report's imitation.json"),
     ],
 )
 def test_bad_input_is_named_and_nothing_is_written(run, monkeypatch, capsys, argv, message):

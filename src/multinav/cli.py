@@ -152,7 +152,8 @@ def variant_command(args: argparse.Namespace) -> int:
     from multinav.reporting.variants import save_variant
 
     try:
-        out = save_variant(args.name, args.params, args.metrics)
+        imitation = args.imitation if args.imitation.is_file() else None
+        out = save_variant(args.name, args.params, args.metrics, imitation=imitation)
     except (ValueError, OSError) as err:
         print(f"multinav variant: {err}", file=sys.stderr)
         return 2
@@ -295,6 +296,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="lower-case letters, digits and underscores, e.g. edge_geometry")
     p.add_argument("--params", type=Path, default=Path("params.yaml"), help="the params of the run")
     p.add_argument("--metrics", type=Path, default=Path("reports/metrics"), help="its per-combination metrics")
+    p.add_argument("--imitation", type=Path, default=Path("reports/imitation.json"), help="its validation losses")
     p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
     p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
     p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")

@@ -138,17 +138,20 @@ def validation_losses(params: Params, data: ImitationSet, models_dir: Path) -> d
     return {arch: evaluate_loss(model, val_set, cfg, cpu) for arch, model in _models(params, models_dir).items()}
 
 
-def fit_table(losses: dict[str, float], histories: dict[str, dict]) -> str:
-    """Markdown: validation loss per model, against the released checkpoint, with the epochs run."""
+def fit_table(losses: dict[str, float], histories: dict[str, dict], others: dict[str, dict] | None = None) -> str:
+    """Markdown: validation loss per model, against the released checkpoint, with the epochs run;
+    ``others`` ({name: {"losses": {arch: loss}, ...}}, the ``imitation.json`` of committed
+    variants) add a column each: the same model's loss in that run, on that run's labels."""
+    others = {name: o for name, o in (others or {}).items() if o.get("losses")}
     reference = losses.get("original")
-    lines = [
-        "| model | validation loss | × released checkpoint's | epochs run | best epoch |",
-        "|---|---:|---:|---:|---:|",
-    ]
+    head = "| model | validation loss | × released checkpoint's | epochs run | best epoch |"
+    head += "".join(f" {name} |" for name in others)
+    lines = [head, "|---|---:|---:|---:|---:|" + "---:|" * len(others)]
     for arch, loss in sorted(losses.items(), key=lambda item: item[1]):
         history = histories.get(arch, {})
         ratio = "–" if not reference else f"{loss / reference:.2f}"
         epochs = len(history.get("val_loss", [])) or "–"
         best = history.get("best_epoch", "–")
-        lines.append(f"| {DISPLAY.get(arch, arch)} | {loss:.4f} | {ratio} | {epochs} | {best} |")
+        cells = "".join(f" {o['losses'][arch]:.4f} |" if arch in o["losses"] else " – |" for o in others.values())
+        lines.append(f"| {DISPLAY.get(arch, arch)} | {loss:.4f} | {ratio} | {epochs} | {best} |{cells}")
     return "\n".join(lines)

@@ -14,6 +14,7 @@ import numpy as np
 
 from multinav.config import TRAINABLE_ARCHITECTURES, ModelParams, Params, TrainParams
 from multinav.evaluation.episodes import episode_states, read_episodes
+from multinav.files import write_json
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section
@@ -104,6 +105,14 @@ def deviations(params: Params) -> str:
     return "\n".join(["- options changed from their defaults (README, Deviations):", *(f"  {x}" for x in lines)])
 
 
+def variant_imitation(variants_dir: Path) -> dict[str, dict]:
+    """``{variant: its imitation.json}`` for the committed variants that have one."""
+    found = {}
+    for path in sorted(Path(variants_dir).glob("*/imitation.json")):
+        found[f"{path.parent.name} (its labels)"] = json.loads(path.read_text())
+    return found
+
+
 def build_report(
     params: Params,
     metrics_dir: Path,
@@ -111,8 +120,10 @@ def build_report(
     models_dir: Path,
     labels_dir: Path,
     out_dir: Path,
+    variants_dir: Path = Path("reports/variants"),
 ) -> Path:
-    """Write ``out_dir/README.md`` and ``out_dir/figures/``; returns the README path."""
+    """Write ``out_dir/README.md``, ``out_dir/imitation.json`` (the validation losses, when there
+    are models) and ``out_dir/figures/``; returns the README path."""
     from multinav.evaluation.controllers import controller_names
     from multinav.models.policy import Policy
 
@@ -142,7 +153,7 @@ def build_report(
     if labels and any(models_dir.glob("*/best.pt")):
         from multinav.training.labels import load_imitation_set
 
-        data = load_imitation_set(labels_dir, seed=params.train.seed)[0]
+        data, labels_hash = load_imitation_set(labels_dir, seed=params.train.seed)
         losses = validation_losses(params, data, models_dir)
         proximity = proximity_breakdown(params, data, models_dir)
         near_obstacles = obstacle_breakdown(params, data, models_dir)
@@ -155,8 +166,9 @@ def build_report(
             "with our expert on the states our expert visited; closed-loop success also depends on "
             "what a model does in the states it drives itself into, so read this table beside "
             "Table I, not alone.\n",
-            fit_table(losses, histories),
+            fit_table(losses, histories, variant_imitation(variants_dir)),
         ]
+        write_json(out_dir / "imitation.json", {"losses": losses, "labels_sha256": labels_hash})
     if proximity:
         sections += [
             "\n### Where the fit differs: error by distance to the nearest vehicle\n",

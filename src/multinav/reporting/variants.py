@@ -7,6 +7,7 @@ labels) is a run of another configuration whose results are kept beside it:
     reports/variants/{name}/params.yaml         the params that produced it
     reports/variants/{name}/metrics/{arch}.json  per combination, as reports/metrics/
     reports/variants/{name}/summary/{arch}.json  the means over the rows, as reports/summary/
+    reports/variants/{name}/imitation.json       its validation losses, as reports/imitation.json
 
 Each ``summary`` folder is listed among dvc.yaml's top-level ``metrics``, so ``dvc metrics show``,
 ``dvc metrics diff`` and ``dvc exp show`` put every variant beside the main run.
@@ -69,10 +70,13 @@ def register(dvc_yaml: Path, entry: str) -> bool:
     return True
 
 
-def save_variant(name: str, params_file: Path, metrics_dir: Path, root: Path = Path(".")) -> Path:
+def save_variant(
+    name: str, params_file: Path, metrics_dir: Path, root: Path = Path("."), imitation: Path | None = None
+) -> Path:
     """Copy a run's params and per-combination metrics into ``reports/variants/{name}/``, write
-    each controller's summary (:func:`multinav.evaluation.metrics.headline`) and list the summary
-    folder in dvc.yaml. A ``ValueError`` names bad input before anything is written."""
+    each controller's summary (:func:`multinav.evaluation.metrics.headline`), copy its
+    ``imitation`` file (the report's validation losses) when given, and list the summary folder in
+    dvc.yaml. A ``ValueError`` names bad input before anything is written."""
     if not NAME.match(name):
         raise ValueError(f"{name!r}: a variant's name is lower-case letters, digits and underscores")
     if not Path(params_file).is_file():
@@ -80,8 +84,12 @@ def save_variant(name: str, params_file: Path, metrics_dir: Path, root: Path = P
     metrics = per_combination_metrics(metrics_dir) if Path(metrics_dir).is_dir() else {}
     if not metrics:
         raise ValueError(f"{metrics_dir}: no per-combination metrics files")
+    if imitation is not None and "losses" not in json.loads(Path(imitation).read_text()):
+        raise ValueError(f"{imitation}: not the report's imitation.json (no losses)")
     out = root / VARIANTS / name
     atomic_write(out / "params.yaml", lambda tmp: shutil.copyfile(params_file, tmp))
+    if imitation is not None:
+        atomic_write(out / "imitation.json", lambda tmp: shutil.copyfile(imitation, tmp))
     for controller, rows in metrics.items():
         write_json(out / "metrics" / f"{controller}.json", rows)
         write_json(out / "summary" / f"{controller}.json", headline(rows))
