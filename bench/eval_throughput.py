@@ -28,12 +28,13 @@ import torch
 
 from multinav.config import load_params
 from multinav.data.scenarios import draw_split
-from multinav.evaluation.closed_loop import StopRule, rollout
+from multinav.evaluation.closed_loop import rollout
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.runner import evaluate_policy
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
+from multinav.world.stopping import StopRule
 
 REPO = Path(__file__).resolve().parents[1]
 

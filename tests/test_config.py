@@ -253,3 +253,17 @@ def test_a_data_share_trains_for_the_same_optimiser_steps(tmp_path):
     assert at(0.3).max_epochs == 34  # ceil(10 / 0.3): 34 epochs of 0.3 of the data >= 10 of all of it
     with pytest.raises(ConfigError, match="data_fraction"):
         at(1.5)
+
+
+@pytest.mark.parametrize("block", ["label", "mine", "evaluate"])
+def test_every_worker_count_takes_a_positive_count_or_minus_one(tmp_path, block):
+    import os
+
+    from multinav.config import worker_count
+
+    raw = default_params_raw(tmp_path)
+    for bad in (0, -2):
+        broken = {**raw, block: {**raw.get(block, {}), "n_jobs": bad}}
+        with pytest.raises(ConfigError, match=f"{block}.n_jobs.*positive count or -1 .every CPU., got {bad}"):
+            parse_params(broken)
+    assert worker_count(-1) == (os.cpu_count() or 1) and worker_count(3) == 3

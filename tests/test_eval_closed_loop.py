@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from multinav.evaluation.closed_loop import StopRule, rollout
+from multinav.evaluation.closed_loop import rollout
 from multinav.evaluation.policies import GoalSeekingPolicy
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.scenarios import Scenario
+from multinav.world.stopping import StopRule
 
 MODEL = BicycleModel()
 

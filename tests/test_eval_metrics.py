@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from multinav.evaluation.closed_loop import Rollouts, StopRule, rollout
+from multinav.evaluation.closed_loop import Rollouts, rollout
 from multinav.evaluation.metrics import (
     collision_flags,
     episode_metrics,
@@ -18,6 +18,7 @@ from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
+from multinav.world.stopping import StopRule
 
 FP = Footprint()
 STOP = StopRule()

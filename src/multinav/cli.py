@@ -236,10 +236,11 @@ def render_command(args: argparse.Namespace) -> int:
         traj = label_one(mined_label_params(params, params.evaluate.max_steps), sid, seed, scenario)
         states = np.concatenate([traj.states, traj.final_state[None]])
     else:
-        from multinav.evaluation.closed_loop import StopRule, rollout
+        from multinav.evaluation.closed_loop import rollout
         from multinav.evaluation.controllers import load_controller
         from multinav.world.batch import SceneBatch
         from multinav.world.dynamics import BicycleModel
+        from multinav.world.stopping import StopRule
 
         policy, _ = load_controller(*controller, params.world)
         run = rollout(policy, SceneBatch.from_scenarios([scenario]), BicycleModel.from_params(params.world),

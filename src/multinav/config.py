@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegInt = Annotated[int, Field(ge=0)]
@@ -84,6 +85,21 @@ def combination_counts(key: str) -> tuple[int, int]:
 def combination_order(keys) -> list[str]:
     """``v{N}_o{M}`` keys sorted by vehicles, then obstacles."""
     return sorted(keys, key=combination_counts)
+
+
+def _positive_or_all(n: int) -> int:
+    if n == 0 or n < -1:
+        raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {n}")
+    return n
+
+
+Workers = Annotated[int, AfterValidator(_positive_or_all)]
+"""A count of worker processes, or -1 for one per CPU (:func:`worker_count`)."""
+
+
+def worker_count(n_jobs: int) -> int:
+    """The processes a :data:`Workers` value asks for: itself, or every CPU for -1."""
+    return (os.cpu_count() or 1) if n_jobs == -1 else n_jobs
 
 
 class Combination(Block):
@@ -259,7 +275,7 @@ class LabelParams(Block):
     stop_tolerance: PositiveFloat = 0.05
     position_tolerance: PositiveFloat = 1.0
     angle_tolerance: PositiveFloat = 0.2
-    n_jobs: int = -1
+    n_jobs: Workers = -1
     """joblib workers; -1 means every core."""
     backend: Literal["joblib", "dask"] = "joblib"
     scheduler_address: str | None = None
@@ -273,8 +289,6 @@ class LabelParams(Block):
     def _backend(self) -> LabelParams:
         if self.backend == "dask" and not self.scheduler_address:
             raise ValueError("backend 'dask' needs scheduler_address")
-        if self.n_jobs == 0 or self.n_jobs < -1:
-            raise ValueError("n_jobs must be a positive count or -1 (all cores)")
         return self
 
 
@@ -411,13 +425,11 @@ class MineParams(Block):
     """A new start is the scene this many steps before an episode's first contact."""
     expert_steps: PositiveInt = 40
     """The expert's noise-free run from each new start."""
-    n_jobs: int = -1
+    n_jobs: Workers = -1
     """Expert worker processes (-1: every CPU)."""
 
     @model_validator(mode="after")
-    def _n_jobs(self) -> MineParams:
-        if self.n_jobs == 0 or self.n_jobs < -1:
-            raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {self.n_jobs}")
+    def _every_architecture_has_a_source(self) -> MineParams:
         missing = [arch for arch in TRAINABLE_ARCHITECTURES if arch not in self.samples_from]
         if missing:
             raise ValueError(f"samples_from must name every architecture (dvc.yaml's train stages); missing {missing}")
@@ -451,14 +463,8 @@ class EvaluateParams(Block):
     chunk_scenes: PositiveInt | None = 32
     """Each policy call is split into runs of this many scenes (same controls, faster: the forward's
     per-edge tensors stay in cache); ``None``: one call for the whole batch."""
-    n_jobs: int = 1
+    n_jobs: Workers = 1
     """Worker processes running batches in parallel (joblib; -1: one per CPU). Same results, same order."""
-
-    @model_validator(mode="after")
-    def _n_jobs(self) -> EvaluateParams:
-        if self.n_jobs == 0 or self.n_jobs < -1:
-            raise ValueError(f"n_jobs must be a positive count or -1 (every CPU), got {self.n_jobs}")
-        return self
 
 
 # --------------------------------------------------------------------------------------- runtime

@@ -1,6 +1,7 @@
 """Closed-loop evaluation: a batched simulator for any policy, per-episode metrics, summaries.
 
-- :mod:`~multinav.evaluation.closed_loop`: the policy protocol, :func:`rollout`, the stop rule;
+- :mod:`~multinav.evaluation.closed_loop`: the policy protocol and :func:`rollout` (the stop rule
+  is :mod:`multinav.world.stopping`'s, shared with the expert);
 - :mod:`~multinav.evaluation.metrics`: success-to-goal, collision onsets and rate, settle steps,
   step and trajectory efficiency;
 - :mod:`~multinav.evaluation.runner`: a policy over a scenario table, combination by combination;
@@ -8,10 +9,11 @@
 - :mod:`~multinav.evaluation.policies`: an analytic goal-seeking baseline.
 """
 
-from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, rollout
+from multinav.evaluation.closed_loop import Policy, Rollouts, rollout
 from multinav.evaluation.metrics import EpisodeMetrics, Tolerances, episode_metrics, summarize
 from multinav.evaluation.policies import GoalSeekingPolicy
 from multinav.evaluation.runner import CombinationResult, evaluate_policy, select_scenarios
+from multinav.world.stopping import StopRule
 
 __all__ = [
     "CombinationResult",

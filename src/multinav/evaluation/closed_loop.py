@@ -23,7 +23,8 @@ than W states (W = ``stop_window``) and every vehicle was still over the last W 
 
     sum_{k=t-W+1}^{t-1} |p_{k+1} - p_k| < tol    and    sum_{k=t-W+1}^{t-1} |wrap(psi_{k+1} - psi_k)| < 2 tol
 
-with tol = ``stop_tolerance``. An episode that ended at step T_e keeps states s_0..s_{T_e}; in the
+with tol = ``stop_tolerance`` (:class:`multinav.world.stopping.StopRule`, the expert's rule too).
+An episode that ended at step T_e keeps states s_0..s_{T_e}; in the
 padded result arrays its later rows repeat s_{T_e} (frozen) and its later controls are zero, so
 those rows add no motion and no new collision.
 """
@@ -37,42 +38,9 @@ import numpy as np
 
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel, angle_error
+from multinav.world.stopping import StopRule
 
 Policy = Callable[[SceneBatch], np.ndarray]
-
-
-@dataclass(frozen=True)
-class StopRule:
-    """The stillness test: over ``window`` states, path length < ``tolerance`` and turning < 2 tol."""
-
-    window: int = 10
-    tolerance: float = 0.05
-
-    @classmethod
-    def from_params(cls, evaluate) -> StopRule:
-        """The stop rule of a :class:`multinav.config.EvaluateParams` block."""
-        return cls(window=evaluate.stop_window, tolerance=evaluate.stop_tolerance)
-
-    def __post_init__(self) -> None:
-        if self.window < 2:
-            raise ValueError(f"stop window must hold at least 2 states, got {self.window}")
-        if not self.tolerance > 0:
-            raise ValueError(f"stop tolerance must be positive, got {self.tolerance}")
-
-    def still(self, moved: np.ndarray, turned: np.ndarray) -> np.ndarray:
-        """Stillness from per-step motion over one window.
-
-        ``moved`` and ``turned`` (..., W - 1, N) hold |p_{k+1} - p_k| and |wrap(psi_{k+1} - psi_k)|
-        for the W - 1 steps of the window; returns (..., N).
-        """
-        return (moved.sum(-2) < self.tolerance) & (turned.sum(-2) < 2 * self.tolerance)
-
-
-def step_motion(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-step distance and absolute turn (..., T, N) of a state history (..., T + 1, N, 4)."""
-    moved = np.linalg.norm(np.diff(states[..., :2], axis=-3), axis=-1)
-    turned = angle_error(states[..., 1:, :, 2], states[..., :-1, :, 2])
-    return moved, turned
 
 
 @dataclass(frozen=True)
@@ -153,7 +121,7 @@ def rollout(
     batch: SceneBatch,
     model: BicycleModel,
     max_steps: int = 200,
-    stop: StopRule = StopRule(),
+    stop: StopRule = StopRule(),  # noqa: B008 (frozen: a shared default is safe)
 ) -> Rollouts:
     """Run ``policy`` in closed loop on every scene of ``batch`` (see the module docstring)."""
     if max_steps < 1:

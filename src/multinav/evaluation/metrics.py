@@ -39,9 +39,10 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from multinav.config import combination_counts
-from multinav.evaluation.closed_loop import Rollouts, StopRule, step_motion
+from multinav.evaluation.closed_loop import Rollouts
 from multinav.world.dynamics import angle_error
 from multinav.world.geometry import Footprint
+from multinav.world.stopping import StopRule, step_motion
 
 CHUNK = 256  # episodes per collision-check chunk: bounds the (E, T, pairs, 4, 2) temporaries
 

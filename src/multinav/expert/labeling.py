@@ -11,7 +11,6 @@ flight; a rerun skips every complete shard.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -19,7 +18,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, Params
+from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, Params, worker_count
 from multinav.data.labels import (
     ShardPlan,
     label_files,
@@ -114,9 +113,6 @@ def _run_dask(fn: Callable, jobs: list[tuple], address: str) -> Iterator:
             yield future.result()
 
 
-def workers(params: Params) -> int:
-    n = params.label.n_jobs
-    return os.cpu_count() or 1 if n == -1 else n
 
 
 class LabelingError(RuntimeError):
@@ -148,7 +144,7 @@ def run_labeling(
             todo.append(plan)
         else:
             receipts[plan.name] = receipt
-    n_jobs = workers(params)
+    n_jobs = worker_count(params.label.n_jobs)
     done_before = sum(len(p.scenarios) for p in plans) - sum(len(p.scenarios) for p in todo)
     if done_before:
         print(f"label: {len(receipts)} complete shards kept ({done_before} trajectories), {len(todo)} to do")

@@ -29,6 +29,7 @@ from multinav.expert.noise import StateNoise
 from multinav.expert.solvers import Problem, Solution, Solver, shift_and_hold, solver_from_params
 from multinav.world.dynamics import angle_error, wrap_angle
 from multinav.world.scenarios import Scenario
+from multinav.world.stopping import StopRule, step_motion
 
 
 def trajectory_rng(label_seed: int, scenario_seed: int) -> np.random.Generator:
@@ -76,14 +77,13 @@ def reached_goal(states: np.ndarray, targets: np.ndarray, label: LabelParams) ->
 
 
 def has_stopped(history: list[np.ndarray], label: LabelParams) -> bool:
-    """The stop rule on the last ``stop_window`` states of ``history`` (each (N, 4))."""
+    """The evaluation's stop rule (:class:`~multinav.world.stopping.StopRule`, ``label.stop_window``
+    and ``label.stop_tolerance``) on the last states of ``history`` (each (N, 4)); like an episode,
+    a run needs more than W states to stop."""
     if len(history) <= label.stop_window:
         return False
-    recent = np.stack(history[-label.stop_window:])  # (W, N, 4)
-    moved = np.hypot(*np.diff(recent[..., :2], axis=0).transpose(2, 0, 1)).sum(0)
-    turned = angle_error(recent[1:, :, 2], recent[:-1, :, 2]).sum(0)
-    return bool(np.all(moved < label.stop_tolerance)
-                and np.all(turned < 2 * label.stop_tolerance))
+    moved, turned = step_motion(np.stack(history[-label.stop_window :]))
+    return bool(StopRule.from_params(label).still(moved, turned).all())
 
 
 def rollout_expert(

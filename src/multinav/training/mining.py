@@ -22,15 +22,14 @@ and every round's samples when ``mine.enabled`` (:func:`mined_samples`).
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from multinav.config import MineParams, Params
+from multinav.config import MineParams, Params, worker_count
 from multinav.data.scenarios import draw_split
-from multinav.evaluation.closed_loop import Policy, Rollouts, StopRule, chunked, rollout
+from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
 from multinav.files import atomic_write, write_json
@@ -39,6 +38,7 @@ from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
+from multinav.world.stopping import StopRule
 
 
 def first_contact_steps(rollouts: Rollouts, footprint: Footprint) -> np.ndarray:
@@ -240,8 +240,7 @@ def _mine_one_round(policy: Policy, params: Params, round_: int, folder: Path, l
         contacts[key] = len(found) / len(group)
         starts += found
         log(f"mine r{round_} {key}: contact in {len(found)} of {len(group)} episodes")
-    n_jobs = (os.cpu_count() or 1) if cfg.n_jobs == -1 else cfg.n_jobs
-    trajectories = label_starts(params, starts, cfg.expert_steps, n_jobs)
+    trajectories = label_starts(params, starts, cfg.expert_steps, worker_count(cfg.n_jobs))
     table = trajectories_to_table(trajectories)
     atomic_write(folder / "samples.parquet", lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     episodes = sum(len(g) for g in by_combo.values())
