@@ -206,6 +206,10 @@ def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
         _ = view.mine.samples_from["mlp"]  # train@gain may read its own entry only
     with pytest.raises(ConfigError, match="samples_from must name every architecture"):
         _mining_params(tmp_path, samples_from={"agnn": "agnn"})
+    from multinav.training.mining import mining_settings
+
+    own, pooled = _mining_params(tmp_path), _mining_params(tmp_path, **shared)
+    assert mining_settings(own, "mlp") == mining_settings(pooled, "mlp")  # who trains on them: no restart
 
 
 def test_dvc_builds_each_train_stage_on_its_sources_folder(tmp_path, repo_root):
