@@ -22,15 +22,13 @@ def main() -> None:
     args = parser.parse_args()
     params = load_stage_params(args.params, "sample_scale")
     scale = params.scale
-    total = scale.scenarios_per_combination * sum(len(a.combinations) for a in scale.arenas().values())
     rows = draw_scale(scale, params.sample.seed, params.sample.layout)
-    table = scenarios_to_table(None, tqdm(rows, total=total, desc="sample scale", unit="scn"))
+    table = scenarios_to_table(None, tqdm(rows, total=scale.scenario_count(), desc="sample scale", unit="scn"))
     write_scenarios(table, args.out)
     for name, arena in scale.arenas().items():
         for key in arena.combinations:
             n = combination_counts(key)[0]
-            width, steps = arena.start_half_width * arena.growth(n), arena.max_steps(n)
-            print(f"scale-{name} {key}: start square {2 * width:.1f} m, {steps} steps")
+            print(f"scale-{name} {key}: start square {2 * arena.half_width(n):.1f} m, {arena.max_steps(n)} steps")
     print(f"{table.num_rows} scenarios -> {args.out}")
 
 

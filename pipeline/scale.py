@@ -39,7 +39,7 @@ def main() -> None:
         print(f"scale@{args.arch}: not in scale.controllers ({', '.join(scale.controllers)}); wrote {{}}")
         return
     rows = read_scenarios(args.scenarios)
-    total = scale.scenarios_per_combination * sum(len(a.combinations) for a in scale.arenas().values())
+    total = scale.scenario_count()
     start = time.perf_counter()
     try:
         with tqdm(total=total, desc=f"scale {args.arch}", unit="ep") as bar:

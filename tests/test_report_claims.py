@@ -119,7 +119,8 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     table = fit_table(losses, {"mlp": history}, variant_imitation(tmp_path / "variants"))
     assert table.splitlines()[0].endswith("| best epoch | old (its labels) |")
     assert f"| released checkpoint | {losses['original']:.4f} | 1.00 | – | – | 0.4078 |" in table
-    assert table.splitlines()[2].endswith("| – |") or "No Graph (MLP)" not in table.splitlines()[2]
+    mlp_row = next(line for line in table.splitlines() if line.startswith("| No Graph (MLP) |"))
+    assert mlp_row.endswith(" – |")  # the variant has no loss for it
 
     # the obstacle bands: lone vehicles with obstacles only, each vehicle in the band of its gap
     from multinav.reporting.imitation_fit import OBSTACLE_BANDS, control_errors, obstacle_breakdown

@@ -523,15 +523,19 @@ class ArenaParams(Block):
         """The factor on both lengths at ``vehicles`` vehicles."""
         return math.sqrt(vehicles / self.grows_from) if self.grows_from else 1.0
 
+    def half_width(self, vehicles: int) -> float:
+        """The start square's half-width at ``vehicles`` vehicles."""
+        return self.start_half_width * self.growth(vehicles)
+
     def layout(self, base: LayoutParams, vehicles: int) -> LayoutParams:
         """``base`` (the ``sample.layout`` geometry) in this arena at ``vehicles`` vehicles."""
-        grow = self.growth(vehicles)
-        update = {"start_half_width": self.start_half_width * grow, "target_reach": self.target_reach * grow}
-        return base.model_copy(update={**update, "scene_shift": 0.0})
+        reach = self.target_reach * self.growth(vehicles)
+        return base.model_copy(update={"start_half_width": self.half_width(vehicles), "target_reach": reach,
+                                       "scene_shift": 0.0})  # fmt: skip
 
     def max_steps(self, vehicles: int) -> int:
         """The step budget of an episode here (:func:`arena_max_steps`)."""
-        return arena_max_steps(self.start_half_width * self.growth(vehicles))
+        return arena_max_steps(self.half_width(vehicles))
 
 
 def arena_max_steps(start_half_width: float) -> int:
@@ -558,6 +562,10 @@ class ScaleParams(Block):
 
     def arenas(self) -> dict[str, ArenaParams]:
         return {"fixed": self.fixed, "growing": self.growing}
+
+    def scenario_count(self) -> int:
+        """Scenarios (and so episodes per controller) in the whole grid."""
+        return self.scenarios_per_combination * sum(len(a.combinations) for a in self.arenas().values())
 
 
 # ------------------------------------------------------------------------------------------ root

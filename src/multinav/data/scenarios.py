@@ -64,10 +64,13 @@ def draw_split(
     layout: LayoutParams,
     collision_mode: bool = True,
     first: int = 0,
+    placement: Placement | None = None,
 ) -> Iterator[tuple[str, int, Scenario]]:
     """Yield ``(id, seed, scenario)`` for every scenario of ``split``, combination by combination:
-    ``combo.scenarios`` of each, from scenario index ``first`` on."""
-    placement: Placement = "test" if split == "test" else "train"
+    ``combo.scenarios`` of each, from scenario index ``first`` on. Obstacles use the test
+    placement in the ``test`` split and the training placement elsewhere, unless ``placement``
+    says otherwise."""
+    placement = placement or ("test" if split == "test" else "train")
     for combo in combinations:
         for index in range(first, first + combo.scenarios):
             seed = scenario_seed(root_seed, split, combo.vehicles, combo.obstacles, index)
@@ -87,15 +90,10 @@ def draw_scale(scale: ScaleParams, root_seed: int, layout: LayoutParams) -> Iter
     combination, ``scale.scenarios_per_combination`` collision-prone layouts in the arena's
     geometry (:meth:`~multinav.config.ArenaParams.layout`), test obstacle placement."""
     for name, arena in scale.arenas().items():
-        split = f"scale-{name}"
         for key in arena.combinations:
             vehicles, obstacles = combination_counts(key)
-            geometry = arena.layout(layout, vehicles)
-            for index in range(scale.scenarios_per_combination):
-                seed = scenario_seed(root_seed, split, vehicles, obstacles, index)
-                rng = np.random.default_rng(seed)
-                scenario = sample_scenario(rng, vehicles, obstacles, geometry, collision_mode=True, placement="test")
-                yield f"{split}-{key}-{index:06d}", seed, scenario
+            combo = Combination(vehicles=vehicles, obstacles=obstacles, scenarios=scale.scenarios_per_combination)
+            yield from draw_split(f"scale-{name}", [combo], root_seed, arena.layout(layout, vehicles), placement="test")
 
 
 def scenario_split(scenario_id: str) -> str:

@@ -52,7 +52,7 @@ def evaluate_scale(name, checkpoint, scale: ScaleParams, evaluate: EvaluateParam
         for key, cfg in combos.items():
             (result,) = evaluate_controller(name, checkpoint, cfg, world, by_arena[arena], device=device,
                                             progress=progress)  # fmt: skip
-            width = geometry.start_half_width * geometry.growth(combination_counts(key)[0])
+            width = geometry.half_width(combination_counts(key)[0])
             out.setdefault(arena, {})[key] = {**result.summary, "arena": arena, "start_half_width": width,
                                               "max_steps": cfg.max_steps}  # fmt: skip
     return out

@@ -113,8 +113,6 @@ def _run_dask(fn: Callable, jobs: list[tuple], address: str) -> Iterator:
             yield future.result()
 
 
-
-
 class LabelingError(RuntimeError):
     """The expert failed too often: its labels are not written."""
 

@@ -25,7 +25,8 @@ class StopRule:
 
     @classmethod
     def from_params(cls, evaluate) -> StopRule:
-        """The stop rule of a :class:`multinav.config.EvaluateParams` block."""
+        """The stop rule of a params block with ``stop_window`` and ``stop_tolerance`` (the
+        ``evaluate`` block for episodes, the ``label`` block for the expert's runs)."""
         return cls(window=evaluate.stop_window, tolerance=evaluate.stop_tolerance)
 
     def __post_init__(self) -> None:
