@@ -76,6 +76,8 @@ stages:
         - model
         - architectures.${item}
         - evaluate
+        - scale.fixed       # mine.arena's geometry
+        - scale.growing
       outs:
         - data/mined/${item}:
             persist: true   # finished rounds survive a kill and a rerun

@@ -61,6 +61,11 @@ expert:
   solver: slsqp_fd
   smoothness_form: linear
   pair_counting: ordered
+  scope: scene    # scene: one problem over every plan (the original); local: each vehicle's own (crowds)
+  local:          # scope local: pair terms with the vehicles within radius m; passes per step; gauss_seidel / jacobi
+    radius: 20.0
+    sweeps: 1
+    update: gauss_seidel
   tol: 1.0e-5     # SLSQP's (slsqp_fd, slsqp, legacy, best): ftol and iteration limit
   maxiter: 100
   ipopt:          # IPOPT's (ipopt, best): tol, iteration limit, initial barrier
@@ -137,6 +142,9 @@ mine:             # collision mining (mine@{arch}); a deviation, off: the paper 
   scenarios_per_combination: 300   # fresh scenarios per training combination and round (split `mine`)
   steps_before_contact: 10      # a new start is the scene this many steps before the first contact
   expert_steps: 40              # the expert's noise-free run from each new start
+  combinations: null            # which v{N}_o{M} to mine (null: the training ones); crowds: [v10_o0, v20_o0]
+  arena: null                   # null: the training layout; fixed / growing: that scale arena (and its step budget)
+  expert: {}                    # overrides of `expert` for the mined labels; crowds: {solver: slsqp, scope: local}
   n_jobs: -1
 
 evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 25 x 4000)

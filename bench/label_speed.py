@@ -12,6 +12,10 @@ reports, per combination and solver:
   percentiles of |delta steering| (rad) and |delta pedal| over all vehicles, and the share of
   vehicles whose steering differs by more than 0.1 rad.
 
+Rows ``local`` and ``local2`` (on request, ``--solvers ... local local2``) are the local expert
+(``expert.scope: local``: each vehicle's own problem against the others' fixed plans) with one
+and two passes per step: how far that deviation moves the label on the paper's scenes.
+
 The row ``legacy~`` is ``legacy`` again from the warm start moved by Gaussian noise of 1e-12
 (clipped to the box): how far the original algorithm's own label moves under a rounding-level
 change, the floor of what any solver that is not bit for bit the original can reach. (It runs
@@ -51,6 +55,7 @@ from scipy.optimize import Bounds, minimize  # noqa: E402
 
 from multinav.config import load_params  # noqa: E402
 from multinav.expert.cost import CostSpec  # noqa: E402
+from multinav.expert.local import LocalSolver  # noqa: E402
 from multinav.expert.noise import StateNoise  # noqa: E402
 from multinav.expert.rollout import trajectory_rng  # noqa: E402
 from multinav.expert.solvers import (  # noqa: E402
@@ -65,6 +70,17 @@ from multinav.world.scenarios import sample_scenario  # noqa: E402
 COMBOS = ("v1_o0", "v1_o2", "v2_o0", "v2_o2", "v3_o0", "v3_o2")
 PERTURBED = "legacy~"
 PERTURBATION = 1e-12
+LOCAL = {"local": 1, "local2": 2}
+"""Local-expert rows and their passes per step."""
+
+
+def candidate(name, spec, lower, upper, expert):
+    """The solver of a table row (``legacy~`` runs as ``slsqp_fd`` from a moved warm start)."""
+    if name in LOCAL:
+        return LocalSolver(spec, lower, upper, expert.tol, expert.maxiter, expert.local.radius,
+                           LOCAL[name])
+    return make_solver("slsqp_fd" if name == PERTURBED else name, spec, lower, upper,
+                       expert.tol, expert.maxiter)
 
 
 def slsqp_ms_per_iteration(n_vars: int, runs: int = 5) -> float:
@@ -137,8 +153,7 @@ def main() -> None:
         n, m = (int(part[1:]) for part in key.split("_"))
         problems = record_problems(spec, lower, upper, expert.tol, expert.maxiter, n, m, args,
                                    params.sample.layout, label, params.sample.collision_mode)
-        chosen = {name: make_solver("slsqp_fd" if name == PERTURBED else name, spec, lower, upper,
-                                    expert.tol, expert.maxiter) for name in solvers}
+        chosen = {name: candidate(name, spec, lower, upper, expert) for name in solvers}
         for solver in chosen.values():
             solver.solve(*problems[0])  # builds and caches the NLP outside the timing
         runs = {name: {"ms": [], "cost": [], "first": [], "status": {}} for name in solvers}

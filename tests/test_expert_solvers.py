@@ -177,10 +177,10 @@ def expect_error_fallback(solution, problem, warm, lower, upper, text):
 def test_exception_in_the_analytic_cost_becomes_an_error_status(monkeypatch):
     real = solvers_module.mpc_cost
 
-    def broken(*args, grad=False):
+    def broken(*args, grad=False, **keywords):
         if grad:  # what the optimiser calls; scoring the fallback plan still works
             raise FloatingPointError("boom in the gradient")
-        return real(*args)
+        return real(*args, **keywords)
 
     monkeypatch.setattr(solvers_module, "mpc_cost", broken)
     problem, _ = next(problems(4, 2, 1, 5, 1))

@@ -17,6 +17,7 @@ from multinav.expert.rollout import ExpertPolicy
 from multinav.training.mining import (
     first_contact_steps,
     label_starts,
+    mining_max_steps,
     mining_scenarios,
     mining_starts,
     run_policy,
@@ -94,6 +95,49 @@ def test_mining_scenarios_are_fresh_per_round_and_drawn_like_training(params):
     assert not train_seeds & {seed for _, seed, _ in first + second}
     with pytest.raises(ValueError, match="per_combination"):
         mining_scenarios(params, 0, 0)
+
+
+def test_crowd_mining_draws_its_combinations_in_the_scale_arena(tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["mine"] = {"combinations": ["v10_o0", "v12_o2"], "arena": "growing"}
+    params = parse_params(raw)
+    rows = mining_scenarios(params, 2, 0)
+    assert [sid for sid, _, _ in rows] == ["mine-v10_o0-000000", "mine-v10_o0-000001",
+                                          "mine-v12_o2-000000", "mine-v12_o2-000001"]
+    arena = params.scale.growing
+    for _, _, scenario in rows:
+        half = arena.half_width(scenario.n_vehicles)  # the starts lie in the grown square
+        assert half > params.sample.layout.start_half_width
+        assert np.abs(scenario.starts[:, :2]).max() <= half
+    assert np.abs(rows[0][2].starts[:, :2]).max() > params.sample.layout.start_half_width
+    assert mining_max_steps(params, 10) == arena.max_steps(10) != params.evaluate.max_steps
+    default = parse_params(default_params_raw(tmp_path))
+    assert mining_max_steps(default, 10) == default.evaluate.max_steps
+
+
+def test_the_mined_labels_take_the_mining_experts_overrides(tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["mine"] = {"expert": {"solver": "slsqp", "scope": "local", "local": {"sweeps": 2}}}
+    crowd = parse_params(raw)
+    assert crowd.expert.scope == "scene" and crowd.mine_expert().scope == "local"
+    assert crowd.mine_expert().local.sweeps == 2 and crowd.mine_expert().horizon == crowd.expert.horizon
+    start = Scenario(starts=np.array([[0.0, 0.0, 0.0, 1.0], [8.0, 0.5, math.pi, 1.0]]),
+                     targets=np.array([[12.0, 0.0, 0.0], [-4.0, 0.5, math.pi]]), obstacles=np.zeros((0, 3)))
+    (traj,) = label_starts(crowd, [("s@0", start)], steps=2, n_jobs=1)
+    local = ExpertPolicy.from_params(crowd.mine_expert(), crowd.world)
+    np.testing.assert_array_equal(traj.controls[0], local.act(start.starts, start.targets, start.obstacles).controls)
+    scene = ExpertPolicy.from_params(crowd.expert, crowd.world)
+    assert not np.allclose(traj.controls[0], scene.act(start.starts, start.targets, start.obstacles).controls)
+
+
+def test_bad_mining_settings_fail_at_load(tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["mine"] = {"expert": {"scope": "local"}}  # the scene expert's slsqp_fd cannot run locally
+    with pytest.raises(ConfigError, match="mine.expert: scope local solves each vehicle's problem with slsqp"):
+        parse_params(raw)
+    raw["mine"] = {"combinations": ["v500_o0"], "arena": "fixed"}
+    with pytest.raises(ConfigError, match="mine.combinations: v500_o0: at most .* vehicles fit the fixed arena"):
+        parse_params(raw)
 
 
 def test_run_policy_keeps_the_order_of_one_combination(params):
@@ -186,6 +230,31 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     off = _mining_params(tmp_path, enabled=False)
     assert mine_rounds("mlp", off, None, "", tmp_path / "off") == {"mined": False, "rounds": []}
     assert mined_samples(tmp_path / "off", seed=0) == (None, "")
+
+
+def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    from multinav.config import STAGE_PARAMS, StageParams
+    from multinav.training.mining import mine_rounds
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    crowd = _mining_params(tmp_path, architectures=["agnn"], rounds=1, scenarios_per_combination=2,
+                           expert_steps=2, combinations=["v8_o1"], arena="growing",
+                           expert={"solver": "slsqp", "scope": "local"})  # fmt: skip
+    declared = tuple(key.format(arch="agnn") for key in STAGE_PARAMS["mine"])
+    params = StageParams(crowd, "mine", declared)
+    summary = mine_rounds("agnn", params, synthetic_set(), "labels", tmp_path / "mined", log=lambda _: None)
+    (entry,) = summary["rounds"]
+    assert entry["episodes"] == 2 and list(entry["contact_share_by_combination"]) == ["v8_o1"]
+    assert entry["trajectories"] >= 1  # a one-epoch model collides in an 8-vehicle crossing
+    table = pq.read_table(tmp_path / "mined" / entry["file"]).to_pylist()
+    assert {len(row["states"]) for row in table} == {8}
+    first = table[0]
+    expert = ExpertPolicy.from_params(crowd.mine_expert(), crowd.world)
+    plan = expert.act(np.array(first["states"]), np.array(first["targets"]), np.array(first["obstacles"]))
+    np.testing.assert_allclose(np.array(first["controls"]), plan.controls, atol=1e-9)
 
 
 def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):

@@ -224,11 +224,28 @@ IPOPT_SOLVERS = ("ipopt", "best")
 SLSQP_SOLVERS = ("slsqp_fd", "slsqp", "legacy", "best")
 
 
+class LocalExpertParams(Block):
+    """The local expert (``expert.scope: local``, :mod:`multinav.expert.local`)."""
+
+    radius: PositiveFloat = 20.0
+    """A vehicle's problem holds the pair terms with the vehicles within this distance now."""
+    sweeps: PositiveInt = 1
+    """Passes over the vehicles per step."""
+    update: Literal["gauss_seidel", "jacobi"] = "gauss_seidel"
+    """``gauss_seidel``: each vehicle against the others' latest plans (J never rises);
+    ``jacobi``: all against the previous pass's plans."""
+
+
 class ExpertParams(Block):
     """The receding-horizon MPC expert."""
 
     horizon: PositiveInt = 20
     solver: Solver = "slsqp_fd"
+    scope: Literal["scene", "local"] = "scene"
+    """``scene``: one problem over every vehicle's plan (the original). ``local`` (a deviation,
+    for crowds): each vehicle's own problem against its neighbours' fixed plans, solved by
+    ``slsqp``; see ``local``."""
+    local: LocalExpertParams = LocalExpertParams()
     weights: CostWeights = CostWeights()
     smoothness_form: Literal["linear", "squared"] = "linear"
     """``linear``: the original's signed sum of first differences; ``squared``: sum of squares."""
@@ -250,6 +267,13 @@ class ExpertParams(Block):
         if self.control_lower is not None:
             for lo, hi, name in zip(self.control_lower, self.control_upper, ("pedal", "steering")):
                 _ordered(lo, hi, f"{name} bounds")
+        return self
+
+    @model_validator(mode="after")
+    def _local_solver(self) -> ExpertParams:
+        if self.scope == "local" and self.solver != "slsqp":
+            raise ValueError(f"scope local solves each vehicle's problem with slsqp (the analytic "
+                             f"gradient with fixed neighbours); set solver: slsqp, not {self.solver!r}")
         return self
 
 
@@ -405,6 +429,17 @@ EDGE_GEOMETRY_ARCHITECTURES = ("agnn", "agnn_no_concat", "agnn_no_unet", "transf
 
 
 # ------------------------------------------------------------------------------------------ mine
+CombinationKey = Annotated[str, Field(pattern=r"^v[1-9][0-9]*_o[0-9]+$")]
+
+
+class MineExpertParams(Block):
+    """Overrides of ``expert`` for the mined labels only (crowds: ``solver: slsqp``, ``scope: local``)."""
+
+    solver: Solver | None = None
+    scope: Literal["scene", "local"] | None = None
+    local: LocalExpertParams | None = None
+
+
 class MineParams(Block):
     """The ``mine@{arch}`` stage: collision mining, rounds of DAgger restricted to contacts (a
     deviation, off by default; :mod:`multinav.training.mining`)."""
@@ -425,6 +460,13 @@ class MineParams(Block):
     """A new start is the scene this many steps before an episode's first contact."""
     expert_steps: PositiveInt = 40
     """The expert's noise-free run from each new start."""
+    combinations: list[CombinationKey] | None = None
+    """Which combinations to mine (``v{N}_o{M}``, any counts); default: the training ones."""
+    arena: Literal["fixed", "growing"] | None = None
+    """``null``: the training layout; ``fixed`` or ``growing``: that scale arena's geometry at each
+    count (``scale.fixed``, ``scale.growing``), with its step budget, still the training placement."""
+    expert: MineExpertParams = MineExpertParams()
+    """Overrides of ``expert`` for the mined labels."""
     n_jobs: Workers = -1
     """Expert worker processes (-1: every CPU)."""
 
@@ -437,9 +479,6 @@ class MineParams(Block):
 
 
 # -------------------------------------------------------------------------------------- evaluate
-CombinationKey = Annotated[str, Field(pattern=r"^v[1-9][0-9]*_o[0-9]+$")]
-
-
 class EvaluateParams(Block):
     """The ``evaluate`` stage: closed-loop rollouts on the test scenarios and their metrics."""
 
@@ -588,6 +627,20 @@ class Params(Block):
     report: ReportParams = ReportParams()
     scale: ScaleParams = ScaleParams()
 
+    def mine_expert(self) -> ExpertParams:
+        """The expert of the mined labels: ``expert`` with ``mine.expert``'s overrides."""
+        overrides = self.mine.expert.model_dump(exclude_none=True)
+        return ExpertParams.model_validate({**self.expert.model_dump(), **overrides})
+
+    def mine_arena(self) -> ArenaParams | None:
+        """The scale arena of ``mine.arena`` (``scale.fixed`` or ``scale.growing``), or None."""
+        return None if self.mine.arena is None else getattr(self.scale, self.mine.arena)
+
+    def mine_layout(self, vehicles: int) -> LayoutParams:
+        """The layout of mined scenes of ``vehicles`` vehicles: the training one, or the arena's."""
+        arena = self.mine_arena()
+        return self.sample.layout if arena is None else arena.layout(self.sample.layout, vehicles)
+
     def model_for(self, arch: str) -> ModelParams:
         """The model settings of ``arch``: the shared block with its overrides applied."""
         overrides = self.architectures.get(arch)  # type: ignore[call-overload]
@@ -623,6 +676,20 @@ class Params(Block):
                 capacity = arena.layout(self.sample.layout, vehicles).vehicle_capacity()
                 if vehicles > capacity:
                     raise ValueError(f"scale.{name}.combinations: {key}: at most {capacity} vehicles fit this arena")
+        return self
+
+    @model_validator(mode="after")
+    def _mining_resolves(self) -> Params:
+        try:
+            self.mine_expert()
+        except ValidationError as err:
+            raise ValueError(f"mine.expert: {err.errors()[0]['msg'].removeprefix('Value error, ')}") from None
+        for key in self.mine.combinations or []:
+            vehicles = combination_counts(key)[0]
+            capacity = self.mine_layout(vehicles).vehicle_capacity()
+            if vehicles > capacity:
+                where = f"the {self.mine.arena} arena" if self.mine.arena else "the training layout"
+                raise ValueError(f"mine.combinations: {key}: at most {capacity} vehicles fit {where}")
         return self
 
     @model_validator(mode="after")
@@ -677,7 +744,8 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "validate": BLOCKS,
     "sample": ("sample",),
     "label": ("world", "expert", "label"),
-    "mine": ("mine", "sample", "world", "expert", "label", "train", "model", "architectures.{arch}", "evaluate"),
+    "mine": ("mine", "sample", "world", "expert", "label", "train", "model", "architectures.{arch}", "evaluate",
+             "scale.fixed", "scale.growing"),
     "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max", "mine.enabled",
               "mine.architectures", "mine.samples_from.{arch}"),
     "evaluate": ("evaluate", "world"),
@@ -730,6 +798,11 @@ class StageParams:
         if not _covered(key, self._declared):
             raise UndeclaredParamsError(f"stage {self._stage} reads params key {key}, which it does not declare")
         return self._value[name]
+
+    # Params' own helpers, reading through the view (so the keys they read must be declared)
+    mine_expert = Params.mine_expert
+    mine_arena = Params.mine_arena
+    mine_layout = Params.mine_layout
 
     def model_for(self, arch: str) -> ModelParams:
         for key in ("model", f"architectures.{arch}"):

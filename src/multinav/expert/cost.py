@@ -152,10 +152,18 @@ def mpc_cost(
     obstacles: np.ndarray,
     controls: np.ndarray,
     grad: bool = False,
+    neighbours: np.ndarray | None = None,
 ) -> float | tuple[float, np.ndarray]:
     """J of a plan ``controls`` (H, N, 2) from ``state`` (N, 4); with ``grad`` also dJ/du (H, N, 2).
 
     ``targets`` (N, 3) = [x*, y*, psi*], ``obstacles`` (M, 3) = [x, y, r] (M may be 0).
+
+    ``neighbours`` (H, K, 2), optional: the positions at steps 1..H of K more vehicles whose plans
+    are held fixed. Each planned vehicle's pair term with each of them is added, with the weight
+    that pair has in the whole scene's J (``pair_multiplier`` w_c: under ``ordered`` counting both
+    orders involve the planned vehicle). With every other vehicle of a scene as a neighbour, J of
+    one vehicle's plan then differs from the whole scene's J by a constant: it is that vehicle's
+    block of the scene's problem (:mod:`multinav.expert.local`).
 
     Gradient (adjoint of the forward cumulative sums). Let g^x_k, g^y_k, g^psi_k be the partial
     derivatives of the per-step terms at step k = 1..H. Then, for j = 0..H-1:
@@ -213,6 +221,19 @@ def mpc_cost(
             coef = np.where(active & (raw > PAIR_FLOOR), -2.0 * scale / dd**3, 0.0)
             gx += (coef * px).sum(-1)
             gy += (coef * py).sum(-1)
+
+    if neighbours is not None and w.vehicle > 0 and neighbours.shape[1] > 0:
+        qx = x[..., None] - neighbours[:, None, :, 0]  # (H, N, K)
+        qy = y[..., None] - neighbours[:, None, :, 1]
+        raw = np.hypot(qx, qy)
+        dd = np.maximum(raw, PAIR_FLOOR)
+        active = dd < w.vehicle_margin
+        scale = w.vehicle * spec.pair_multiplier
+        total += scale * np.where(active, 1.0 / dd - 1.0 / w.vehicle_margin, 0.0).sum()
+        if grad:
+            coef = np.where(active & (raw > PAIR_FLOOR), -scale / dd**3, 0.0)
+            gx += (coef * qx).sum(-1)
+            gy += (coef * qy).sum(-1)
 
     if w.smoothness > 0 and horizon > 1:
         if spec.smoothness_form == "linear":

@@ -45,7 +45,7 @@ def label_settings(params: Params) -> dict:
     solver = params.expert.solver
     unread = ({"ipopt"} if solver not in IPOPT_SOLVERS else set()) | (
         {"tol", "maxiter"} if solver not in SLSQP_SOLVERS else set()
-    )
+    ) | ({"scope", "local"} if params.expert.scope == "scene" else set())
     return {
         "world": params.world.model_dump(mode="json"),
         "expert": params.expert.model_dump(mode="json", exclude=unread),  # the chosen solver's keys

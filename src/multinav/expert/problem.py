@@ -21,11 +21,14 @@ FAILURE_STATUSES = frozenset({"failed", "error"})
 
 @dataclass(frozen=True)
 class Problem:
-    """One MPC problem: ``state`` (N, 4), ``targets`` (N, 3), ``obstacles`` (M, 3)."""
+    """One MPC problem: ``state`` (N, 4), ``targets`` (N, 3), ``obstacles`` (M, 3); optionally
+    ``neighbours`` (H, K, 2), the positions over the horizon of vehicles whose plans are held
+    fixed (:func:`~multinav.expert.cost.mpc_cost`; only the ``slsqp`` solver takes them)."""
 
     state: np.ndarray
     targets: np.ndarray
     obstacles: np.ndarray
+    neighbours: np.ndarray | None = None
 
     @property
     def n_vehicles(self) -> int:
@@ -93,6 +96,8 @@ def shift_and_hold(plan: np.ndarray) -> np.ndarray:
 
 class _Base:
     name = "base"
+    takes_neighbours = False
+    """Whether the solver handles a :class:`Problem` with fixed ``neighbours``."""
 
     def __init__(self, spec: CostSpec, lower: np.ndarray, upper: np.ndarray, tol: float,
                  maxiter: int):
@@ -103,7 +108,8 @@ class _Base:
         return np.clip(controls, self.lower, self.upper)
 
     def cost(self, problem: Problem, controls: np.ndarray) -> float:
-        return mpc_cost(self.spec, problem.state, problem.targets, problem.obstacles, controls)
+        return mpc_cost(self.spec, problem.state, problem.targets, problem.obstacles, controls,
+                        neighbours=problem.neighbours)
 
     def fallback(self, problem: Problem, warm: np.ndarray, message: str, started: float,
                  iterations: int = 0) -> Solution:
@@ -126,6 +132,12 @@ class _Base:
     def solve(self, problem: Problem, warm: np.ndarray, previous: Solution | None = None) -> Solution:
         started = time.perf_counter()
         check_problem(problem.state, problem.targets, problem.obstacles, warm)
+        if problem.neighbours is not None:
+            if not self.takes_neighbours:
+                raise ValueError(f"solver {self.name} takes no fixed neighbours (slsqp does)")
+            if problem.neighbours.ndim != 3 or problem.neighbours.shape[::2] != (warm.shape[0], 2):
+                raise ValueError(f"neighbours must be ({warm.shape[0]}, K, 2), "
+                                 f"got {problem.neighbours.shape}")
         try:
             return self._solve(problem, warm, previous, started)
         except Exception as exc:  # a failed solve is data, not a crash

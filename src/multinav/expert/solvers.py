@@ -73,6 +73,7 @@ class SlsqpSolver(_Base):
             raise ValueError(f"unknown SLSQP gradient {gradient!r}; choose one of {sorted(self.NAMES)}")
         self.gradient = gradient
         self.name = self.NAMES[gradient]
+        self.takes_neighbours = gradient == "analytic"
 
     def _solve(self, problem, warm, previous, started) -> Solution:
         shape = warm.shape
@@ -80,7 +81,8 @@ class SlsqpSolver(_Base):
         options = {"maxiter": self.maxiter}
         if self.gradient == "analytic":
             def fun(flat):
-                value, grad = mpc_cost(*args, flat.reshape(shape), grad=True)
+                value, grad = mpc_cost(*args, flat.reshape(shape), grad=True,
+                                       neighbours=problem.neighbours)
                 return value, grad.ravel()
         elif self.gradient == "loop":
             def fun(flat):
@@ -145,7 +147,14 @@ def make_solver(name: str, spec: CostSpec, lower, upper, tol: float = 1e-5,
 
 
 def solver_from_params(expert: ExpertParams, world: WorldParams, name: str | None = None) -> Solver:
-    """The configured solver (or ``name``), with the world's physics and the expert's cost."""
+    """The configured solver (or ``name``), with the world's physics and the expert's cost;
+    with ``expert.scope: local`` (and no ``name``) the local expert around ``slsqp``."""
     lower, upper = control_box(expert, world)
+    if expert.scope == "local" and name is None:
+        from multinav.expert.local import LocalSolver
+
+        return LocalSolver(CostSpec.from_params(expert, world), lower, upper, expert.tol,
+                           expert.maxiter, expert.local.radius, expert.local.sweeps,
+                           expert.local.update)
     return make_solver(name or expert.solver, CostSpec.from_params(expert, world), lower, upper,
                        expert.tol, expert.maxiter, expert.ipopt)

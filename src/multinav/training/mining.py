@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multinav.config import MineParams, Params, worker_count
+from multinav.config import Combination, MineParams, Params, combination_counts, worker_count
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
@@ -72,18 +72,31 @@ def mining_starts(
 
 
 def mining_scenarios(params: Params, per_combination: int, round_: int) -> list[tuple[str, int, Scenario]]:
-    """Fresh scenarios of every training combination, ``per_combination`` each, for round ``round_``
-    (round r draws indices r * per_combination onwards, so rounds never share a scenario)."""
+    """Fresh scenarios of every mined combination (``mine.combinations``, default the training
+    ones), ``per_combination`` each, in the layout of ``mine.arena``, for round ``round_`` (round r
+    draws indices r * per_combination onwards, so rounds never share a scenario)."""
     if per_combination < 1:
         raise ValueError(f"per_combination must be at least 1, got {per_combination}")
     cfg = params.sample
-    combos = [c.model_copy(update={"scenarios": per_combination}) for c in cfg.train]
-    return list(draw_split("mine", combos, cfg.seed, cfg.layout, cfg.collision_mode, first=round_ * per_combination))
+    rows = []
+    for key in params.mine.combinations or [c.key for c in cfg.train]:
+        vehicles, obstacles = combination_counts(key)
+        combo = Combination(vehicles=vehicles, obstacles=obstacles, scenarios=per_combination)
+        rows += draw_split("mine", [combo], cfg.seed, params.mine_layout(vehicles), cfg.collision_mode,
+                           first=round_ * per_combination)  # fmt: skip
+    return rows
+
+
+def mining_max_steps(params: Params, vehicles: int) -> int:
+    """The step budget of a mined episode: ``evaluate.max_steps``, or the scale arena's."""
+    arena = params.mine_arena()
+    return params.evaluate.max_steps if arena is None else arena.max_steps(vehicles)
 
 
 def run_policy(policy: Policy, scenarios: Sequence[Scenario], params: Params) -> list[Rollouts]:
-    """``policy`` in closed loop on ``scenarios`` as the evaluation runs it, one batch of
-    ``evaluate.batch_size`` scenes (of one combination, so no padding) at a time."""
+    """``policy`` in closed loop on ``scenarios`` as the evaluation runs it (the step budget of
+    :func:`mining_max_steps`), one batch of ``evaluate.batch_size`` scenes (of one combination,
+    so no padding) at a time."""
     cfg = params.evaluate
     model = BicycleModel.from_params(params.world)
     stop = StopRule.from_params(cfg)
@@ -92,10 +105,10 @@ def run_policy(policy: Policy, scenarios: Sequence[Scenario], params: Params) ->
     for s in scenarios:
         groups.setdefault((s.n_vehicles, s.n_obstacles), []).append(s)
     out = []
-    for group in groups.values():
+    for (vehicles, _), group in groups.items():
         for lo in range(0, len(group), cfg.batch_size):
             batch = SceneBatch.from_scenarios(group[lo : lo + cfg.batch_size])
-            out.append(rollout(policy, batch, model, cfg.max_steps, stop))
+            out.append(rollout(policy, batch, model, mining_max_steps(params, vehicles), stop))
     return out
 
 
@@ -111,12 +124,13 @@ def label_starts(
     params: Params, starts: Sequence[tuple[str, Scenario]], steps: int, n_jobs: int, progress: bool = False
 ) -> list[ExpertTrajectory]:
     """The expert's closed-loop run of ``steps`` steps from each ``(id, scenario)``, in order,
-    on ``n_jobs`` worker processes (the label stage's engine)."""
+    on ``n_jobs`` worker processes (the label stage's engine); ``mine.expert`` overrides the
+    expert."""
     from tqdm import tqdm
 
     from multinav.expert.labeling import label_one, run_joblib
 
-    mined = mined_label_params(params, steps)
+    mined = mined_label_params(params, steps).model_copy(update={"expert": params.mine_expert()})
     jobs = [(i, 0, mined, sid, 0, scenario) for i, (sid, scenario) in enumerate(starts)]
     results = tqdm(run_joblib(label_one, jobs, n_jobs), total=len(jobs), desc="expert", unit="traj",
                    disable=not progress)  # fmt: skip
@@ -133,6 +147,9 @@ def mining_settings(params: Params, arch: str) -> dict:
     mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "samples_from", "n_jobs"})
     blocks = {name: getattr(params, name).model_dump(mode="json")
               for name in ("sample", "world", "expert", "train", "evaluate")}  # fmt: skip
+    arena = params.mine_arena()
+    if arena is not None:  # the mined scenes' geometry
+        blocks["arena"] = arena.model_dump(mode="json")
     label = params.label.model_dump(mode="json", exclude={"n_jobs", "backend", "scheduler_address"})
     return {"arch": arch, "mine": mine, "model": params.model_for(arch).model_dump(mode="json"),
             "label": label, **blocks}  # fmt: skip
