@@ -242,6 +242,8 @@ stages:
           cache: false
       - reports/imitation.json:   # validation losses (multinav variant keeps them beside a variant)
           cache: false
+      - reports/models:           # the run's weights, shipped in git: multinav evaluate reports/models/agnn.pt
+          cache: false
     plots:
       - reports/figures/trajectories.png:
           cache: false

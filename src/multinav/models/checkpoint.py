@@ -157,6 +157,24 @@ def save_checkpoint(
     atomic_write(path, lambda tmp: torch.save(payload, tmp))  # never a half-written checkpoint
 
 
+SHIPPED_EXTRA = ("train_config", "data_hash", "epoch", "val_loss")
+"""What a shipped checkpoint keeps of a training checkpoint's ``extra``: the run's identity."""
+
+
+def ship_checkpoint(source: str | Path, target: str | Path) -> None:
+    """Write ``target``: the model of checkpoint ``source`` (weights, architecture, model params,
+    bounds) and of its ``extra`` only :data:`SHIPPED_EXTRA`, without what resuming needs
+    (optimiser and scheduler state, history). It loads and evaluates exactly as ``source`` does,
+    and the same source gives the same bytes."""
+    source = Path(source)
+    raw = _read(source)
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
+        raise CheckpointError(f"{source}: not a {FORMAT} checkpoint")
+    extra = raw.get("extra") or {}
+    slim = {**raw, "extra": {key: extra[key] for key in SHIPPED_EXTRA if key in extra}}
+    atomic_write(target, lambda tmp: torch.save(slim, tmp))
+
+
 def load_checkpoint(path: str | Path) -> tuple[GraphController, dict[str, Any]]:
     """Rebuild a model written by :func:`save_checkpoint`; returns (model in eval mode, metadata
     with ``architecture``, ``model_params``, ``bounds`` and ``extra``)."""

@@ -113,6 +113,20 @@ def variant_imitation(variants_dir: Path) -> dict[str, dict]:
     return found
 
 
+def ship_models(models_dir: Path, out_dir: Path) -> list[Path]:
+    """``out_dir/{arch}.pt`` for every ``models_dir/{arch}/best.pt``: the run's weights without the
+    resuming state (:func:`~multinav.models.checkpoint.ship_checkpoint`), small enough for git;
+    ``multinav evaluate out_dir/{arch}.pt`` reproduces the run's metrics without retraining."""
+    from multinav.models.checkpoint import ship_checkpoint
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    shipped = []
+    for best in sorted(models_dir.glob("*/best.pt")):
+        shipped.append(out_dir / f"{best.parent.name}.pt")
+        ship_checkpoint(best, shipped[-1])
+    return shipped
+
+
 def build_report(
     params: Params,
     metrics_dir: Path,
@@ -122,8 +136,9 @@ def build_report(
     out_dir: Path,
     variants_dir: Path = Path("reports/variants"),
 ) -> Path:
-    """Write ``out_dir/README.md``, ``out_dir/imitation.json`` (the validation losses, when there
-    are models) and ``out_dir/figures/``; returns the README path."""
+    """Write ``out_dir/README.md``, ``out_dir/imitation.json`` (the validation losses) and
+    ``out_dir/models/`` (:func:`ship_models`) when there are models, and ``out_dir/figures/``;
+    returns the README path."""
     from multinav.evaluation.controllers import controller_names
     from multinav.models.policy import Policy
 
@@ -169,6 +184,7 @@ def build_report(
             fit_table(losses, histories, variant_imitation(variants_dir)),
         ]
         write_json(out_dir / "imitation.json", {"losses": losses, "labels_sha256": labels_hash})
+    ship_models(models_dir, out_dir / "models")
     if proximity:
         sections += [
             "\n### Where the fit differs: error by distance to the nearest vehicle\n",

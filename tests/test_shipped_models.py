@@ -1,0 +1,104 @@
+"""The run's weights shipped in git (``reports/models/{arch}.pt``): slim, stable, and evaluated
+exactly as the training checkpoint they come from; the committed ones match the committed run."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from default_params import default_params_raw
+from synthetic_labels import synthetic_set
+
+from multinav.config import Combination, LayoutParams, load_params, parse_params
+from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.models.checkpoint import SHIPPED_EXTRA, CheckpointError, load_checkpoint, ship_checkpoint
+from multinav.reporting.report import ship_models
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A two-epoch MLP trained by the training code, its folder and params file."""
+    from multinav.training.run import run_training
+
+    root = tmp_path_factory.mktemp("shipped")
+    raw = default_params_raw(root)
+    raw["train"] = {"max_epochs": 2, "batch_size": 16, "seed": 3}
+    raw["model"] = {"hidden": 8}
+    raw["evaluate"] = {"max_steps": 30, "batch_size": 4, "scenarios_per_combination": 3}
+    (root / "params.yaml").write_text(yaml.safe_dump(raw))
+    previous, os.environ["MLFLOW_TRACKING_URI"] = os.environ.get("MLFLOW_TRACKING_URI"), f"sqlite:///{root / 'm.db'}"
+    try:
+        run_training("mlp", parse_params(raw), synthetic_set(n_trajectories=12, steps=6), "labels-x",
+                     root / "models" / "mlp", log=lambda _: None)  # fmt: skip
+    finally:
+        if previous is None:
+            os.environ.pop("MLFLOW_TRACKING_URI")
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = previous
+    return root
+
+
+def test_a_shipped_checkpoint_keeps_the_model_and_the_runs_identity_only(trained, tmp_path):
+    best = trained / "models" / "mlp" / "best.pt"
+    (shipped,) = ship_models(trained / "models", tmp_path / "models")
+    assert shipped == tmp_path / "models" / "mlp.pt"
+    raw, slim = (torch.load(p, weights_only=True) for p in (best, shipped))
+    assert "optimizer_state" in raw["extra"] and set(slim["extra"]) == set(SHIPPED_EXTRA)
+    assert slim["extra"]["data_hash"] == "labels-x" and slim["extra"]["train_config"] == raw["extra"]["train_config"]
+    assert shipped.stat().st_size < best.stat().st_size
+    for key in ("format", "architecture", "model_params", "bounds"):
+        assert slim[key] == raw[key]
+    assert slim["state_dict"].keys() == raw["state_dict"].keys()
+    assert all(torch.equal(slim["state_dict"][k], raw["state_dict"][k]) for k in raw["state_dict"])
+    first = shipped.read_bytes()
+    ship_checkpoint(best, shipped)
+    assert shipped.read_bytes() == first  # a rerun of the report leaves git clean
+    model, meta = load_checkpoint(shipped)
+    assert meta["architecture"] == "mlp" and meta["extra"]["epoch"] == raw["extra"]["epoch"]
+    with pytest.raises(CheckpointError, match="not a multinav.model/1 checkpoint"):
+        (tmp_path / "x.pt").write_bytes(b"")
+        torch.save({"format": "other"}, tmp_path / "x.pt")
+        ship_checkpoint(tmp_path / "x.pt", tmp_path / "y.pt")
+
+
+def test_multinav_evaluate_on_the_shipped_file_gives_the_training_checkpoints_metrics(trained, tmp_path):
+    (shipped,) = ship_models(trained / "models", tmp_path / "models")
+    combos = [Combination(vehicles=v, obstacles=o, scenarios=3) for v, o in [(1, 1), (2, 0)]]
+    table = scenarios_to_table("test", draw_split("test", combos, 0, LayoutParams()))
+    write_scenarios(table, tmp_path / "test.parquet")
+    outputs = {}
+    for name, model in (("best", trained / "models" / "mlp" / "best.pt"), ("shipped", shipped)):
+        run = subprocess.run(
+            [sys.executable, "-m", "multinav", "evaluate", str(model), "--params", str(trained / "params.yaml"),
+             "--scenarios", str(tmp_path / "test.parquet"), "--metrics", str(tmp_path / f"{name}.json")],
+            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+        assert run.returncode == 0, run.stderr
+        outputs[name] = (tmp_path / f"{name}.json").read_bytes()
+    assert outputs["shipped"] == outputs["best"]
+    assert set(json.loads(outputs["best"])) == {"v1_o1", "v2_o0"}
+
+
+def test_the_committed_shipped_models_are_the_committed_runs():
+    # Every shipped file loads and carries the committed run's label hash (reports/imitation.json)
+    # and its params (params.yaml's train block and the architecture's model settings); once any
+    # is shipped, every trained architecture of reports/metrics is.
+    shipped = sorted((REPO / "reports" / "models").glob("*.pt"))
+    if not shipped:
+        return  # the committed run predates shipping (the relabel of issue 14 brings it)
+    params = load_params(REPO / "params.yaml")
+    labels = json.loads((REPO / "reports" / "imitation.json").read_text())["labels_sha256"]
+    from multinav.config import TRAINABLE_ARCHITECTURES
+
+    evaluated = {p.stem for p in (REPO / "reports" / "metrics").glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
+    assert {p.stem for p in shipped} == evaluated
+    for path in shipped:
+        _, meta = load_checkpoint(path)
+        assert meta["extra"]["data_hash"] == labels, path.name
+        assert meta["model_params"] == params.model_for(path.stem), path.name
+        assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path.name
