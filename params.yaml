@@ -144,7 +144,10 @@ mine:             # collision mining (mine@{arch}); a deviation, off: the paper 
   expert_steps: 40              # the expert's noise-free run from each new start
   combinations: null            # which v{N}_o{M} to mine (null: the training ones); crowds: [v10_o0, v20_o0]
   arena: null                   # null: the training layout; fixed / growing: that scale arena (and its step budget)
-  expert: {}                    # overrides of `expert` for the mined labels; crowds: {solver: slsqp, scope: local}
+  expert:                       # overrides of `expert` for the mined labels (null: as `expert`)
+    solver: null                # crowds: slsqp
+    scope: null                 # crowds: local
+    local: null
   n_jobs: -1
 
 evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 25 x 4000)

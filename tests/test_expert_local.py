@@ -103,6 +103,27 @@ def test_each_pass_lowers_the_scenes_cost():
         assert costs[-1] < 0.9 * costs[0]
 
 
+def test_a_block_solve_worse_than_its_start_is_not_kept():
+    # SLSQP stopped by maxiter may return a point above its start; the pass keeps the start.
+    spec = CostSpec()
+    state, targets, obstacles, warm = random_problem(np.random.default_rng(2), 3, 1, 10)
+    local = LocalSolver(spec, LOWER, UPPER)
+    honest = local.vehicle.solve
+
+    def worse_for_vehicle_1(block, start):
+        answer = honest(block, start)
+        if block.state[0, 0] == state[1, 0]:  # vehicle 1: full throttle, full left, at a higher cost
+            answer.controls = np.broadcast_to(UPPER, start.shape).copy()
+            answer.cost = local.vehicle.cost(block, answer.controls)
+            assert answer.cost > local.vehicle.cost(block, start)
+        return answer
+
+    local.vehicle.solve = worse_for_vehicle_1
+    plan = local.solve(Problem(state, targets, obstacles), warm).controls
+    np.testing.assert_array_equal(plan[:, 1], np.clip(warm[:, 1], LOWER, UPPER))
+    assert not np.array_equal(plan[:, 0], np.clip(warm[:, 0], LOWER, UPPER))
+
+
 def test_neighbourhoods_are_the_vehicles_within_the_radius_now():
     state = np.zeros((5, 4))
     state[:, 0] = [0.0, 3.0, 10.0, 25.0, 40.0]

@@ -18,8 +18,9 @@ Each step makes ``sweeps`` passes over the vehicles, the first from the warm sta
 previous step's plans, shifted). ``update`` picks how a pass holds the others:
 
 - ``gauss_seidel`` (block coordinate descent): vehicle by vehicle in index order, each against
-  the latest plans of the others. Every vehicle minimises the same J over its own block, so no
-  solve raises J (SLSQP returns no worse than its start) and J falls pass by pass; but a point
+  the latest plans of the others. Every vehicle minimises the same J over its own block and a
+  solve is kept only where it lowers that block's cost (SLSQP stopped by ``maxiter`` can return a
+  worse point than its start), so J never rises from pass to pass; but a point
   where no *single* vehicle can lower J stops it, such as four vehicles that meet in a crossing
   and wait at the pair margin, which the scene's solver resolves by moving them together.
 - ``jacobi``: every vehicle against the plans of the previous pass, all at once (independent of
@@ -75,11 +76,11 @@ class LocalSolver(_Base):
             held = paths.copy() if self.update == "jacobi" else paths  # gauss_seidel: the latest
             for i, others in enumerate(groups):
                 own = slice(i, i + 1)
-                answers[i] = self.vehicle.solve(
-                    Problem(state[own], problem.targets[own], problem.obstacles, held[:, others]),
-                    plan[:, own])
-                plan[:, own] = answers[i].controls
-                paths[:, own] = predicted_states(model, state[own], plan[:, own])[..., :2]
+                block = Problem(state[own], problem.targets[own], problem.obstacles, held[:, others])
+                answers[i] = self.vehicle.solve(block, plan[:, own])
+                if answers[i].cost < self.vehicle.cost(block, plan[:, own]):
+                    plan[:, own] = answers[i].controls
+                    paths[:, own] = predicted_states(model, state[own], plan[:, own])[..., :2]
         status = max((answer.status for answer in answers), key=STATUSES.index)
         worst = [f"vehicle {i}: {a.message}" for i, a in enumerate(answers) if a.status == status]
         return self.finish(problem, warm, plan, status, max(a.iterations for a in answers),
