@@ -116,7 +116,8 @@ def main() -> None:
         return chosen
 
     print(f"growing arena, horizon {expert.horizon}, {args.problems} problems and {args.rollouts} "
-          f"closed-loop scenes per combination, local radius {expert.local.radius} m, one core")
+          f"closed-loop scenes per combination, local neighbourhood "
+          f"{'by reach (exact)' if expert.local.radius is None else f'{expert.local.radius} m'}, one core")
     table = {}
     for key in args.combos:
         n, m = combination_counts(key)

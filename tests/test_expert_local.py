@@ -124,12 +124,35 @@ def test_a_block_solve_worse_than_its_start_is_not_kept():
     assert not np.array_equal(plan[:, 0], np.clip(warm[:, 0], LOWER, UPPER))
 
 
-def test_neighbourhoods_are_the_vehicles_within_the_radius_now():
+def test_a_radius_keeps_the_vehicles_within_it_now():
     state = np.zeros((5, 4))
     state[:, 0] = [0.0, 3.0, 10.0, 25.0, 40.0]
-    groups = LocalSolver(CostSpec(), LOWER, UPPER, radius=10.0).neighbourhoods(state)
+    groups = LocalSolver(CostSpec(), LOWER, UPPER, radius=10.0).neighbourhoods(state, 20)
     brute = [[j for j in range(5) if j != i and abs(state[i, 0] - state[j, 0]) <= 10.0] for i in range(5)]
     assert [g.tolist() for g in groups] == brute
+
+
+def test_the_default_neighbourhood_leaves_out_only_pairs_that_cannot_meet():
+    # Random plans, the extreme ones included, never bring a left-out pair within the pair margin,
+    # and the reach bound is tight: full throttle straight ahead travels all but the decay's share.
+    spec, horizon = CostSpec(), 20
+    local = LocalSolver(spec, LOWER, UPPER)
+    rng = np.random.default_rng(4)
+    state = np.column_stack([rng.uniform(-60, 60, 12), rng.uniform(-60, 60, 12),
+                             rng.uniform(-np.pi, np.pi, 12), rng.uniform(-3, 3, 12)])
+    groups = local.neighbourhoods(state, horizon)
+    apart = [(i, j) for i in range(12) for j in range(12) if i != j and j not in groups[i]]
+    assert apart and any(len(g) for g in groups)
+    plans = rng.uniform(LOWER, UPPER, (400, horizon, 12, 2))
+    plans[:2, ..., 1] = 0.0
+    plans[0, ..., 0], plans[1, ..., 0] = UPPER[0], LOWER[0]  # straight, full throttle / full brake
+    paths = np.stack([predicted_states(spec.model, state, plan)[..., :2] for plan in plans])
+    for i, j in apart:
+        closest = np.hypot(*(paths[:, :, i] - paths[:, :, j]).transpose(2, 0, 1)).min()
+        assert closest >= spec.weights.vehicle_margin
+    travelled = np.hypot(*(paths[0, -1] - state[:, :2]).T)
+    reach = local.reach(state, horizon)
+    assert np.all(travelled <= reach + 1e-9) and np.all(travelled[state[:, 3] > 0] > 0.8 * reach[state[:, 3] > 0])
 
 
 def test_the_radius_decides_which_pairs_a_vehicle_sees():

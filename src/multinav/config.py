@@ -227,8 +227,9 @@ SLSQP_SOLVERS = ("slsqp_fd", "slsqp", "legacy", "best")
 class LocalExpertParams(Block):
     """The local expert (``expert.scope: local``, :mod:`multinav.expert.local`)."""
 
-    radius: PositiveFloat = 20.0
-    """A vehicle's problem holds the pair terms with the vehicles within this distance now."""
+    radius: PositiveFloat | None = None
+    """``null``: a vehicle's problem holds the pair terms with every vehicle it can meet within the
+    horizon (exact); metres: with the vehicles within this distance now (fewer, inexact)."""
     sweeps: PositiveInt = 1
     """Passes over the vehicles per step."""
     update: Literal["gauss_seidel", "jacobi"] = "gauss_seidel"

@@ -9,10 +9,15 @@ problems of 2 H variables each. Vehicle i's problem is
                           + pair_multiplier w_c sum_{k, j in N_i} [D_ijk < R_c] (1/D_ijk - 1/R_c),
 
 with D_ijk the distance at step k between i's predicted position and j's position under j's
-fixed plan, and N_i the vehicles within ``radius`` of i now. With N_i every other vehicle, J_i
-differs from the scene's J (its other plans held) by a constant: it is exactly the scene
-problem's block for u_i, and a fixed point of the passes is a point where no vehicle can lower J
-alone (a Nash point of the shared cost; the scene's optimum is one, not the only one).
+fixed plan, and N_i the vehicles i can meet within the horizon. By default (``radius`` null)
+that is exact: from speed v_0 a vehicle moves at most R = H dt |v_0| + gamma a_max dt^2 H (H - 1) / 2
+in H steps (speeds grow by at most gamma a_max dt a step, the decay only shrinks them), so a pair
+further apart now than R_i + R_j + R_c has no active pair term under any plans, and N_i holds
+every other pair. J_i then differs from the scene's J (the other plans held) by a constant: it is
+exactly the scene problem's block for u_i, and a fixed point of the passes is a point where no
+vehicle can lower J alone (a Nash point of the shared cost; the scene's optimum is one, not the
+only one). A ``radius`` in metres instead keeps the vehicles within that distance now: fewer
+terms, but pairs that close in from further away are left out, and J can rise.
 
 Each step makes ``sweeps`` passes over the vehicles, the first from the warm start (the
 previous step's plans, shifted). ``update`` picks how a pass holds the others:
@@ -52,24 +57,37 @@ class LocalSolver(_Base):
     UPDATES = ("gauss_seidel", "jacobi")
 
     def __init__(self, spec: CostSpec, lower, upper, tol: float = 1e-5, maxiter: int = 100,
-                 radius: float = 20.0, sweeps: int = 1, update: str = "gauss_seidel"):
+                 radius: float | None = None, sweeps: int = 1, update: str = "gauss_seidel"):
         super().__init__(spec, lower, upper, tol, maxiter)
-        if radius <= 0 or sweeps < 1 or update not in self.UPDATES:
-            raise ValueError(f"local expert needs radius > 0, sweeps >= 1 and an update in "
+        if (radius is not None and radius <= 0) or sweeps < 1 or update not in self.UPDATES:
+            raise ValueError(f"local expert needs radius > 0 or None, sweeps >= 1 and an update in "
                              f"{self.UPDATES}, got {radius}, {sweeps}, {update!r}")
-        self.radius, self.sweeps, self.update = float(radius), int(sweeps), update
+        self.radius = None if radius is None else float(radius)
+        self.sweeps, self.update = int(sweeps), update
         self.vehicle = SlsqpSolver(spec, lower, upper, tol, maxiter, gradient="analytic")
 
-    def neighbourhoods(self, state: np.ndarray) -> list[np.ndarray]:
-        """For each vehicle, the indices of the other vehicles within ``radius`` of it now."""
+    def reach(self, state: np.ndarray, horizon: int) -> np.ndarray:
+        """(N,) the farthest each vehicle can move from where it is in ``horizon`` steps."""
+        model = self.spec.model
+        push = model.pedal_gain * float(np.abs(np.concatenate([self.lower[:1], self.upper[:1]])).max())
+        return horizon * model.dt * np.abs(state[:, 3]) + push * model.dt**2 * horizon * (horizon - 1) / 2
+
+    def neighbourhoods(self, state: np.ndarray, horizon: int) -> list[np.ndarray]:
+        """For each vehicle, the indices of the others it can meet within ``horizon`` steps (or,
+        with a ``radius``, that lie within it now)."""
         gap = np.hypot(*(state[:, None, :2] - state[None, :, :2]).transpose(2, 0, 1))
-        near = (gap <= self.radius) & ~np.eye(state.shape[0], dtype=bool)
+        if self.radius is None:
+            reach = self.reach(state, horizon)
+            near = gap < reach[:, None] + reach[None, :] + self.spec.weights.vehicle_margin
+        else:
+            near = gap <= self.radius
+        near &= ~np.eye(state.shape[0], dtype=bool)
         return [np.flatnonzero(row) for row in near]
 
     def _solve(self, problem, warm, previous, started) -> Solution:
         model, state = self.spec.model, problem.state
         plan = self.clip(warm)
-        groups = self.neighbourhoods(state)
+        groups = self.neighbourhoods(state, plan.shape[0])
         paths = predicted_states(model, state, plan)[..., :2]  # (H, N, 2): the others' positions
         answers: list[Solution] = [None] * len(groups)
         for _ in range(self.sweeps):
