@@ -43,6 +43,7 @@ stages:
       - src/multinav/expert
       - src/multinav/data/labels.py
       - src/multinav/world/dynamics.py
+      - src/multinav/world/stopping.py   # when an expert run stops
       - data/scenarios/train.parquet
     params:
       - world
@@ -65,6 +66,7 @@ stages:
         - src/multinav/models
         - src/multinav/expert
         - src/multinav/evaluation
+        - src/multinav/world
         - data/labels
       params:
         - mine
