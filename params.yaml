@@ -64,7 +64,7 @@ expert:
   scope: scene    # scene: one problem over every plan (the original); local: each vehicle's own (crowds)
   local:          # scope local: pair terms with the vehicles it can meet (radius null) or within radius m now;
     radius: null  # passes per step; gauss_seidel (J never rises) or jacobi
-    sweeps: 1
+    sweeps: 2
     update: gauss_seidel
   tol: 1.0e-5     # SLSQP's (slsqp_fd, slsqp, legacy, best): ftol and iteration limit
   maxiter: 100

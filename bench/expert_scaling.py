@@ -124,7 +124,7 @@ def main() -> None:
         rng = np.random.default_rng(np.random.SeedSequence([args.seed, n, m]))
         layout = arena.layout(params.sample.layout, n)
         scenes = [sample_scenario(rng, n, m, layout, collision_mode=True) for _ in range(1 + args.rollouts)]
-        recorder = LocalSolver(spec, lower, upper, expert.tol, expert.maxiter, expert.local.radius)
+        recorder = LocalSolver(spec, lower, upper, expert.tol, expert.maxiter, expert.local.radius, 1)
         problems = record_problems(recorder, scenes[0], args.record_steps, args.problems)
         solvers = solvers_for(n)
         for solver in solvers.values():

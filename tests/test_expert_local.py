@@ -64,7 +64,7 @@ def test_one_vehicle_gets_slsqps_plan_bit_for_bit():
     state, targets, obstacles, warm = random_problem(np.random.default_rng(7), 1, 3, 20)
     problem = Problem(state, targets, obstacles)
     alone = make_solver("slsqp", spec, LOWER, UPPER).solve(problem, warm)
-    local = LocalSolver(spec, LOWER, UPPER).solve(problem, warm)
+    local = LocalSolver(spec, LOWER, UPPER, sweeps=1).solve(problem, warm)
     assert np.array_equal(local.controls, alone.controls)
     assert local.cost == alone.cost and local.status == alone.status
 
@@ -77,7 +77,7 @@ def test_vehicles_out_of_each_others_reach_solve_alone_and_agree_with_the_scene(
     targets = state[:, :3] + np.array([[8.0, 3.0, 0.5], [-5.0, 6.0, 0.0], [4.0, -7.0, 1.0]])
     obstacles = np.array([[4.0, 1.0, 0.8]])
     warm = np.zeros((20, 3, 2))
-    local = LocalSolver(spec, LOWER, UPPER, radius=100.0).solve(Problem(state, targets, obstacles), warm)
+    local = LocalSolver(spec, LOWER, UPPER, radius=100.0, sweeps=1).solve(Problem(state, targets, obstacles), warm)
     slsqp = make_solver("slsqp", spec, LOWER, UPPER)
     for i in range(3):
         alone = slsqp.solve(Problem(state[i : i + 1], targets[i : i + 1], obstacles), warm[:, i : i + 1])
@@ -107,7 +107,7 @@ def test_a_block_solve_worse_than_its_start_is_not_kept():
     # SLSQP stopped by maxiter may return a point above its start; the pass keeps the start.
     spec = CostSpec()
     state, targets, obstacles, warm = random_problem(np.random.default_rng(2), 3, 1, 10)
-    local = LocalSolver(spec, LOWER, UPPER)
+    local = LocalSolver(spec, LOWER, UPPER, sweeps=1)
     honest = local.vehicle.solve
 
     def worse_for_vehicle_1(block, start):
@@ -162,7 +162,7 @@ def test_the_radius_decides_which_pairs_a_vehicle_sees():
     state = np.array([[0.0, 0.0, 0.0, 3.0], [12.0, 0.0, np.pi, 3.0]])
     targets = np.array([[24.0, 0.0, 0.0], [-12.0, 0.0, np.pi]])
     problem, warm = Problem(state, targets, np.zeros((0, 3))), np.zeros((20, 2, 2))
-    blind = LocalSolver(spec, LOWER, UPPER, radius=5.0).solve(problem, warm)
+    blind = LocalSolver(spec, LOWER, UPPER, radius=5.0, sweeps=1).solve(problem, warm)
     seeing = LocalSolver(spec, LOWER, UPPER, radius=20.0, sweeps=2).solve(problem, warm)
     alone = make_solver("slsqp", spec, LOWER, UPPER).solve(
         Problem(state[:1], targets[:1], np.zeros((0, 3))), warm[:, :1])

@@ -230,8 +230,9 @@ class LocalExpertParams(Block):
     radius: PositiveFloat | None = None
     """``null``: a vehicle's problem holds the pair terms with every vehicle it can meet within the
     horizon (exact); metres: with the vehicles within this distance now (fewer, inexact)."""
-    sweeps: PositiveInt = 1
-    """Passes over the vehicles per step."""
+    sweeps: PositiveInt = 2
+    """Passes over the vehicles per step (a second frees vehicles that one pass leaves stalled:
+    ``bench/expert_scaling.py --rollouts``)."""
     update: Literal["gauss_seidel", "jacobi"] = "gauss_seidel"
     """``gauss_seidel``: each vehicle against the others' latest plans (J never rises);
     ``jacobi``: all against the previous pass's plans."""

@@ -57,7 +57,7 @@ class LocalSolver(_Base):
     UPDATES = ("gauss_seidel", "jacobi")
 
     def __init__(self, spec: CostSpec, lower, upper, tol: float = 1e-5, maxiter: int = 100,
-                 radius: float | None = None, sweeps: int = 1, update: str = "gauss_seidel"):
+                 radius: float | None = None, sweeps: int = 2, update: str = "gauss_seidel"):
         super().__init__(spec, lower, upper, tol, maxiter)
         if (radius is not None and radius <= 0) or sweeps < 1 or update not in self.UPDATES:
             raise ValueError(f"local expert needs radius > 0 or None, sweeps >= 1 and an update in "
