@@ -23,11 +23,12 @@ Each step makes ``sweeps`` passes over the vehicles, the first from the warm sta
 previous step's plans, shifted). ``update`` picks how a pass holds the others:
 
 - ``gauss_seidel`` (block coordinate descent): vehicle by vehicle in index order, each against
-  the latest plans of the others. Every vehicle minimises the same J over its own block and a
-  solve is kept only where it lowers that block's cost (SLSQP stopped by ``maxiter`` can return a
-  worse point than its start), so J never rises from pass to pass; but a point
-  where no *single* vehicle can lower J stops it, such as four vehicles that meet in a crossing
-  and wait at the pair margin, which the scene's solver resolves by moving them together.
+  the latest plans of the others. Every vehicle minimises the same J over its own block, and a
+  solve is kept only where it lowers that block's cost (SLSQP stopped by ``maxiter`` can return
+  a worse point than its start), so J never rises from pass to pass. But a point where no
+  *single* vehicle can lower J stops it, such as vehicles that meet in a crossing and wait at
+  the pair margin, which the scene's solver resolves by moving them together; a second pass
+  frees some of them (``bench/expert_scaling.py --rollouts``).
 - ``jacobi``: every vehicle against the plans of the previous pass, all at once (independent of
   the vehicles' order). No descent guarantee: both vehicles of a head-on pair swerve for a
   partner they expect to keep going, and J can rise; the simultaneous moves are also what can
