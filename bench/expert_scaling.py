@@ -101,6 +101,7 @@ def main() -> None:
     expert, arena = params.expert, params.scale.growing
     spec = CostSpec.from_params(expert, params.world)
     lower, upper = control_box(expert, params.world)
+    vehicle = make_solver("slsqp", spec, lower, upper, expert.tol, expert.maxiter)
     label = params.label.model_copy(update={"noise": params.label.noise.model_copy(update={"enabled": False})})
 
     def solvers_for(n):
@@ -108,8 +109,7 @@ def main() -> None:
         for name in args.solvers:
             if name in LOCAL:
                 sweeps, update = LOCAL[name]
-                chosen[name] = LocalSolver(spec, lower, upper, expert.tol, expert.maxiter,
-                                           expert.local.radius, sweeps, update)
+                chosen[name] = LocalSolver(vehicle, expert.local.radius, sweeps, update)
             elif n <= getattr(args, SCENE[name]):
                 chosen[name] = make_solver(name, spec, lower, upper, expert.tol, expert.maxiter,
                                            expert.ipopt)
@@ -124,7 +124,7 @@ def main() -> None:
         rng = np.random.default_rng(np.random.SeedSequence([args.seed, n, m]))
         layout = arena.layout(params.sample.layout, n)
         scenes = [sample_scenario(rng, n, m, layout, collision_mode=True) for _ in range(1 + args.rollouts)]
-        recorder = LocalSolver(spec, lower, upper, expert.tol, expert.maxiter, expert.local.radius, 1)
+        recorder = LocalSolver(vehicle, expert.local.radius, 1)
         problems = record_problems(recorder, scenes[0], args.record_steps, args.problems)
         solvers = solvers_for(n)
         for solver in solvers.values():

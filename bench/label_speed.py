@@ -77,8 +77,8 @@ LOCAL = {"local": 1, "local2": 2}
 def candidate(name, spec, lower, upper, expert):
     """The solver of a table row (``legacy~`` runs as ``slsqp_fd`` from a moved warm start)."""
     if name in LOCAL:
-        return LocalSolver(spec, lower, upper, expert.tol, expert.maxiter, expert.local.radius,
-                           LOCAL[name])
+        vehicle = make_solver("slsqp", spec, lower, upper, expert.tol, expert.maxiter)
+        return LocalSolver(vehicle, expert.local.radius, LOCAL[name])
     return make_solver("slsqp_fd" if name == PERTURBED else name, spec, lower, upper,
                        expert.tol, expert.maxiter)
 

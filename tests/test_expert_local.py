@@ -14,6 +14,11 @@ from multinav.world.scenarios import Scenario
 LOWER, UPPER = np.array([-1.0, -0.8]), np.array([1.0, 0.8])
 
 
+def _local(**options) -> LocalSolver:
+    """The local expert around ``slsqp`` on the default cost and the world's box."""
+    return LocalSolver(make_solver("slsqp", CostSpec(), LOWER, UPPER), **options)
+
+
 def _block_cost(spec, state, targets, obstacles, plan, i, own):
     """J of vehicle i's plan ``own`` (H, 1, 2) against the other vehicles of ``plan`` held."""
     others = np.delete(np.arange(state.shape[0]), i)
@@ -64,7 +69,7 @@ def test_one_vehicle_gets_slsqps_plan_bit_for_bit():
     state, targets, obstacles, warm = random_problem(np.random.default_rng(7), 1, 3, 20)
     problem = Problem(state, targets, obstacles)
     alone = make_solver("slsqp", spec, LOWER, UPPER).solve(problem, warm)
-    local = LocalSolver(spec, LOWER, UPPER, sweeps=1).solve(problem, warm)
+    local = _local(sweeps=1).solve(problem, warm)
     assert np.array_equal(local.controls, alone.controls)
     assert local.cost == alone.cost and local.status == alone.status
 
@@ -77,7 +82,7 @@ def test_vehicles_out_of_each_others_reach_solve_alone_and_agree_with_the_scene(
     targets = state[:, :3] + np.array([[8.0, 3.0, 0.5], [-5.0, 6.0, 0.0], [4.0, -7.0, 1.0]])
     obstacles = np.array([[4.0, 1.0, 0.8]])
     warm = np.zeros((20, 3, 2))
-    local = LocalSolver(spec, LOWER, UPPER, radius=100.0, sweeps=1).solve(Problem(state, targets, obstacles), warm)
+    local = _local(radius=100.0, sweeps=1).solve(Problem(state, targets, obstacles), warm)
     slsqp = make_solver("slsqp", spec, LOWER, UPPER)
     for i in range(3):
         alone = slsqp.solve(Problem(state[i : i + 1], targets[i : i + 1], obstacles), warm[:, i : i + 1])
@@ -98,16 +103,15 @@ def test_each_pass_lowers_the_scenes_cost():
         state[:, :2] *= 0.5
         problem = Problem(state, targets, obstacles)
         costs = [mpc_cost(spec, state, targets, obstacles, warm)] + [
-            LocalSolver(spec, LOWER, UPPER, sweeps=k).solve(problem, warm).cost for k in (1, 2, 3)]
+            _local(sweeps=k).solve(problem, warm).cost for k in (1, 2, 3)]
         assert all(later <= earlier + 1e-9 for earlier, later in zip(costs, costs[1:])), costs
         assert costs[-1] < 0.9 * costs[0]
 
 
 def test_a_block_solve_worse_than_its_start_is_not_kept():
     # SLSQP stopped by maxiter may return a point above its start; the pass keeps the start.
-    spec = CostSpec()
     state, targets, obstacles, warm = random_problem(np.random.default_rng(2), 3, 1, 10)
-    local = LocalSolver(spec, LOWER, UPPER, sweeps=1)
+    local = _local(sweeps=1)
     honest = local.vehicle.solve
 
     def worse_for_vehicle_1(block, start):
@@ -127,7 +131,7 @@ def test_a_block_solve_worse_than_its_start_is_not_kept():
 def test_a_radius_keeps_the_vehicles_within_it_now():
     state = np.zeros((5, 4))
     state[:, 0] = [0.0, 3.0, 10.0, 25.0, 40.0]
-    groups = LocalSolver(CostSpec(), LOWER, UPPER, radius=10.0).neighbourhoods(state, 20)
+    groups = _local(radius=10.0).neighbourhoods(state, 20)
     brute = [[j for j in range(5) if j != i and abs(state[i, 0] - state[j, 0]) <= 10.0] for i in range(5)]
     assert [g.tolist() for g in groups] == brute
 
@@ -136,7 +140,7 @@ def test_the_default_neighbourhood_leaves_out_only_pairs_that_cannot_meet():
     # Random plans, the extreme ones included, never bring a left-out pair within the pair margin,
     # and the reach bound is tight: full throttle straight ahead travels all but the decay's share.
     spec, horizon = CostSpec(), 20
-    local = LocalSolver(spec, LOWER, UPPER)
+    local = _local()
     rng = np.random.default_rng(4)
     state = np.column_stack([rng.uniform(-60, 60, 12), rng.uniform(-60, 60, 12),
                              rng.uniform(-np.pi, np.pi, 12), rng.uniform(-3, 3, 12)])
@@ -162,8 +166,8 @@ def test_the_radius_decides_which_pairs_a_vehicle_sees():
     state = np.array([[0.0, 0.0, 0.0, 3.0], [12.0, 0.0, np.pi, 3.0]])
     targets = np.array([[24.0, 0.0, 0.0], [-12.0, 0.0, np.pi]])
     problem, warm = Problem(state, targets, np.zeros((0, 3))), np.zeros((20, 2, 2))
-    blind = LocalSolver(spec, LOWER, UPPER, radius=5.0, sweeps=1).solve(problem, warm)
-    seeing = LocalSolver(spec, LOWER, UPPER, radius=20.0, sweeps=2).solve(problem, warm)
+    blind = _local(radius=5.0, sweeps=1).solve(problem, warm)
+    seeing = _local(radius=20.0, sweeps=2).solve(problem, warm)
     alone = make_solver("slsqp", spec, LOWER, UPPER).solve(
         Problem(state[:1], targets[:1], np.zeros((0, 3))), warm[:, :1])
     assert np.array_equal(blind.controls[:, 0], alone.controls[:, 0])
@@ -174,6 +178,8 @@ def test_the_radius_decides_which_pairs_a_vehicle_sees():
 
 
 def test_only_the_analytic_slsqp_takes_fixed_neighbours():
+    with pytest.raises(ValueError, match="needs a solver that takes fixed neighbours .slsqp., not slsqp_fd"):
+        LocalSolver(make_solver("slsqp_fd", CostSpec(), LOWER, UPPER))
     state, targets, obstacles, warm = random_problem(np.random.default_rng(1), 1, 0, 5)
     problem = Problem(state, targets, obstacles, np.zeros((5, 2, 2)))
     for name in ("slsqp_fd", "legacy", "ipopt"):

@@ -46,26 +46,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from multinav.expert.cost import CostSpec, predicted_states
-from multinav.expert.problem import STATUSES, Problem, Solution, _Base
-from multinav.expert.solvers import SlsqpSolver
+from multinav.expert.cost import predicted_states
+from multinav.expert.problem import STATUSES, Problem, Solution, Solver, _Base
 
 
 class LocalSolver(_Base):
-    """``sweeps`` passes of per-vehicle SLSQP problems, ``gauss_seidel`` or ``jacobi``."""
+    """``sweeps`` passes of ``vehicle``'s per-vehicle problems, ``gauss_seidel`` or ``jacobi``.
+
+    ``vehicle`` solves each vehicle's problem with its neighbours held (``slsqp``:
+    ``make_solver("slsqp", ...)``); its cost, box and stopping rule are the local expert's.
+    """
 
     name = "local"
     UPDATES = ("gauss_seidel", "jacobi")
 
-    def __init__(self, spec: CostSpec, lower, upper, tol: float = 1e-5, maxiter: int = 100,
-                 radius: float | None = None, sweeps: int = 2, update: str = "gauss_seidel"):
-        super().__init__(spec, lower, upper, tol, maxiter)
+    def __init__(self, vehicle: Solver, radius: float | None = None, sweeps: int = 2,
+                 update: str = "gauss_seidel"):
+        super().__init__(vehicle.spec, vehicle.lower, vehicle.upper, vehicle.tol, vehicle.maxiter)
+        if not vehicle.takes_neighbours:
+            raise ValueError(f"the local expert needs a solver that takes fixed neighbours (slsqp), not {vehicle.name}")
         if (radius is not None and radius <= 0) or sweeps < 1 or update not in self.UPDATES:
             raise ValueError(f"local expert needs radius > 0 or None, sweeps >= 1 and an update in "
                              f"{self.UPDATES}, got {radius}, {sweeps}, {update!r}")
+        self.vehicle = vehicle
         self.radius = None if radius is None else float(radius)
         self.sweeps, self.update = int(sweeps), update
-        self.vehicle = SlsqpSolver(spec, lower, upper, tol, maxiter, gradient="analytic")
 
     def reach(self, state: np.ndarray, horizon: int) -> np.ndarray:
         """(N,) the farthest each vehicle can move from where it is in ``horizon`` steps."""

@@ -153,8 +153,7 @@ def solver_from_params(expert: ExpertParams, world: WorldParams, name: str | Non
     if expert.scope == "local" and name is None:
         from multinav.expert.local import LocalSolver
 
-        return LocalSolver(CostSpec.from_params(expert, world), lower, upper, expert.tol,
-                           expert.maxiter, expert.local.radius, expert.local.sweeps,
-                           expert.local.update)
+        vehicle = SlsqpSolver(CostSpec.from_params(expert, world), lower, upper, expert.tol, expert.maxiter)
+        return LocalSolver(vehicle, expert.local.radius, expert.local.sweeps, expert.local.update)
     return make_solver(name or expert.solver, CostSpec.from_params(expert, world), lower, upper,
                        expert.tol, expert.maxiter, expert.ipopt)
