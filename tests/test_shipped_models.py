@@ -3,8 +3,6 @@ exactly as the training checkpoint they come from; the committed ones match the 
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +11,7 @@ import yaml
 from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
+from multinav.cli import main
 from multinav.config import Combination, LayoutParams, load_params, parse_params
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
 from multinav.models.checkpoint import SHIPPED_EXTRA, CheckpointError, load_checkpoint, ship_checkpoint
@@ -23,12 +22,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A two-epoch MLP trained by the training code, its folder and params file."""
+    """A two-epoch MLP trained by the training code, and its params file."""
     from multinav.training.run import run_training
 
     root = tmp_path_factory.mktemp("shipped")
     raw = default_params_raw(root)
-    raw["train"] = {"max_epochs": 2, "batch_size": 16, "seed": 3}
+    raw["train"] = {"max_epochs": 2, "batch_size": 32, "seed": 3}
     raw["model"] = {"hidden": 8}
     raw["evaluate"] = {"max_steps": 30, "batch_size": 4, "scenarios_per_combination": 3}
     (root / "params.yaml").write_text(yaml.safe_dump(raw))
@@ -74,11 +73,9 @@ def test_multinav_evaluate_on_the_shipped_file_gives_the_training_checkpoints_me
     write_scenarios(table, tmp_path / "test.parquet")
     outputs = {}
     for name, model in (("best", trained / "models" / "mlp" / "best.pt"), ("shipped", shipped)):
-        run = subprocess.run(
-            [sys.executable, "-m", "multinav", "evaluate", str(model), "--params", str(trained / "params.yaml"),
-             "--scenarios", str(tmp_path / "test.parquet"), "--metrics", str(tmp_path / f"{name}.json")],
-            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
-        assert run.returncode == 0, run.stderr
+        code = main(["evaluate", str(model), "--params", str(trained / "params.yaml"),
+                     "--scenarios", str(tmp_path / "test.parquet"), "--metrics", str(tmp_path / f"{name}.json")])
+        assert code == 0
         outputs[name] = (tmp_path / f"{name}.json").read_bytes()
     assert outputs["shipped"] == outputs["best"]
     assert set(json.loads(outputs["best"])) == {"v1_o1", "v2_o0"}
