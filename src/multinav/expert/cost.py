@@ -145,6 +145,23 @@ def _forward(model: BicycleModel, state: np.ndarray, controls: np.ndarray):
     return x, y, psi, v, (cos, sin, tan)
 
 
+def _pair_penalty(px, py, margin: float, scale: float, slope: float, mask, grad: bool):
+    """``scale`` sum [D < margin] (1/D - 1/margin) over the offsets (px, py) between vehicles
+    (D = max(|p|, PAIR_FLOOR)), where ``mask`` allows; with ``grad`` also the x and y parts of its
+    derivative by the first vehicle's position, summed over the last axis, ``slope`` standing for
+    ``scale`` (-slope p / D^3 per active pair), else None for both."""
+    raw = np.hypot(px, py)
+    dd = np.maximum(raw, PAIR_FLOOR)
+    active = dd < margin
+    if mask is not None:
+        active &= mask
+    value = scale * np.where(active, 1.0 / dd - 1.0 / margin, 0.0).sum()
+    if not grad:
+        return value, None, None
+    coef = np.where(active & (raw > PAIR_FLOOR), -slope / dd**3, 0.0)
+    return value, (coef * px).sum(-1), (coef * py).sum(-1)
+
+
 def mpc_cost(
     spec: CostSpec,
     state: np.ndarray,
@@ -206,34 +223,23 @@ def mpc_cost(
             gx += (coef * ox).sum(-1)
             gy += (coef * oy).sum(-1)
 
+    pair_terms = []
     if w.vehicle > 0 and n > 1:
-        px = x[..., :, None] - x[..., None, :]
-        py = y[..., :, None] - y[..., None, :]
-        raw = np.hypot(px, py)
-        dd = np.maximum(raw, PAIR_FLOOR)
-        off_diag = ~np.eye(n, dtype=bool)
-        active = (dd < w.vehicle_margin) & off_diag
-        # the full off-diagonal sum counts each pair twice: halve it for unordered counting
+        # the full off-diagonal sum counts each pair twice: halve it for unordered counting; each
+        # unordered pair appears twice in the matrix, both times with the same factor
         scale = w.vehicle * spec.pair_multiplier / 2.0
-        total += scale * np.where(active, 1.0 / dd - 1.0 / w.vehicle_margin, 0.0).sum()
-        if grad:
-            # each unordered pair appears twice in the matrix, both times with the same factor
-            coef = np.where(active & (raw > PAIR_FLOOR), -2.0 * scale / dd**3, 0.0)
-            gx += (coef * px).sum(-1)
-            gy += (coef * py).sum(-1)
-
+        offsets = (x[..., :, None] - x[..., None, :], y[..., :, None] - y[..., None, :])  # (H, N, N)
+        pair_terms.append((offsets, scale, 2.0 * scale, ~np.eye(n, dtype=bool)))
     if neighbours is not None and w.vehicle > 0 and neighbours.shape[1] > 0:
-        qx = x[..., None] - neighbours[:, None, :, 0]  # (H, N, K)
-        qy = y[..., None] - neighbours[:, None, :, 1]
-        raw = np.hypot(qx, qy)
-        dd = np.maximum(raw, PAIR_FLOOR)
-        active = dd < w.vehicle_margin
         scale = w.vehicle * spec.pair_multiplier
-        total += scale * np.where(active, 1.0 / dd - 1.0 / w.vehicle_margin, 0.0).sum()
+        offsets = (x[..., None] - neighbours[:, None, :, 0], y[..., None] - neighbours[:, None, :, 1])  # (H, N, K)
+        pair_terms.append((offsets, scale, scale, None))
+    for (px, py), scale, slope, mask in pair_terms:
+        value, pgx, pgy = _pair_penalty(px, py, w.vehicle_margin, scale, slope, mask, grad)
+        total += value
         if grad:
-            coef = np.where(active & (raw > PAIR_FLOOR), -scale / dd**3, 0.0)
-            gx += (coef * qx).sum(-1)
-            gy += (coef * qy).sum(-1)
+            gx += pgx
+            gy += pgy
 
     if w.smoothness > 0 and horizon > 1:
         if spec.smoothness_form == "linear":
