@@ -157,6 +157,14 @@ def save_checkpoint(
     atomic_write(path, lambda tmp: torch.save(payload, tmp))  # never a half-written checkpoint
 
 
+def _read_own(path: Path) -> dict[str, Any]:
+    """The raw contents of a file :func:`save_checkpoint` wrote; raises on any other file."""
+    raw = _read(path)
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
+    return raw
+
+
 SHIPPED_EXTRA = ("train_config", "data_hash", "epoch", "val_loss")
 """What a shipped checkpoint keeps of a training checkpoint's ``extra``: the run's identity."""
 
@@ -166,10 +174,7 @@ def ship_checkpoint(source: str | Path, target: str | Path) -> None:
     bounds) and of its ``extra`` only :data:`SHIPPED_EXTRA`, without what resuming needs
     (optimiser and scheduler state, history). It loads and evaluates exactly as ``source`` does,
     and the same source gives the same bytes."""
-    source = Path(source)
-    raw = _read(source)
-    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
-        raise CheckpointError(f"{source}: not a {FORMAT} checkpoint")
+    raw = _read_own(Path(source))
     extra = raw.get("extra") or {}
     slim = {**raw, "extra": {key: extra[key] for key in SHIPPED_EXTRA if key in extra}}
     atomic_write(target, lambda tmp: torch.save(slim, tmp))
@@ -181,9 +186,7 @@ def load_checkpoint(path: str | Path) -> tuple[GraphController, dict[str, Any]]:
     from multinav.models.registry import build_model
 
     path = Path(path)
-    raw = _read(path)
-    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
+    raw = _read_own(path)
     try:
         params = ModelParams.model_validate_json(json.dumps(raw["model_params"]))
         model = build_model(raw["architecture"], params, bounds=tuple(raw["bounds"]))
