@@ -57,10 +57,10 @@ SCENE = {"ipopt": "scene_max", "slsqp_fd": "fd_max"}
 """Scene-problem rows and the argument that caps their vehicle count."""
 
 
-def record_problems(local, scenario, steps: int, count: int):
+def record_problems(local, scenario, horizon: int, steps: int, count: int):
     """``count`` (Problem, warm start) pairs spread over a noise-free run of the local expert."""
     model = local.spec.model
-    state, warm = scenario.starts.astype(float), np.zeros((20, scenario.n_vehicles, 2))
+    state, warm = scenario.starts.astype(float), np.zeros((horizon, scenario.n_vehicles, 2))
     pool = []
     for _ in range(steps):
         problem = Problem(state, scenario.targets, scenario.obstacles)
@@ -125,7 +125,7 @@ def main() -> None:
         layout = arena.layout(params.sample.layout, n)
         scenes = [sample_scenario(rng, n, m, layout, collision_mode=True) for _ in range(1 + args.rollouts)]
         recorder = LocalSolver(vehicle, expert.local.radius, 1)
-        problems = record_problems(recorder, scenes[0], args.record_steps, args.problems)
+        problems = record_problems(recorder, scenes[0], expert.horizon, args.record_steps, args.problems)
         solvers = solvers_for(n)
         for solver in solvers.values():
             solver.solve(*problems[0])  # builds and caches IPOPT's NLP outside the timing

@@ -2,7 +2,6 @@
 exactly as the training checkpoint they come from; the committed ones match the committed run."""
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -31,15 +30,10 @@ def trained(tmp_path_factory):
     raw["model"] = {"hidden": 8}
     raw["evaluate"] = {"max_steps": 30, "batch_size": 4, "scenarios_per_combination": 3}
     (root / "params.yaml").write_text(yaml.safe_dump(raw))
-    previous, os.environ["MLFLOW_TRACKING_URI"] = os.environ.get("MLFLOW_TRACKING_URI"), f"sqlite:///{root / 'm.db'}"
-    try:
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{root / 'm.db'}")
         run_training("mlp", parse_params(raw), synthetic_set(n_trajectories=12, steps=6), "labels-x",
                      root / "models" / "mlp", log=lambda _: None)  # fmt: skip
-    finally:
-        if previous is None:
-            os.environ.pop("MLFLOW_TRACKING_URI")
-        else:
-            os.environ["MLFLOW_TRACKING_URI"] = previous
     return root
 
 
@@ -60,9 +54,8 @@ def test_a_shipped_checkpoint_keeps_the_model_and_the_runs_identity_only(trained
     assert shipped.read_bytes() == first  # a rerun of the report leaves git clean
     model, meta = load_checkpoint(shipped)
     assert meta["architecture"] == "mlp" and meta["extra"]["epoch"] == raw["extra"]["epoch"]
+    torch.save({"format": "other"}, tmp_path / "x.pt")
     with pytest.raises(CheckpointError, match="not a multinav.model/1 checkpoint"):
-        (tmp_path / "x.pt").write_bytes(b"")
-        torch.save({"format": "other"}, tmp_path / "x.pt")
         ship_checkpoint(tmp_path / "x.pt", tmp_path / "y.pt")
 
 

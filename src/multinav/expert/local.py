@@ -106,6 +106,7 @@ class LocalSolver(_Base):
                     plan[:, own] = answers[i].controls
                     paths[:, own] = predicted_states(model, state[own], plan[:, own])[..., :2]
         status = max((answer.status for answer in answers), key=STATUSES.index)
-        worst = [f"vehicle {i}: {a.message}" for i, a in enumerate(answers) if a.status == status]
+        message = "" if status == "converged" else next(
+            f"vehicle {i}: {a.message}" for i, a in enumerate(answers) if a.status == status)
         return self.finish(problem, warm, plan, status, max(a.iterations for a in answers),
-                           started, worst[0] if status != "converged" else "")
+                           started, message)
