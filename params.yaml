@@ -17,6 +17,22 @@ world:            # vehicle dynamics and footprint, shared by every stage
 sample:
   seed: 0
   collision_mode: true
+  layout:         # the samplers' geometry (ORIGINAL_IMPLEMENTATION.md section 4)
+    start_half_width: 15.0      # collision sampler: starts ~ U([-w, w]^2)
+    target_reach: 20.0          # ... targets up to this far past the starts' centre
+    target_lateral_sigma: 3.0
+    scene_shift: 10.0           # the whole scene shifted by U([-s, s]^2)
+    normal_half_width: 25.0     # independent sampler: starts and targets ~ U([-w, w]^2)
+    min_separation: 5.0         # between starts, and between targets (m)
+    obstacle_clearance: 5.0     # obstacle edge to every start and target (m)
+    obstacle_radius: {low: 1.0, high: 3.0}
+    obstacle_lateral: 7.0       # beside the start-target route
+    obstacle_longitudinal_margin: 7.0
+    widen_every: 100            # rejection rounds per metre of widening
+    widen_step: 3.0
+    obstacle_widening: batch    # batch (the original's shared counter) | scenario
+    widening_batch: 4000
+    repair_after: 100           # failed rounds before only the offending vehicles are redrawn; null: pure rejection
   train:          # paper: the 11 combinations of Table IV (20,961 trajectories)
     - {vehicles: 1, obstacles: 0, scenarios: 100}
     - {vehicles: 1, obstacles: 1, scenarios: 120}
@@ -61,6 +77,8 @@ expert:
   solver: slsqp_fd
   smoothness_form: linear
   pair_counting: ordered
+  control_lower: null   # the control box; null: the world's [-pedal_max, -steer_max] .. [pedal_max, steer_max]
+  control_upper: null
   scope: scene    # scene: one problem over every plan (the original); local: each vehicle's own (crowds)
   local:          # scope local: pair terms with the vehicles it can meet (radius null) or within radius m now;
     radius: null  # passes per step; gauss_seidel (J never rises) or jacobi
@@ -88,6 +106,11 @@ label:
   backend: joblib
   trajectories_per_shard: 32
   max_failure_share: 0.05   # a shard with more failed solves stops the stage, unwritten
+  scheduler_address: null   # the Dask scheduler, for backend dask
+  stop_window: 10           # a run stops once every vehicle moved < stop_tolerance m over this many states
+  stop_tolerance: 0.05
+  position_tolerance: 1.0   # a run succeeds within this many m and rad of every target
+  angle_tolerance: 0.2
   noise:
     enabled: true
     sigma: [0.25, 0.25, 0.17453292519943295, 0.25]
@@ -108,6 +131,11 @@ train:            # imitation training, one run per architecture (train@{arch})
   val_fraction: 0.2
   split: trajectory   # trajectory (no leakage) | step (the original's leaky split)
   device: auto        # auto | cpu | cuda
+  data_fraction: 1.0  # share of training trajectories kept (learning curves; the schedule scales by 1/f)
+  proximity_weight: 0.0   # deviation, off: extra loss weight while another vehicle is within proximity_radius m
+  proximity_radius: 10.0
+  augment: false      # deviation, off: random rigid motion of every training scene
+  teacher: expert     # expert (the labels) | original (the distillation test: the released checkpoint's controls)
 
 architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own
                   # {} everywhere: the paper's models as published; the edge-geometry variant (a deviation)
@@ -126,6 +154,7 @@ model:            # graph controllers; `original` (the released checkpoint) keep
   latent: null    # U-Attention latent width K; null = layer output width (the checkpoint)
   norm: batch     # batch (faithful) | layer | none
   radius: null    # distance gate in m; null = the paper's dense graph
+  edge_geometry: false  # deviation, off: pair geometry on every edge (U-Attention and TransformerConv only)
 
 mine:             # collision mining (mine@{arch}); a deviation, off: the paper trains on the expert's runs only
   enabled: false  # true: train@{arch} also trains on the samples mine@{arch} found, for the architectures below

@@ -1,6 +1,7 @@
 """Each class of bad input gives its own clear error naming the key path."""
 
 import copy
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -203,6 +204,59 @@ def test_validate_command_prints_every_error_and_stamps_only_valid_params(tmp_pa
     params_path.write_text(yaml.safe_dump(raw))
     assert subprocess.run(run, capture_output=True).returncode == 0
     assert stamp.read_bytes() == first  # a params change alone changes nothing downstream sees
+
+
+def _leaf_paths(tree, path=""):
+    if not isinstance(tree, dict):
+        return {path}
+    return set().union(*(_leaf_paths(v, f"{path}.{k}" if path else k) for k, v in tree.items()))
+
+
+@pytest.mark.parametrize("key", ["train.augment", "sample.layout.repair_after", "label.noise.sigma", "world.dt"])
+def test_the_pipeline_refuses_a_key_left_to_its_default_naming_it_and_the_default(tmp_path, key):
+    """DVC sees only the values params.yaml states: a default that changed in the code would not
+    rerun a stage, so `validate` and every stage entry refuse an unstated key before any work."""
+    from multinav.config import load_stage_params
+
+    raw = default_params_raw(tmp_path)
+    *parents, leaf = key.split(".")
+    block = raw
+    for part in parents:
+        block = block[part]
+    default = block.pop(leaf)
+    path, stamp = tmp_path / "params.yaml", tmp_path / "params.valid"
+    path.write_text(yaml.safe_dump(raw))
+    assert load_params(path) is not None  # the library itself still fills defaults
+    run = subprocess.run([sys.executable, "-m", "multinav", "validate", "--params", str(path), "--stamp", str(stamp)],
+                         capture_output=True, text=True)  # fmt: skip
+    assert run.returncode == 2 and not stamp.exists()
+    assert f"{key}: not stated (default {json.dumps(default)})" in run.stderr, run.stderr
+    with pytest.raises(SystemExit):
+        load_stage_params(path, "train", arch="agnn")
+
+
+def test_per_architecture_overrides_may_state_only_what_they_change(tmp_path):
+    raw = default_params_raw(tmp_path)
+    raw["architectures"]["gain"] = {"hidden": 64}
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    assert load_params(path, complete=True).model_for("gain").hidden == 64
+
+
+@pytest.mark.parametrize("profile", ["default", "medium", "paper"])
+def test_params_yaml_states_every_key_at_every_profile(repo_root, tmp_path, profile):
+    """Brute force against the schema: every leaf of the resolved params (overrides aside) is a
+    leaf that the file itself writes out, whichever profile was applied last."""
+    from multinav.profiles import apply_profile
+
+    path = tmp_path / "params.yaml"
+    path.write_text((repo_root / "params.yaml").read_text())
+    apply_profile(profile, path, repo_root / "profiles")
+    raw = yaml.safe_load(path.read_text())
+    resolved = load_params(path, complete=True).model_dump(mode="json")
+    stated = _leaf_paths({k: v for k, v in raw.items() if k != "architectures"})
+    assert _leaf_paths({k: v for k, v in resolved.items() if k != "architectures"}) <= stated
+    assert set(resolved["architectures"]) <= set(raw["architectures"])
 
 
 def test_dvc_yaml_declares_exactly_the_params_each_stage_may_read(repo_root):

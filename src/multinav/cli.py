@@ -55,7 +55,7 @@ def validate_command(args: argparse.Namespace) -> int:
     from multinav.files import atomic_write
 
     try:
-        params = load_params(args.params)
+        params = load_params(args.params, complete=True)
     except ConfigError as err:
         print(err, file=sys.stderr)
         return 2

@@ -730,14 +730,48 @@ def parse_params(raw: dict[str, Any], source: str = "params") -> Params:
         raise ConfigError(_format(err, source)) from None
 
 
-def load_params(path: str | Path = "params.yaml") -> Params:
-    """Read and validate ``params.yaml``."""
+OVERRIDE_MAPS = ("architectures",)
+"""Blocks of per-entry overrides, in which an unstated key means "inherit", not "the default"."""
+
+
+def unstated_keys(raw: dict[str, Any], params: Params) -> list[str]:
+    """The keys of ``params`` that ``raw`` leaves to their defaults (dotted paths; inside
+    :data:`OVERRIDE_MAPS` only the entries themselves count)."""
+
+    def walk(full: dict, given: Any, path: str) -> list[str]:
+        missing = []
+        for key, value in full.items():
+            dotted = f"{path}.{key}" if path else key
+            if not isinstance(given, dict) or key not in given:
+                missing.append(dotted)
+            elif isinstance(value, dict) and path not in OVERRIDE_MAPS:
+                missing += walk(value, given[key], dotted)
+        return missing
+
+    return walk(params.model_dump(mode="json"), raw, "")
+
+
+def load_params(path: str | Path = "params.yaml", complete: bool = False) -> Params:
+    """Read and validate ``params.yaml``. With ``complete`` (the pipeline's own reads) every key
+    must be written out: DVC tracks the values the file states, so a key left to its default
+    would not rerun a stage when the default changed."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such parameter file")
     with path.open() as f:
         raw = yaml.safe_load(f)
-    return parse_params(raw, str(path))
+    params = parse_params(raw, str(path))
+    missing = unstated_keys(raw, params) if complete else []
+    if missing:
+        defaults = params.model_dump(mode="json")
+        lines = [f"{path}: keys not written out (DVC sees only stated values; write each with its value)"]
+        for key in missing:
+            value = defaults
+            for part in key.split("."):
+                value = value[part]
+            lines.append(f"  {key}: not stated (default {json.dumps(value)})")
+        raise ConfigError("\n".join(lines))
+    return params
 
 
 BLOCKS = tuple(Params.model_fields)
@@ -825,7 +859,7 @@ def load_stage_params(path: str | Path, stage: str, **names: str) -> Params:
     fill the templates of :data:`STAGE_PARAMS`, e.g. ``arch``): on bad params, one line on stderr
     naming the stage and every problem, and exit code 2, before the stage touches anything."""
     try:
-        params = load_params(path)
+        params = load_params(path, complete=True)
     except ConfigError as err:
         print(f"{stage}: {err}", file=sys.stderr)
         raise SystemExit(2) from None
