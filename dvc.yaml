@@ -4,6 +4,7 @@ stages:
     deps:
       - src/multinav/config.py
       - src/multinav/cli.py
+      - src/multinav/__main__.py
     params:
       - profile
       - world
@@ -42,7 +43,9 @@ stages:
       - pipeline/label.py
       - src/multinav/expert
       - src/multinav/data/labels.py
+      - src/multinav/data/scenarios.py
       - src/multinav/world/dynamics.py
+      - src/multinav/world/scenarios.py
       - src/multinav/world/stopping.py   # when an expert run stops
       - data/scenarios/train.parquet
     params:
@@ -67,6 +70,8 @@ stages:
         - src/multinav/expert
         - src/multinav/evaluation
         - src/multinav/world
+        - src/multinav/data
+        - src/multinav/config.py   # the arena rules of mine.arena
         - data/labels
       params:
         - mine
@@ -95,6 +100,11 @@ stages:
         - pipeline/train.py
         - src/multinav/training
         - src/multinav/models
+        - src/multinav/data/labels.py
+        - src/multinav/expert/statuses.py   # which labels count
+        - src/multinav/world/batch.py
+        - src/multinav/world/dynamics.py
+        - src/multinav/world/scenarios.py
         - data/labels
         - data/mined/${item}
       params:
@@ -135,6 +145,7 @@ stages:
         - src/multinav/evaluation
         - src/multinav/models
         - src/multinav/world
+        - src/multinav/data/scenarios.py
         - data/scenarios/test.parquet
         - ${item.model}
       params:
@@ -155,6 +166,7 @@ stages:
       - pipeline/sample_scale.py
       - src/multinav/world/scenarios.py
       - src/multinav/data/scenarios.py
+      - src/multinav/config.py   # the arena rules: sizes at each count
     params:
       - sample.seed
       - sample.layout
@@ -183,6 +195,8 @@ stages:
         - src/multinav/evaluation
         - src/multinav/models
         - src/multinav/world
+        - src/multinav/data/scenarios.py
+        - src/multinav/config.py   # the arena rules: step budgets
         - data/scenarios/scale.parquet
         - ${item.model}
       params:
@@ -198,9 +212,11 @@ stages:
     deps:
       - data/params.valid
       - pipeline/runtime.py
-      - src/multinav/evaluation/runtime.py
+      - src/multinav/evaluation
       - src/multinav/expert
       - src/multinav/models
+      - src/multinav/world
+      - src/multinav/data/scenarios.py
       - data/scenarios/test.parquet
       - data/models/agnn
       - data/models/gain
@@ -223,6 +239,12 @@ stages:
       - data/params.valid
       - pipeline/report.py
       - src/multinav/reporting
+      - src/multinav/evaluation   # videos and attention maps: closed loop, models, the imitation fit
+      - src/multinav/models
+      - src/multinav/training
+      - src/multinav/world
+      - src/multinav/data
+      - src/multinav/expert
       - reports/metrics
       - data/eval
       - data/labels

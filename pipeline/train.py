@@ -13,7 +13,7 @@ from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.training.labels import load_imitation_set, with_teacher
-from multinav.training.mining import combined_hash, mined_samples, mined_source
+from multinav.training.mined import combined_hash, mined_samples, mined_source
 from multinav.training.run import run_training
 
 

@@ -294,11 +294,13 @@ def test_a_stage_cannot_read_a_key_it_does_not_declare(tmp_path):
 
 
 def test_a_data_share_trains_for_the_same_optimiser_steps(tmp_path):
+    from multinav.training.run import schedule_at_share
+
     raw = default_params_raw(tmp_path)
     raw["train"] = {**raw.get("train", {}), "max_epochs": 10, "lr_patience": 3, "early_stop": 6}
 
     def at(share):
-        return parse_params({**raw, "train": {**raw["train"], "data_fraction": share}}).train.at_share()
+        return schedule_at_share(parse_params({**raw, "train": {**raw["train"], "data_fraction": share}}).train)
 
     quarter = at(0.25)
     assert (quarter.data_fraction, quarter.max_epochs, quarter.lr_patience, quarter.early_stop) == (0.25, 40, 12, 24)

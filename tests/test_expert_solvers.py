@@ -16,6 +16,7 @@ from multinav.expert.solvers import (
     shift_and_hold,
     solver_from_params,
 )
+from multinav.expert.statuses import STATUSES
 
 SPEC = CostSpec()
 LOWER, UPPER = np.array([-1.0, -0.8]), np.array([1.0, 0.8])
@@ -39,7 +40,7 @@ def test_every_solver_stays_inside_the_box(name, n, m):
         solution = solver.solve(problem, warm * 2.0)  # a warm start partly outside the box
         assert solution.controls.shape == warm.shape
         assert np.all(solution.controls >= NARROW_LOWER) and np.all(solution.controls <= NARROW_UPPER)
-        assert solution.status in solvers_module.STATUSES and solution.status != "error", solution.message
+        assert solution.status in STATUSES and solution.status != "error", solution.message
         assert solution.cost == pytest.approx(
             mpc_cost(SPEC, problem.state, problem.targets, problem.obstacles, solution.controls), rel=1e-12)
         touched += np.isclose(solution.controls, NARROW_LOWER, atol=1e-6).any() or np.isclose(

@@ -197,7 +197,8 @@ def _mining_params(tmp_path, **mine):
 def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_path, monkeypatch):
     import hashlib
 
-    from multinav.training.mining import mine_rounds, mined_samples
+    from multinav.training.mined import mined_samples
+    from multinav.training.mining import mine_rounds
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
@@ -259,7 +260,7 @@ def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, m
 
 def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
     from multinav.config import STAGE_PARAMS, StageParams, UndeclaredParamsError
-    from multinav.training.mining import mined_source
+    from multinav.training.mined import mined_source
 
     def source(arch, **mine):
         declared = tuple(key.format(arch=arch) for key in STAGE_PARAMS["train"])

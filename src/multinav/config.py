@@ -348,7 +348,8 @@ class TrainParams(Block):
     data_fraction: Annotated[float, Field(gt=0, le=1)] = 1.0
     """Share f of the training split's trajectories kept, drawn per (vehicles, obstacles)
     combination; the validation split is unchanged. Below 1 only for learning curves: training
-    then runs the same number of optimiser steps as on all the data (:meth:`at_share`)."""
+    then runs the same number of optimiser steps as on all the data
+    (:func:`multinav.training.run.schedule_at_share`)."""
     augment: bool = False
     """Deviation, off by default (the original has it, switched off): every training minibatch is
     moved rigidly, scene by scene, by a random rotation and shift (the validation set is not)."""
@@ -357,21 +358,6 @@ class TrainParams(Block):
     released checkpoint's controls on the same states (the distillation test: a deviation that
     separates the training recipe from the labels)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
-
-    def at_share(self) -> TrainParams:
-        """The schedule actually run at ``data_fraction`` f: ``max_epochs / f`` epochs (rounded
-        up) and both patiences scaled by ``1 / f`` (rounded), so that a learning curve compares
-        shares of data at equal optimiser steps, not at equal epochs. f = 1 is unchanged."""
-        f = self.data_fraction
-        if f == 1:
-            return self
-        return self.model_copy(
-            update={
-                "max_epochs": math.ceil(self.max_epochs / f),
-                "lr_patience": round(self.lr_patience / f),
-                "early_stop": round(self.early_stop / f),
-            }
-        )
 
 
 # ----------------------------------------------------------------------------------------- model

@@ -30,7 +30,8 @@ from multinav.data.labels import (
 )
 from multinav.data.scenarios import read_scenarios
 from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory_rng
-from multinav.expert.solvers import FAILURE_STATUSES, control_box, solver_from_params
+from multinav.expert.solvers import control_box, solver_from_params
+from multinav.expert.statuses import FAILURE_STATUSES
 from multinav.files import write_json
 from multinav.world.scenarios import Scenario
 

@@ -38,7 +38,7 @@ Each problem is solved by ``slsqp`` (the same SLSQP, ``tol`` and ``maxiter``, wi
 gradient). The cost of a step grows with N times the neighbourhood, not with N^3.
 
 The stored cost is the scene's J of the joined plan; the status is the worst vehicle's, in the
-order of :data:`~multinav.expert.problem.STATUSES`; the iterations are the most any vehicle's
+order of :data:`~multinav.expert.statuses.STATUSES`; the iterations are the most any vehicle's
 last solve took.
 """
 
@@ -47,7 +47,8 @@ from __future__ import annotations
 import numpy as np
 
 from multinav.expert.cost import predicted_states
-from multinav.expert.problem import STATUSES, Problem, Solution, Solver, _Base
+from multinav.expert.problem import Problem, Solution, Solver, _Base
+from multinav.expert.statuses import STATUSES
 
 
 class LocalSolver(_Base):

@@ -1,4 +1,4 @@
-"""What every MPC solver shares: the problem, the answer, the status vocabulary and the base
+"""What every MPC solver shares: the problem, the answer and the base
 class that keeps answers finite, inside the box and costed by the same J
 (:mod:`multinav.expert.solvers` names the solvers and the statuses' meaning)."""
 
@@ -13,10 +13,7 @@ import numpy as np
 
 from multinav.config import ExpertParams, WorldParams
 from multinav.expert.cost import CostSpec, check_problem, mpc_cost
-
-STATUSES = ("converged", "acceptable", "iteration_limit", "failed", "error")
-GOOD_STATUSES = frozenset({"converged", "acceptable", "iteration_limit"})
-FAILURE_STATUSES = frozenset({"failed", "error"})
+from multinav.expert.statuses import GOOD_STATUSES
 
 
 @dataclass(frozen=True)

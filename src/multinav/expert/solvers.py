@@ -28,7 +28,7 @@ Status vocabulary (stored with every label): ``converged``, ``acceptable`` (IPOP
 level), ``iteration_limit`` (hit ``maxiter``; the original used such plans as labels, and so do
 we), ``failed`` (the solver gave up; the plan is finite but not trusted) and ``error`` (an
 exception or a non-finite plan; the stored plan is then the clipped warm start). Only
-:data:`GOOD_STATUSES` are labels a trainer should use.
+:data:`~multinav.expert.statuses.GOOD_STATUSES` are labels a trainer should use.
 """
 
 from __future__ import annotations
@@ -41,9 +41,6 @@ from scipy.optimize import Bounds, minimize
 from multinav.config import ExpertParams, IpoptParams, WorldParams
 from multinav.expert.cost import CostSpec, mpc_cost, mpc_cost_loop, mpc_cost_sequential
 from multinav.expert.problem import (  # noqa: F401 (re-exported: the solvers' interface)
-    FAILURE_STATUSES,
-    GOOD_STATUSES,
-    STATUSES,
     Problem,
     Solution,
     Solver,

@@ -17,7 +17,7 @@ import pyarrow.compute as pc
 import torch
 
 from multinav.data.labels import fixed_lists, labels_digest, read_label_table
-from multinav.expert.solvers import GOOD_STATUSES
+from multinav.expert.statuses import GOOD_STATUSES
 from multinav.models.graph import graph_from_batch
 from multinav.training.dataset import ImitationSet, random_obstacle_headings
 

@@ -16,7 +16,7 @@ authors' follow-up work on collision mining):
 This is a deviation from the paper, which trains on the expert's trajectories only. The stage
 ``mine@{arch}`` (:func:`mine_rounds`) runs ``mine.rounds`` rounds; round r mines with the model
 trained on the labels and the samples of rounds 1..r-1, and ``train@{arch}`` trains on the labels
-and every round's samples when ``mine.enabled`` (:func:`mined_samples`).
+and every round's samples when ``mine.enabled`` (:func:`multinav.training.mined.mined_samples`).
 """
 
 from __future__ import annotations
@@ -27,13 +27,14 @@ from pathlib import Path
 
 import numpy as np
 
-from multinav.config import Combination, MineParams, Params, combination_counts, worker_count
+from multinav.config import Combination, Params, combination_counts, worker_count
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
 from multinav.files import atomic_write, write_json
 from multinav.training.dataset import ImitationSet
+from multinav.training.mined import SUMMARY, combined_hash, mined_set
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
@@ -139,7 +140,6 @@ def label_starts(
 
 
 MINE_EXPERIMENT = "multinav-mine"
-SUMMARY = "summary.json"
 
 
 def mining_settings(params: Params, arch: str) -> dict:
@@ -153,33 +153,6 @@ def mining_settings(params: Params, arch: str) -> dict:
     label = params.label.model_dump(mode="json", exclude={"n_jobs", "backend", "scheduler_address"})
     return {"arch": arch, "mine": mine, "model": params.model_for(arch).model_dump(mode="json"),
             "label": label, **blocks}  # fmt: skip
-
-
-def mined_samples(directory: str | Path, seed: int) -> tuple[ImitationSet | None, str]:
-    """The samples of every round ``mine@{arch}`` completed in ``directory`` (its summary lists
-    them) as one imitation set, and their content hash; ``(None, "")`` when there are none."""
-    directory = Path(directory)
-    summary = directory / SUMMARY
-    rounds = json.loads(summary.read_text()).get("rounds", []) if summary.is_file() else []
-    return _samples([directory / entry["file"] for entry in rounds], seed)
-
-
-def _samples(files: list[Path], seed: int) -> tuple[ImitationSet | None, str]:
-    import hashlib
-
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from multinav.training.labels import imitation_set_from_table
-
-    if not files:
-        return None, ""
-    digest = hashlib.sha256(b"".join(hashlib.sha256(f.read_bytes()).digest() for f in files)).hexdigest()
-    tables = [t for t in map(pq.read_table, files) if t.num_rows]
-    if not tables:  # rounds without a single contact
-        return None, digest
-    extra, _ = imitation_set_from_table(pa.concat_tables(tables), seed=seed + len(files))
-    return extra, digest
 
 
 def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, out_dir: str | Path,
@@ -208,7 +181,7 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
     rounds = []
     for r in range(1, cfg.rounds + 1):
         model_dir = out_dir / f"r{r - 1}" / "model"
-        extra, mined_hash = _samples([out_dir / e["file"] for e in rounds], params.train.seed)
+        extra, mined_hash = mined_set([out_dir / e["file"] for e in rounds], params.train.seed)
         run_training(arch, params, data, combined_hash(data_hash, mined_hash), model_dir,
                      experiment=MINE_EXPERIMENT, extra=extra, log=log)  # fmt: skip
         folder = out_dir / f"r{r}"
@@ -220,19 +193,6 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
     summary = {"mined": True, "rounds": rounds}
     write_json(out_dir / SUMMARY, summary)
     return summary
-
-
-def mined_source(mine: MineParams, arch: str) -> str | None:
-    """The architecture whose mined samples ``train@{arch}`` adds (``mine.samples_from``), or
-    None: mining is off, or that architecture does not mine."""
-    source = mine.samples_from[arch]
-    return source if mine.enabled and source in mine.architectures else None
-
-
-def combined_hash(data_hash: str, mined_hash: str) -> str:
-    import hashlib
-
-    return data_hash if not mined_hash else hashlib.sha256(f"{data_hash}+{mined_hash}".encode()).hexdigest()
 
 
 def _mine_one_round(policy: Policy, params: Params, round_: int, folder: Path, log) -> dict:

@@ -11,11 +11,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import torch
 
-from multinav.config import Params
+from multinav.config import Params, TrainParams
 from multinav.training import tracking
 from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.dataset import ImitationSet
@@ -23,6 +24,22 @@ from multinav.training.loop import TrainState, train_model
 from multinav.training.plots import plot_loss_curve
 
 EXPERIMENT = "multinav-train"
+
+
+def schedule_at_share(cfg: TrainParams) -> TrainParams:
+    """The schedule actually run at ``data_fraction`` f: ``max_epochs / f`` epochs (rounded up)
+    and both patiences scaled by ``1 / f`` (rounded), so that a learning curve compares shares of
+    data at equal optimiser steps, not at equal epochs. f = 1 is unchanged."""
+    f = cfg.data_fraction
+    if f == 1:
+        return cfg
+    return cfg.model_copy(
+        update={
+            "max_epochs": math.ceil(cfg.max_epochs / f),
+            "lr_patience": round(cfg.lr_patience / f),
+            "early_stop": round(cfg.early_stop / f),
+        }
+    )
 
 
 def files_hash(paths: list[Path]) -> str:
@@ -57,7 +74,7 @@ def run_training(
 
     from multinav.models.registry import build_model
 
-    cfg, model_cfg = params.train.at_share(), params.model_for(arch)
+    cfg, model_cfg = schedule_at_share(params.train), params.model_for(arch)
     out_dir = Path(out_dir)
     train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
     train_set = train_set.keep_trajectories(cfg.data_fraction, cfg.seed)

@@ -1,0 +1,53 @@
+"""The mined samples as training data: what ``train@{arch}`` reads of ``mine@{source}``'s folder.
+
+Kept apart from :mod:`multinav.training.mining`, which runs the rounds (closed loop, expert): the
+``train`` stages depend on this module and not on the code that produced the samples.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from multinav.config import MineParams
+from multinav.training.dataset import ImitationSet
+from multinav.training.labels import imitation_set_from_table
+
+SUMMARY = "summary.json"
+
+
+def mined_samples(directory: str | Path, seed: int) -> tuple[ImitationSet | None, str]:
+    """The samples of every round ``mine@{arch}`` completed in ``directory`` (its summary lists
+    them) as one imitation set, and their content hash; ``(None, "")`` when there are none."""
+    directory = Path(directory)
+    summary = directory / SUMMARY
+    rounds = json.loads(summary.read_text()).get("rounds", []) if summary.is_file() else []
+    return mined_set([directory / entry["file"] for entry in rounds], seed)
+
+
+def mined_set(files: list[Path], seed: int) -> tuple[ImitationSet | None, str]:
+    """The samples of the round files ``files`` as one imitation set, and their content hash."""
+    if not files:
+        return None, ""
+    digest = hashlib.sha256(b"".join(hashlib.sha256(f.read_bytes()).digest() for f in files)).hexdigest()
+    tables = [t for t in map(pq.read_table, files) if t.num_rows]
+    if not tables:  # rounds without a single contact
+        return None, digest
+    extra, _ = imitation_set_from_table(pa.concat_tables(tables), seed=seed + len(files))
+    return extra, digest
+
+
+def mined_source(mine: MineParams, arch: str) -> str | None:
+    """The architecture whose mined samples ``train@{arch}`` adds (``mine.samples_from``), or
+    None: mining is off, or that architecture does not mine."""
+    source = mine.samples_from[arch]
+    return source if mine.enabled and source in mine.architectures else None
+
+
+def combined_hash(data_hash: str, mined_hash: str) -> str:
+    """The training data's hash: the labels' alone, or the labels' with the mined samples'."""
+    return data_hash if not mined_hash else hashlib.sha256(f"{data_hash}+{mined_hash}".encode()).hexdigest()
