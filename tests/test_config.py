@@ -2,6 +2,7 @@
 
 import copy
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -323,3 +324,23 @@ def test_every_worker_count_takes_a_positive_count_or_minus_one(tmp_path, block)
         with pytest.raises(ConfigError, match=f"{block}.n_jobs.*positive count or -1 .every CPU., got {bad}"):
             parse_params(broken)
     assert worker_count(-1) == (os.cpu_count() or 1) and worker_count(3) == 3
+
+
+@pytest.mark.parametrize("setting, threads", [(None, 1), ("2", 2)])
+def test_a_stage_computes_on_omp_num_threads_threads_one_when_unset(tmp_path, setting, threads):
+    """Bare `dvc repro` (no `make`) gets the single-threaded, bitwise repeatable numbers too;
+    on a machine with two or more cores torch alone would take them all."""
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(default_params_raw(tmp_path)))
+    code = ("import torch, threadpoolctl\nfrom multinav.config import load_stage_params\n"
+            f"load_stage_params({str(path)!r}, 'train', arch='agnn')\n"
+            "pools = {p['num_threads'] for p in threadpoolctl.threadpool_info()}\n"
+            "print(torch.get_num_threads(), max(pools or {0}))")  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    if setting:
+        env["OMP_NUM_THREADS"] = setting
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == [str(threads), str(threads)]
+    bad = subprocess.run([sys.executable, "-c", code], env={**env, "OMP_NUM_THREADS": "many"}, capture_output=True,
+                         text=True)  # fmt: skip
+    assert bad.returncode == 2 and "OMP_NUM_THREADS='many' is not a thread count" in bad.stderr

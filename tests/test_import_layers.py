@@ -75,7 +75,7 @@ def test_no_import_circles():
 
 @pytest.mark.parametrize("layer, allowed", [
     ("multinav.world", ("multinav.world", "multinav.config")),
-    ("multinav.config", ("multinav.config",)),
+    ("multinav.config", ("multinav.config", "multinav.threads")),  # threads: a leaf, for the stage entry
 ])
 def test_lower_layers_import_nothing_above_them(layer, allowed):
     graph = import_graph()

@@ -153,6 +153,23 @@ def test_changed_params_relabel_and_larger_mixes_keep_finished_shards(tmp_path):
     assert all(kept[name] == stamp for name, stamp in stamps.items())
 
 
+def test_shards_of_other_code_are_relabelled_and_shards_of_the_same_code_kept(tmp_path, monkeypatch):
+    """The receipts carry the labelling code's fingerprint (multinav.provenance): after an edit of
+    that code, `dvc repro` reruns the stage and every shard is labelled again."""
+    _, params, scenarios = make_inputs(tmp_path)
+    out = tmp_path / "labels"
+    run_labeling(params, scenarios, out, progress=False)
+    receipts = {p.name: p.stat().st_mtime_ns for p in out.glob("v*.json")}
+    run_labeling(params, scenarios, out, progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("v*.json")} == receipts
+    samples = {p.name: p.read_bytes() for p in out.glob("v*.parquet")}
+    monkeypatch.setattr("multinav.expert.labeling.code_fingerprint", lambda entries: "other code")
+    run_labeling(params, scenarios, out, progress=False)
+    again = {p.name: p.stat().st_mtime_ns for p in out.glob("v*.json")}
+    assert again.keys() == receipts.keys() and all(again[k] != receipts[k] for k in receipts)
+    assert {p.name: p.read_bytes() for p in out.glob("v*.parquet")} == samples  # the same code in fact
+
+
 @pytest.mark.parametrize(
     ("path", "value", "needle"),
     [

@@ -282,6 +282,20 @@ def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
     assert mining_settings(own, "mlp") == mining_settings(pooled, "mlp")  # who trains on them: no restart
 
 
+def test_the_rounds_restart_for_other_code_or_arena_geometry_and_the_stamp_round_trips(tmp_path, monkeypatch):
+    import json
+
+    from multinav.training.mining import mining_settings
+
+    params = _mining_params(tmp_path, combinations=["v10_o0"], arena="growing")
+    settings = mining_settings(params, "agnn")
+    assert json.loads(json.dumps(settings)) == settings  # as settings.json reads back: no restart
+    half = settings["scenes"]["10 vehicles"]["layout"]["start_half_width"]
+    assert half == pytest.approx(params.scale.growing.half_width(10))  # the rule's output, not its inputs
+    monkeypatch.setattr("multinav.provenance.code_fingerprint", lambda entries: "edited code")
+    assert mining_settings(params, "agnn") == {**settings, "code": "edited code"}
+
+
 def test_dvc_builds_each_train_stage_on_its_sources_folder(tmp_path, repo_root):
     import shutil
     import subprocess

@@ -115,6 +115,10 @@ def test_stale_checkpoint_restarts_and_foreign_or_corrupt_ones_fail(tmp_path):
     train_model(model, train, val, cfg(max_epochs=1), tmp_path, arch="mlp", model_params=SMALL,
                 data_hash="other labels", log=logs.append)  # fmt: skip
     assert "different data_hash; starting afresh" in logs[0]
+    logs.clear()
+    train_model(build_model("mlp", SMALL), train, val, cfg(max_epochs=1), tmp_path, arch="mlp", model_params=SMALL,
+                data_hash="other labels", code="edited training code", log=logs.append)  # fmt: skip
+    assert "different code; starting afresh" in logs[0]
     with pytest.raises(CheckpointError, match="architecture 'mlp', expected 'agnn'"):
         train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=1), tmp_path, arch="agnn",
                     model_params=SMALL, data_hash="x", log=lambda _: None)  # fmt: skip

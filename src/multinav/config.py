@@ -843,10 +843,14 @@ class StageParams:
 def load_stage_params(path: str | Path, stage: str, **names: str) -> Params:
     """:func:`load_params` for a stage entry point, seen through :class:`StageParams` (``names``
     fill the templates of :data:`STAGE_PARAMS`, e.g. ``arch``): on bad params, one line on stderr
-    naming the stage and every problem, and exit code 2, before the stage touches anything."""
+    naming the stage and every problem, and exit code 2, before the stage touches anything. The
+    process then computes on ``OMP_NUM_THREADS`` threads, 1 unless set (:mod:`multinav.threads`)."""
+    from multinav.threads import hold_threads
+
     try:
+        hold_threads()
         params = load_params(path, complete=True)
-    except ConfigError as err:
+    except (ConfigError, ValueError) as err:
         print(f"{stage}: {err}", file=sys.stderr)
         raise SystemExit(2) from None
     declared = tuple(key.format(**names) for key in STAGE_PARAMS[stage])

@@ -34,9 +34,10 @@ message      string                          the solver's message where the solv
 
 Chunking by combination and scenario index means a larger profile keeps a smaller one's complete
 shards: scenario seeds depend only on (seed, split, N, M, index) (:mod:`multinav.data.scenarios`).
-A shard is complete when its receipt exists, its fingerprint (the label-relevant params and the
-shard's scenario ids and seeds) matches and the Parquet file's sha256 is the one the receipt
-recorded: a truncated or altered file is relabelled. Both files are written to a temporary name,
+A shard is complete when its receipt exists, its fingerprint (the label-relevant params, the
+labelling code's fingerprint and the shard's scenario ids and seeds) matches and the Parquet
+file's sha256 is the one the receipt recorded: a truncated or altered file, or one that other
+code labelled, is relabelled. Both files are written to a temporary name,
 then renamed.
 """
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, Params, worker_count
+from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, ExpertParams, Params, worker_count
 from multinav.data.labels import (
     ShardPlan,
     label_files,
@@ -30,16 +30,17 @@ from multinav.data.labels import (
 )
 from multinav.data.scenarios import read_scenarios
 from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory_rng
-from multinav.expert.solvers import control_box, solver_from_params
+from multinav.expert.solvers import control_box, solver_from_params, solver_modules
 from multinav.expert.statuses import FAILURE_STATUSES
 from multinav.files import write_json
+from multinav.provenance import code_fingerprint
 from multinav.world.scenarios import Scenario
 
 
 def label_settings(params: Params) -> dict:
     """Everything besides the scenarios that determines the labels (the shards' fingerprint):
     of the solver options, only those the chosen solver reads, so changing another solver's
-    option leaves every shard complete."""
+    option leaves every shard complete; and the code that labels (docstrings aside)."""
     label = params.label.model_dump(
         mode="json", exclude={"n_jobs", "backend", "scheduler_address", "trajectories_per_shard"}
     )
@@ -52,7 +53,13 @@ def label_settings(params: Params) -> dict:
         "expert": params.expert.model_dump(mode="json", exclude=unread),  # the chosen solver's keys
         "label": label,
         "shard_size": params.label.trajectories_per_shard,
+        "code": code_fingerprint(label_modules(params.expert)),
     }
+
+
+def label_modules(expert: ExpertParams) -> tuple[str, ...]:
+    """The entry modules of labelling with ``expert`` (:func:`multinav.provenance.code_fingerprint`)."""
+    return ("multinav.expert.labeling", *solver_modules(expert))
 
 
 def check_label_params(params: Params) -> None:

@@ -143,6 +143,14 @@ def make_solver(name: str, spec: CostSpec, lower, upper, tol: float = 1e-5,
     return BestSolver([SlsqpSolver(spec, lower, upper, tol, maxiter), interior])
 
 
+def solver_modules(expert: ExpertParams) -> tuple[str, ...]:
+    """The modules beyond this one whose code :func:`solver_from_params` runs for ``expert``
+    (:mod:`multinav.provenance`)."""
+    if expert.scope == "local":
+        return ("multinav.expert.local",)
+    return ("multinav.expert.ipopt",) if expert.solver in ("ipopt", "best") else ()
+
+
 def solver_from_params(expert: ExpertParams, world: WorldParams, name: str | None = None) -> Solver:
     """The configured solver (or ``name``), with the world's physics and the expert's cost;
     with ``expert.scope: local`` (and no ``name``) the local expert around ``slsqp``."""

@@ -73,6 +73,17 @@ _CONVS: dict[str, Callable[[ModelParams], ConvFactory]] = {
 }
 
 
+_MEMBERS = {"gain": "multinav.models.gain", "transformer": "multinav.models.baselines",
+            "edgeconv": "multinav.models.baselines", "mlp": "multinav.models.baselines"}  # fmt: skip
+
+
+def member_modules(name: str) -> tuple[str, ...]:
+    """The modules whose code builds architecture ``name``'s layers beyond the registry's own
+    imports (:mod:`multinav.provenance`): its graph layer's, and the edge features'."""
+    check_architecture(name)
+    return (_MEMBERS.get(name, "multinav.models.u_attention"), "multinav.models.graph")
+
+
 def check_architecture(name: str) -> None:
     """Raise a ``ValueError`` naming the valid choices if ``name`` is not an architecture."""
     if name not in ARCHITECTURES:

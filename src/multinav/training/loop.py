@@ -121,13 +121,15 @@ def train_model(
     arch: str,
     model_params: ModelParams,
     data_hash: str,
+    code: str = "",
     on_epoch: EpochHook | None = None,
     on_start: EpochHook | None = None,
     log: Callable[[str], None] = print,
 ) -> TrainState:
     """Train ``model`` (freshly initialised under ``cfg.seed``) and write best.pt and last.pt.
 
-    If ``out_dir/last.pt`` belongs to the same architecture, model params, train config and data,
+    If ``out_dir/last.pt`` belongs to the same architecture, model params, train config, data and
+    ``code`` (the training code's fingerprint, :func:`multinav.training.run.training_code`),
     training resumes from it; a checkpoint of another run is set aside with a message, a corrupt
     one is an error. ``on_start`` runs once (after any resume) and ``on_epoch`` after every epoch,
     e.g. for MLflow logging.
@@ -140,7 +142,7 @@ def train_model(
         optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
     )
     state = TrainState()
-    identity = {"train_config": cfg.model_dump(mode="json"), "data_hash": data_hash}
+    identity = {"train_config": cfg.model_dump(mode="json"), "data_hash": data_hash, "code": code}
 
     last = out_dir / "last.pt"
     if last.exists():

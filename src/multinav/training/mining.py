@@ -143,16 +143,24 @@ MINE_EXPERIMENT = "multinav-mine"
 
 
 def mining_settings(params: Params, arch: str) -> dict:
-    """What the mined samples of ``arch`` depend on; a change starts the rounds afresh."""
+    """What the mined samples of ``arch`` depend on, code included; a change starts the rounds afresh."""
+    from multinav.expert.labeling import label_modules
+    from multinav.models.registry import member_modules
+    from multinav.provenance import code_fingerprint
+    from multinav.training.run import TRAINING_MODULES
+
     mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "samples_from", "n_jobs"})
     blocks = {name: getattr(params, name).model_dump(mode="json")
               for name in ("sample", "world", "expert", "train", "evaluate")}  # fmt: skip
-    arena = params.mine_arena()
-    if arena is not None:  # the mined scenes' geometry
-        blocks["arena"] = arena.model_dump(mode="json")
+    counts = {combination_counts(key)[0] for key in params.mine.combinations or [c.key for c in params.sample.train]}
+    blocks["scenes"] = {f"{n} vehicles": {"layout": params.mine_layout(n).model_dump(mode="json"),
+                                          "max_steps": mining_max_steps(params, n)}
+                        for n in sorted(counts)}  # the arena rules' output  # fmt: skip
     label = params.label.model_dump(mode="json", exclude={"n_jobs", "backend", "scheduler_address"})
+    code = code_fingerprint((__name__, "multinav.evaluation.controllers", *label_modules(params.mine_expert()),
+                             *TRAINING_MODULES, *member_modules(arch)))  # fmt: skip
     return {"arch": arch, "mine": mine, "model": params.model_for(arch).model_dump(mode="json"),
-            "label": label, **blocks}  # fmt: skip
+            "label": label, **blocks, "code": code}  # fmt: skip
 
 
 def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, out_dir: str | Path,

@@ -26,6 +26,19 @@ from multinav.training.plots import plot_loss_curve
 EXPERIMENT = "multinav-train"
 
 
+TRAINING_MODULES = ("multinav.training.run", "multinav.training.labels", "multinav.training.mined")
+"""The entry modules of training from labels (with the architecture's own, :func:`training_code`)."""
+
+
+def training_code(arch: str) -> str:
+    """The fingerprint of the code that trains ``arch`` (:func:`multinav.provenance.code_fingerprint`):
+    a finished or interrupted training of other code starts afresh."""
+    from multinav.models.registry import member_modules
+    from multinav.provenance import code_fingerprint
+
+    return code_fingerprint((*TRAINING_MODULES, *member_modules(arch)))
+
+
 def schedule_at_share(cfg: TrainParams) -> TrainParams:
     """The schedule actually run at ``data_fraction`` f: ``max_epochs / f`` epochs (rounded up)
     and both patiences scaled by ``1 / f`` (rounded), so that a learning curve compares shares of
@@ -149,6 +162,7 @@ def run_training(
             arch=arch,
             model_params=model_cfg,
             data_hash=data_hash,
+            code=training_code(arch),
             on_start=on_start,
             on_epoch=on_epoch,
             log=log,

@@ -1,0 +1,37 @@
+"""How many threads a pipeline process computes on: ``OMP_NUM_THREADS``, one when it is unset.
+
+Torch's and BLAS's pools otherwise take every core, and a sum split over another number of threads
+rounds differently: the same seed would give other weights, or another last bit of an episode, on
+a machine with more cores. So each stage holds its process to this count first thing
+(:func:`multinav.config.load_stage_params`), and worker processes inherit it.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def pipeline_threads() -> int:
+    """``OMP_NUM_THREADS`` as a positive count, 1 when unset or empty."""
+    value = os.environ.get("OMP_NUM_THREADS") or "1"
+    try:
+        count = int(value)
+    except ValueError:
+        raise ValueError(f"OMP_NUM_THREADS={value!r} is not a thread count") from None
+    if count < 1:
+        raise ValueError(f"OMP_NUM_THREADS={value!r} is not a thread count")
+    return count
+
+
+def hold_threads() -> int:
+    """Hold this process (and the workers it starts) to :func:`pipeline_threads` threads."""
+    from threadpoolctl import threadpool_limits
+
+    count = pipeline_threads()
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, str(count))
+    threadpool_limits(limits=count)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(count)
+    return count
