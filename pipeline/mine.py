@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
-from multinav.training.labels import load_imitation_set, with_teacher
+from multinav.training.labels import teacher_set
 from multinav.training.mining import mine_rounds
 
 
@@ -28,8 +28,8 @@ def main() -> None:
         mine_rounds(args.arch, params, None, "", args.out)
         print(f"mine {args.arch}: off (mine.enabled, mine.architectures)")
         return
-    data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
-    data = with_teacher(data, params.train.teacher, (params.world.pedal_max, params.world.steer_max))
+    bounds = (params.world.pedal_max, params.world.steer_max)
+    data, data_hash = teacher_set(args.labels, params.train.seed, params.train.teacher, bounds)
     summary = mine_rounds(args.arch, params, data, data_hash, args.out)
     for entry in summary["rounds"]:
         print(f"mine {args.arch} round {entry['round']}: {entry['samples']} samples, contact share "

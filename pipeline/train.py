@@ -12,9 +12,7 @@ import argparse
 from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
-from multinav.training.labels import load_imitation_set, with_teacher
-from multinav.training.mined import combined_hash, mined_samples, mined_source
-from multinav.training.run import run_training
+from multinav.training.run import run_training, training_inputs
 
 
 def main() -> None:
@@ -27,15 +25,7 @@ def main() -> None:
     args = parser.parse_args()
 
     params = load_stage_params(args.params, "train", arch=args.arch)
-    data, data_hash = load_imitation_set(args.labels, seed=params.train.seed)
-    data = with_teacher(data, params.train.teacher, (params.world.pedal_max, params.world.steer_max))
-    extra, source = None, mined_source(params.mine, args.arch)
-    if source is not None:
-        extra, mined_hash = mined_samples(args.mined, seed=params.train.seed)
-        if not mined_hash:
-            raise SystemExit(f"train: mine.enabled, but {args.mined} holds no rounds (dvc repro mine@{source})")
-        data_hash = combined_hash(data_hash, mined_hash)
-        print(f"train: {len(extra) if extra else 0} mined samples from {args.mined}")
+    data, data_hash, extra = training_inputs(params, args.arch, args.labels, args.mined)
     run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels), extra=extra)
 
 

@@ -104,7 +104,13 @@ def test_dask_cluster_gives_the_same_rows_as_joblib(tmp_path):
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         label = params.label.model_copy(update={"backend": "dask", "scheduler_address": cluster.scheduler_address})
         run_labeling(params.model_copy(update={"label": label}), scenarios, tmp_path / "dask", progress=False)
-    assert shard_bytes(tmp_path / "dask") == shard_bytes(tmp_path / "joblib")
+        assert shard_bytes(tmp_path / "dask") == shard_bytes(tmp_path / "joblib")
+        # a checkout whose labelling code differs from the workers' (here: the client's, patched)
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr("multinav.expert.labeling.code_fingerprint", lambda entries: "edited code")
+            with pytest.raises(LabelingError, match="run other labelling code than this checkout"):
+                run_labeling(params.model_copy(update={"label": label}), scenarios, tmp_path / "other", progress=False)
+    assert not list((tmp_path / "other").glob("v*"))
 
 
 @pytest.mark.slow

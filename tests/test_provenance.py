@@ -4,16 +4,17 @@ code, and covering exactly the modules a labelling or a training runs."""
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
-from default_params import default_params_raw
 
-from multinav.config import ModelParams, parse_params
+from multinav.config import EDGE_GEOMETRY_ARCHITECTURES, ExpertParams
 from multinav.expert.labeling import label_modules
-from multinav.expert.solvers import solver_from_params
-from multinav.models.registry import TRAINABLE, build_model, member_modules
-from multinav.provenance import NOT_COMPUTATION, code_fingerprint, import_closure, syntax_digest
+from multinav.models.registry import TRAINABLE, member_modules
+from multinav.provenance import NOT_COMPUTATION, code_fingerprint, import_closure, module_names, syntax_digest
 from multinav.training.run import TRAINING_MODULES
+
+TESTS = Path(__file__).resolve().parent
 
 SOURCE = '''
 """A module."""
@@ -50,39 +51,53 @@ def test_the_digest_ignores_docstrings_comments_and_layout_but_not_code(tmp_path
     assert (syntax_digest(a) == syntax_digest(b)) is same
 
 
-def _solver_modules(solver) -> set[str]:
-    found = {type(solver).__module__}
-    for inner in [getattr(solver, "vehicle", None), *getattr(solver, "members", [])]:
-        if inner is not None:
-            found |= _solver_modules(inner)
-    return found
+def _loaded_after(code: str) -> set[str]:
+    """The package modules (with a source file) a fresh interpreter holds after running ``code``."""
+    script = code + "\nimport sys\nprint(' '.join(m for m in sys.modules if m.startswith('multinav')))"
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, cwd=TESTS)
+    return set(run.stdout.split()) & module_names() - set(NOT_COMPUTATION)
 
 
 @pytest.mark.parametrize("expert, absent", [
     ({"solver": "slsqp_fd"}, {"multinav.expert.ipopt", "multinav.expert.local"}),
     ({"solver": "ipopt"}, {"multinav.expert.local"}),
     ({"solver": "best"}, {"multinav.expert.local"}),
-    ({"solver": "slsqp", "scope": "local"}, {"multinav.expert.ipopt"}),
+    ({"solver": "slsqp", "scope": "local", "local": {"group": 2}}, {"multinav.expert.ipopt"}),
 ])  # fmt: skip
-def test_the_label_fingerprint_covers_the_solver_that_runs_and_no_other(tmp_path, expert, absent):
-    raw = default_params_raw(tmp_path)
-    params = parse_params({**raw, "expert": {**raw["expert"], **expert}})
-    closure = import_closure(label_modules(params.expert))
-    assert _solver_modules(solver_from_params(params.expert, params.world)) <= closure
-    assert {"multinav.expert.cost", "multinav.expert.rollout", "multinav.world.dynamics"} <= closure
+def test_the_label_fingerprint_covers_every_module_a_solve_loads_and_no_other_solver(expert, absent):
+    """Brute force: a fresh process imports the entry modules, builds the configured solver and
+    solves a two-vehicle problem; every package module it then holds is in the closure."""
+    entries = label_modules(ExpertParams(**expert))
+    loaded = _loaded_after(
+        f"import importlib\nfor m in {entries!r}: importlib.import_module(m)\n"
+        "import numpy as np\nfrom expert_problems import random_problem\n"
+        "from multinav.config import ExpertParams, WorldParams\nfrom multinav.expert.problem import Problem\n"
+        "from multinav.expert.solvers import solver_from_params\n"
+        f"solver = solver_from_params(ExpertParams(horizon=4, **{expert!r}), WorldParams())\n"
+        "state, targets, obstacles, warm = random_problem(np.random.default_rng(0), 2, 1, 4)\n"
+        "solver.solve(Problem(state, targets, obstacles), warm)")  # fmt: skip
+    closure = import_closure(entries)
+    assert "multinav.expert.solvers" in loaded and loaded <= closure, loaded - closure
     assert not closure & absent
 
 
 @pytest.mark.parametrize("arch", TRAINABLE)
-def test_the_training_fingerprint_covers_every_layer_of_the_architecture(arch):
-    closure = import_closure((*TRAINING_MODULES, *member_modules(arch)))
-    model = build_model(arch, ModelParams(hidden=8, blocks=1))
-    layers = {type(m).__module__ for m in model.modules() if type(m).__module__.startswith("multinav")}
-    assert layers and layers <= closure
-    assert "multinav.models.gain" in closure or arch != "gain"
-    if arch == "mlp":  # another architecture's layer is not the MLP's code
-        assert "multinav.models.gain" not in closure
-    assert not closure & {"multinav.expert.solvers", "multinav.evaluation.runner", "multinav.training.mining"}
+def test_the_training_fingerprint_covers_every_module_a_training_loads(tmp_path, arch):
+    """Brute force, as above: one epoch of ``arch`` (edge geometry where it applies) in a fresh process."""
+    entries = (*TRAINING_MODULES, *member_modules(arch))
+    geometry = arch in EDGE_GEOMETRY_ARCHITECTURES
+    loaded = _loaded_after(
+        f"import importlib\nfor m in {entries!r}: importlib.import_module(m)\n"
+        "from synthetic_labels import synthetic_set\nfrom multinav.config import ModelParams, TrainParams\n"
+        "from multinav.models.registry import build_model\nfrom multinav.training.loop import train_model\n"
+        "train, val = synthetic_set(n_trajectories=6, steps=4).split(0.34, seed=0)\n"
+        f"p = ModelParams(hidden=8, blocks=1, edge_geometry={geometry})\n"
+        f"train_model(build_model({arch!r}, p), train, val, TrainParams(max_epochs=1, batch_size=64), "
+        f"{str(tmp_path)!r}, arch={arch!r}, model_params=p, data_hash='x', log=lambda _: None)")  # fmt: skip
+    closure = import_closure(entries)
+    assert member_modules(arch)[0] in loaded and loaded <= closure, loaded - closure
+    others = {module for name in TRAINABLE for module in member_modules(name)} - set(member_modules(arch))
+    assert not closure & others - {"multinav.models.u_attention"}  # the backbone's attention is everyone's
 
 
 def test_the_fingerprint_is_the_same_in_a_fresh_process_and_leaves_out_non_computation():

@@ -12,7 +12,7 @@ from multinav.training.checkpoint import save_training_checkpoint
 
 def test_runtime_table_times_the_expert_the_release_and_every_trained_model(tmp_path):
     raw = default_params_raw(tmp_path)
-    raw["runtime"] = {"scenarios_per_combination": 1, "steps": 3, "warmup": 1, "expert_max_vehicles": 1}
+    raw["runtime"].update(scenarios_per_combination=1, steps=3, warmup=1, expert_max_vehicles=1)
     raw["expert"]["horizon"] = 5
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
     params = load_stage_params(tmp_path / "params.yaml", "runtime")  # reads only what it declares

@@ -6,12 +6,14 @@ same, and the code is one of those inputs: :func:`code_fingerprint` hashes the s
 package modules a computation runs, docstrings dropped. An edit of a comment or a docstring keeps
 the work; any other edit of those modules redoes it.
 
-The modules are the static import closure of named entry modules (imports at module level and in
-functions, ``if TYPE_CHECKING:`` blocks aside), with two limits:
+The digest is of a canonical form of the syntax tree (node types and their non-empty fields), not
+of :func:`ast.dump`, whose text changes between Python versions. The modules are the static import
+closure of named entry modules (imports at module level and in functions, ``if TYPE_CHECKING:``
+blocks aside), with two limits:
 
 - a *registry* (:data:`REGISTRIES`) imports its members inside the functions that choose one; the
   closure does not follow those imports, and the caller names its choice among the entries (the
-  local expert's labels do not depend on IPOPT's module, nor the MLP's weights on U-Attention's);
+  local expert's labels do not depend on IPOPT's module, nor the MLP's weights on GAIN's layer);
 - :data:`NOT_COMPUTATION` lists the modules that run without deciding a number.
 """
 
@@ -57,21 +59,27 @@ def module_names() -> set[str]:
 
 
 def _type_checking_only(node: ast.AST) -> bool:
-    return isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+    """``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``): its body never runs."""
+    return isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
 
 
 def imports(path: Path, known: set[str], in_functions: bool = True) -> set[str]:
     """The modules of ``known`` that the source file ``path`` imports (parent packages included),
     those imported inside functions only if ``in_functions``."""
-    found, todo = set(), [ast.parse(path.read_text())]
+    found, todo = set(), [ast.parse(path.read_bytes())]
     while todo:
         node = todo.pop()
-        if _type_checking_only(node) or not in_functions and isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+        if not in_functions and isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        if _type_checking_only(node):
+            todo.extend(node.orelse)
             continue
         todo.extend(ast.iter_child_nodes(node))
+        if isinstance(node, ast.ImportFrom) and node.level > 0:
+            raise ValueError(f"{path}:{node.lineno}: a relative import; the package imports by absolute name")
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+        elif isinstance(node, ast.ImportFrom) and node.module:
             names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
         else:
             continue
@@ -107,21 +115,33 @@ def _is_text(statement: ast.stmt) -> bool:
         statement.value.value, str)  # fmt: skip
 
 
+def _canonical(node: object) -> str:
+    """The node's type and its non-empty fields, recursively: what the code says, in a form that
+    does not change with the Python version that parsed it."""
+    if isinstance(node, ast.AST):
+        fields = (f"{name}={_canonical(value)}" for name in node._fields
+                  if (value := getattr(node, name, None)) is not None and value != [])  # fmt: skip
+        return f"({type(node).__name__} {' '.join(fields)})"
+    if isinstance(node, list):
+        return f"[{', '.join(map(_canonical, node))}]"
+    return repr(node)
+
+
 def syntax_digest(path: Path) -> str:
     """sha256 of the syntax tree of the source file ``path`` without its bare strings (docstrings),
     comments and layout: equal for two files that differ only there."""
-    return _syntax_digest(Path(path), Path(path).stat().st_mtime_ns)
+    return _syntax_digest(Path(path).read_bytes())
 
 
 @cache
-def _syntax_digest(path: Path, mtime_ns: int) -> str:
-    tree = ast.parse(path.read_text())
+def _syntax_digest(source: bytes) -> str:
+    tree = ast.parse(source)
     for node in ast.walk(tree):
         for field in ("body", "orelse", "finalbody"):
             block = getattr(node, field, None)
             if isinstance(block, list) and any(_is_text(s) for s in block):
                 setattr(node, field, [s for s in block if not _is_text(s)] or [ast.Pass()])
-    return hashlib.sha256(ast.dump(tree, include_attributes=False).encode()).hexdigest()
+    return hashlib.sha256(_canonical(tree).encode()).hexdigest()
 
 
 def code_fingerprint(entries: Iterable[str]) -> str:

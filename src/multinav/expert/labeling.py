@@ -112,13 +112,27 @@ def _tagged(fn: Callable, job: tuple):
     return job[:2], fn(*job[2:])
 
 
-def _run_dask(fn: Callable, jobs: list[tuple], address: str) -> Iterator:
+def _run_dask(fn: Callable, jobs: list[tuple], address: str, entries: tuple[str, ...]) -> Iterator:
+    """As :func:`run_joblib` on a Dask cluster, once every worker has shown that it runs the
+    labelling code of this checkout (``entries``' fingerprint): a receipt vouches for the code."""
     from distributed import Client, as_completed
 
     with Client(address, set_as_default=False) as client:
+        ours = code_fingerprint(entries)
+        theirs = client.run(_worker_code, entries)
+        other = sorted(worker for worker, code in theirs.items() if code != ours)
+        if other:
+            raise LabelingError(f"label: Dask workers {', '.join(other)} run other labelling code than this "
+                                f"checkout; install it on them (pip install -e .) and rerun")  # fmt: skip
         futures = [client.submit(_tagged, fn, job, pure=False) for job in jobs]
         for future in as_completed(futures, loop=client.loop):
             yield future.result()
+
+
+def _worker_code(entries: tuple[str, ...]) -> str:
+    from multinav.provenance import code_fingerprint as worker_fingerprint
+
+    return worker_fingerprint(entries)
 
 
 class LabelingError(RuntimeError):
@@ -178,7 +192,7 @@ def _execute(params, todo, jobs, n_jobs, out_dir, receipts, progress) -> None:
     plans = {p.name: p for p in todo}
     pending: dict[str, dict[int, ExpertTrajectory]] = {name: {} for name in plans}
     if params.label.backend == "dask":
-        results: Iterable = _run_dask(label_one, jobs, params.label.scheduler_address)
+        results: Iterable = _run_dask(label_one, jobs, params.label.scheduler_address, label_modules(params.expert))
     else:
         results = run_joblib(label_one, jobs, n_jobs)
     bar = tqdm(total=len(jobs), desc="label", unit="traj", disable=not progress)

@@ -73,15 +73,23 @@ _CONVS: dict[str, Callable[[ModelParams], ConvFactory]] = {
 }
 
 
-_MEMBERS = {"gain": "multinav.models.gain", "transformer": "multinav.models.baselines",
-            "edgeconv": "multinav.models.baselines", "mlp": "multinav.models.baselines"}  # fmt: skip
+_MEMBERS = {
+    "agnn": "multinav.models.u_attention",
+    "agnn_no_concat": "multinav.models.u_attention",
+    "agnn_no_unet": "multinav.models.u_attention",
+    "original": "multinav.models.u_attention",
+    "gain": "multinav.models.gain",
+    "transformer": "multinav.models.baselines",
+    "edgeconv": "multinav.models.baselines",
+    "mlp": "multinav.models.baselines",
+}
 
 
 def member_modules(name: str) -> tuple[str, ...]:
     """The modules whose code builds architecture ``name``'s layers beyond the registry's own
     imports (:mod:`multinav.provenance`): its graph layer's, and the edge features'."""
     check_architecture(name)
-    return (_MEMBERS.get(name, "multinav.models.u_attention"), "multinav.models.graph")
+    return (_MEMBERS[name], "multinav.models.graph")
 
 
 def check_architecture(name: str) -> None:

@@ -8,6 +8,7 @@ random heading feature, drawn from a generator seeded with the training seed.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -86,6 +87,20 @@ def vehicle_controls(
         block[data.vehicle_mask[index]] = model(graph.x, graph.edge_index)[graph.is_vehicle].double().numpy()
         out[index] = block
     return out
+
+
+def teacher_set(
+    labels_dir: str | Path, seed: int, teacher: str, bounds: tuple[float, float]
+) -> tuple[ImitationSet, str]:
+    """What the ``train`` and ``mine`` stages imitate: the labels in ``labels_dir`` with the
+    targets of ``teacher`` (:func:`with_teacher`), and its hash: the labels', joined with the
+    released weights' sha256 when those give the targets."""
+    data, data_hash = load_imitation_set(labels_dir, seed=seed)
+    if teacher == "original":
+        from multinav.models.checkpoint import original_path, sha256
+
+        data_hash = hashlib.sha256(f"{data_hash}+teacher {sha256(original_path())}".encode()).hexdigest()
+    return with_teacher(data, teacher, bounds), data_hash
 
 
 def with_teacher(data: ImitationSet, teacher: str, bounds: tuple[float, float]) -> ImitationSet:

@@ -39,6 +39,25 @@ def training_code(arch: str) -> str:
     return code_fingerprint((*TRAINING_MODULES, *member_modules(arch)))
 
 
+def training_inputs(params: Params, arch: str, labels_dir: str | Path, mined_dir: str | Path | None
+                    ) -> tuple[ImitationSet, str, ImitationSet | None]:  # fmt: skip
+    """What ``train@{arch}`` trains on: the teacher's set of the labels, its hash, and the mined
+    samples of ``mine.samples_from.{arch}`` when ``mine.enabled`` (their hash joined in)."""
+    from multinav.training.labels import teacher_set
+    from multinav.training.mined import combined_hash, mined_samples, mined_source
+
+    bounds = (params.world.pedal_max, params.world.steer_max)
+    data, data_hash = teacher_set(labels_dir, params.train.seed, params.train.teacher, bounds)
+    extra, source = None, mined_source(params.mine, arch)
+    if source is not None:
+        extra, mined_hash = mined_samples(mined_dir, seed=params.train.seed)
+        if not mined_hash:
+            raise SystemExit(f"train: mine.enabled, but {mined_dir} holds no rounds (dvc repro mine@{source})")
+        data_hash = combined_hash(data_hash, mined_hash)
+        print(f"train: {len(extra) if extra else 0} mined samples from {mined_dir}")
+    return data, data_hash, extra
+
+
 def schedule_at_share(cfg: TrainParams) -> TrainParams:
     """The schedule actually run at ``data_fraction`` f: ``max_epochs / f`` epochs (rounded up)
     and both patiences scaled by ``1 / f`` (rounded), so that a learning curve compares shares of
