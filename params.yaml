@@ -84,6 +84,7 @@ expert:
     radius: null  # passes per step; gauss_seidel (J never rises) or jacobi
     sweeps: 2
     update: gauss_seidel
+    group: 1      # after each pass, vehicles engaged in pair terms (up to this many) solved as one block
   tol: 1.0e-5     # SLSQP's (slsqp_fd, slsqp, legacy, best): ftol and iteration limit
   maxiter: 100
   ipopt:          # IPOPT's (ipopt, best): tol, iteration limit, initial barrier

@@ -6,6 +6,8 @@ collision-prone placement). Solvers (``--solvers``):
 
 - ``local``, ``local2``: the local expert (``expert.scope: local``), Gauss-Seidel, 1 and 2 passes;
 - ``jacobi``, ``jacobi2``: the same with ``local.update: jacobi``;
+- ``group4``, ``group4x2``: 1 and 2 passes, each followed by the engaged groups of up to 4
+  vehicles as one block (``local.group: 4``);
 - ``ipopt``: the scene's whole problem by IPOPT (up to ``--scene-max`` vehicles);
 - ``slsqp_fd``: the scene's whole problem by the original algorithm (up to ``--fd-max``).
 
@@ -50,9 +52,9 @@ from multinav.world.dynamics import wrap_angle  # noqa: E402
 from multinav.world.scenarios import sample_scenario  # noqa: E402
 
 COMBOS = ("v6_o0", "v10_o0", "v20_o0", "v50_o0", "v50_o25")
-LOCAL = {"local": (1, "gauss_seidel"), "local2": (2, "gauss_seidel"), "jacobi": (1, "jacobi"),
-         "jacobi2": (2, "jacobi")}
-"""Local-expert rows: passes per step and update."""
+LOCAL = {"local": (1, "gauss_seidel", 1), "local2": (2, "gauss_seidel", 1), "jacobi": (1, "jacobi", 1),
+         "jacobi2": (2, "jacobi", 1), "group4": (1, "gauss_seidel", 4), "group4x2": (2, "gauss_seidel", 4)}
+"""Local-expert rows: passes per step, update and largest group solved as one block."""
 SCENE = {"ipopt": "scene_max", "slsqp_fd": "fd_max"}
 """Scene-problem rows and the argument that caps their vehicle count."""
 
@@ -108,8 +110,8 @@ def main() -> None:
         chosen = {}
         for name in args.solvers:
             if name in LOCAL:
-                sweeps, update = LOCAL[name]
-                chosen[name] = LocalSolver(vehicle, expert.local.radius, sweeps, update)
+                sweeps, update, group = LOCAL[name]
+                chosen[name] = LocalSolver(vehicle, expert.local.radius, sweeps, update, group)
             elif n <= getattr(args, SCENE[name]):
                 chosen[name] = make_solver(name, spec, lower, upper, expert.tol, expert.maxiter,
                                            expert.ipopt)

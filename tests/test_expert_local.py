@@ -19,30 +19,47 @@ def _local(**options) -> LocalSolver:
     return LocalSolver(make_solver("slsqp", CostSpec(), LOWER, UPPER), **options)
 
 
-def _block_cost(spec, state, targets, obstacles, plan, i, own):
-    """J of vehicle i's plan ``own`` (H, 1, 2) against the other vehicles of ``plan`` held."""
-    others = np.delete(np.arange(state.shape[0]), i)
+def _block_cost(spec, state, targets, obstacles, plan, members, own):
+    """J of the plans ``own`` (H, len(members), 2) of vehicles ``members`` against the other
+    vehicles of ``plan`` held."""
+    members = np.atleast_1d(members)
+    others = np.setdiff1d(np.arange(state.shape[0]), members)
     paths = predicted_states(spec.model, state, plan)[:, others, :2]
-    return mpc_cost(spec, state[i : i + 1], targets[i : i + 1], obstacles, own, neighbours=paths)
+    return mpc_cost(spec, state[members], targets[members], obstacles, own, neighbours=paths)
 
 
 @pytest.mark.parametrize("counting", ["ordered", "unordered"])
-def test_a_vehicles_block_differs_from_the_scenes_cost_by_a_constant(counting):
-    # The scene's J by the plain loop (an independent implementation): changing vehicle i's plan
-    # changes it exactly as much as it changes i's block.
+@pytest.mark.parametrize("members", [[0], [1], [2], [3], [0, 2], [1, 2, 3]])
+def test_a_blocks_cost_differs_from_the_scenes_cost_by_a_constant(counting, members):
+    # The scene's J by the plain loop (an independent implementation): changing the plans of the
+    # block's vehicles changes it exactly as much as it changes the block's cost (the pairs inside
+    # the block and those with the held vehicles, each with its weight in the scene).
     spec = CostSpec(pair_counting=counting)
     rng = np.random.default_rng(3)
     state, targets, obstacles, plan = random_problem(rng, 4, 2, 8)
     state[:, :2] *= 0.4  # crowd them: the pair terms are active
-    for i in range(4):
-        changed = plan.copy()
-        changed[:, i] = rng.uniform(LOWER, UPPER, (8, 2))
-        scene = mpc_cost_loop(spec, state, targets, obstacles, changed) - mpc_cost_loop(
-            spec, state, targets, obstacles, plan)
-        block = _block_cost(spec, state, targets, obstacles, plan, i, changed[:, i : i + 1]) - (
-            _block_cost(spec, state, targets, obstacles, plan, i, plan[:, i : i + 1]))
-        assert abs(scene) > 1.0
-        assert block == pytest.approx(scene, rel=1e-9, abs=1e-9)
+    changed = plan.copy()
+    changed[:, members] = rng.uniform(LOWER, UPPER, (8, len(members), 2))
+    scene = mpc_cost_loop(spec, state, targets, obstacles, changed) - mpc_cost_loop(
+        spec, state, targets, obstacles, plan)
+    block = _block_cost(spec, state, targets, obstacles, plan, members, changed[:, members]) - (
+        _block_cost(spec, state, targets, obstacles, plan, members, plan[:, members]))
+    assert abs(scene) > 1.0
+    assert block == pytest.approx(scene, rel=1e-9, abs=1e-9)
+
+
+def test_engaged_groups_join_pairs_through_shared_vehicles_up_to_the_group_size():
+    # Five vehicles standing still: 0-1 within the 5 m margin; 2-3 and 3-4 too (a chain), 2-4 not.
+    paths = np.broadcast_to(np.array([[0.0, 0.0], [4.0, 0.0], [40.0, 0.0], [44.0, 0.0], [48.0, 0.0]]), (6, 5, 2))
+    as_lists = lambda groups: [g.tolist() for g in groups]  # noqa: E731
+    assert as_lists(_local(group=3).engaged_groups(paths)) == [[0, 1], [2, 3, 4]]
+    assert as_lists(_local(group=2).engaged_groups(paths)) == [[0, 1]]  # the chain of three is left alone
+    moved = paths.copy()
+    moved[-1, 1] = [20.0, 0.0]  # 1 meets 0 only now and then: any step within the margin engages
+    assert as_lists(_local(group=3).engaged_groups(moved)) == [[0, 1], [2, 3, 4]]
+    apart = paths.copy()
+    apart[:, 1] = [6.0, 0.0]  # outside the margin at every step: 0 and 1 are not engaged
+    assert as_lists(_local(group=3).engaged_groups(apart)) == [[2, 3, 4]]
 
 
 def test_the_gradient_with_neighbours_matches_central_differences():

@@ -236,6 +236,10 @@ class LocalExpertParams(Block):
     update: Literal["gauss_seidel", "jacobi"] = "gauss_seidel"
     """``gauss_seidel``: each vehicle against the others' latest plans (J never rises);
     ``jacobi``: all against the previous pass's plans."""
+    group: PositiveInt = 1
+    """After each pass, vehicles whose pair terms are active together (up to this many; larger
+    groups pair by pair) are solved as one block, which frees a crossing that no single vehicle
+    can resolve. 1: vehicles alone only."""
 
 
 class ExpertParams(Block):

@@ -62,16 +62,16 @@ class LocalSolver(_Base):
     UPDATES = ("gauss_seidel", "jacobi")
 
     def __init__(self, vehicle: Solver, radius: float | None = None, sweeps: int = 2,
-                 update: str = "gauss_seidel"):
+                 update: str = "gauss_seidel", group: int = 1):
         super().__init__(vehicle.spec, vehicle.lower, vehicle.upper, vehicle.tol, vehicle.maxiter)
         if not vehicle.takes_neighbours:
             raise ValueError(f"the local expert needs a solver that takes fixed neighbours (slsqp), not {vehicle.name}")
-        if (radius is not None and radius <= 0) or sweeps < 1 or update not in self.UPDATES:
-            raise ValueError(f"local expert needs radius > 0 or None, sweeps >= 1 and an update in "
-                             f"{self.UPDATES}, got {radius}, {sweeps}, {update!r}")
+        if (radius is not None and radius <= 0) or sweeps < 1 or update not in self.UPDATES or group < 1:
+            raise ValueError(f"local expert needs radius > 0 or None, sweeps >= 1, an update in "
+                             f"{self.UPDATES} and group >= 1, got {radius}, {sweeps}, {update!r}, {group}")
         self.vehicle = vehicle
         self.radius = None if radius is None else float(radius)
-        self.sweeps, self.update = int(sweeps), update
+        self.sweeps, self.update, self.group = int(sweeps), update, int(group)
 
     def reach(self, state: np.ndarray, horizon: int) -> np.ndarray:
         """(N,) the farthest each vehicle can move from where it is in ``horizon`` steps."""
@@ -91,6 +91,34 @@ class LocalSolver(_Base):
         near &= ~np.eye(state.shape[0], dtype=bool)
         return [np.flatnonzero(row) for row in near]
 
+    def engaged_groups(self, paths: np.ndarray) -> list[np.ndarray]:
+        """The groups of two to ``group`` vehicles whose pair terms are active under the plans
+        ``paths`` (H, N, 2): two vehicles that come closer than the pair margin at some step are
+        engaged, and a group is a connected set of engaged pairs. A larger group is left to the
+        vehicles alone (its pairs one at a time lead a six-vehicle ring swap into a standstill
+        that the vehicles alone resolve)."""
+        n = paths.shape[1]
+        gap = np.hypot(*(paths[:, :, None] - paths[:, None, :]).transpose(3, 0, 1, 2)).min(0)  # (N, N)
+        engaged = (gap < self.spec.weights.vehicle_margin) & ~np.eye(n, dtype=bool)
+        label = np.arange(n)
+        for i, j in zip(*np.nonzero(np.triu(engaged))):  # union of the engaged pairs
+            label[label == label[j]] = label[i]
+        groups = (np.flatnonzero(label == root) for root in np.unique(label))
+        return [members for members in groups if 1 < len(members) <= self.group]
+
+    def _block(self, problem, plan, paths, held, members, groups) -> tuple[Solution, bool]:
+        """Solve the vehicles ``members`` together against the others' plans ``held``; keep the
+        answer in ``plan`` and ``paths`` where it lowers the block's cost."""
+        model, state = self.spec.model, problem.state
+        others = np.setdiff1d(np.concatenate([groups[i] for i in members]), members)
+        block = Problem(state[members], problem.targets[members], problem.obstacles, held[:, others])
+        answer = self.vehicle.solve(block, plan[:, members])
+        better = answer.cost < self.vehicle.cost(block, plan[:, members])
+        if better:
+            plan[:, members] = answer.controls
+            paths[:, members] = predicted_states(model, state[members], plan[:, members])[..., :2]
+        return answer, better
+
     def _solve(self, problem, warm, previous, started) -> Solution:
         model, state = self.spec.model, problem.state
         plan = self.clip(warm)
@@ -99,13 +127,13 @@ class LocalSolver(_Base):
         answers: list[Solution] = [None] * len(groups)
         for _ in range(self.sweeps):
             held = paths.copy() if self.update == "jacobi" else paths  # gauss_seidel: the latest
-            for i, others in enumerate(groups):
-                own = slice(i, i + 1)
-                block = Problem(state[own], problem.targets[own], problem.obstacles, held[:, others])
-                answers[i] = self.vehicle.solve(block, plan[:, own])
-                if answers[i].cost < self.vehicle.cost(block, plan[:, own]):
-                    plan[:, own] = answers[i].controls
-                    paths[:, own] = predicted_states(model, state[own], plan[:, own])[..., :2]
+            for i in range(len(groups)):
+                answers[i], _ = self._block(problem, plan, paths, held, np.array([i]), groups)
+            if self.group > 1:  # then the engaged groups, each as one block
+                for members in self.engaged_groups(paths):
+                    answer, kept = self._block(problem, plan, paths, paths, members, groups)
+                    for i in members if kept else ():
+                        answers[i] = answer
         status = max((answer.status for answer in answers), key=STATUSES.index)
         message = "" if status == "converged" else next(
             f"vehicle {i}: {a.message}" for i, a in enumerate(answers) if a.status == status)

@@ -159,6 +159,7 @@ def solver_from_params(expert: ExpertParams, world: WorldParams, name: str | Non
         from multinav.expert.local import LocalSolver
 
         vehicle = SlsqpSolver(CostSpec.from_params(expert, world), lower, upper, expert.tol, expert.maxiter)
-        return LocalSolver(vehicle, expert.local.radius, expert.local.sweeps, expert.local.update)
+        return LocalSolver(vehicle, expert.local.radius, expert.local.sweeps, expert.local.update,
+                           expert.local.group)
     return make_solver(name or expert.solver, CostSpec.from_params(expert, world), lower, upper,
                        expert.tol, expert.maxiter, expert.ipopt)
