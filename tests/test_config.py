@@ -214,9 +214,10 @@ def _leaf_paths(tree, path=""):
 
 
 @pytest.mark.parametrize("key", ["train.augment", "sample.layout.repair_after", "label.noise.sigma", "world.dt"])
-def test_the_pipeline_refuses_a_key_left_to_its_default_naming_it_and_the_default(tmp_path, key):
+def test_the_pipeline_refuses_a_key_left_to_its_default_naming_it_and_the_default(tmp_path, key, capsys):
     """DVC sees only the values params.yaml states: a default that changed in the code would not
     rerun a stage, so `validate` and every stage entry refuse an unstated key before any work."""
+    from multinav.cli import main
     from multinav.config import load_stage_params
 
     raw = default_params_raw(tmp_path)
@@ -228,10 +229,9 @@ def test_the_pipeline_refuses_a_key_left_to_its_default_naming_it_and_the_defaul
     path, stamp = tmp_path / "params.yaml", tmp_path / "params.valid"
     path.write_text(yaml.safe_dump(raw))
     assert load_params(path) is not None  # the library itself still fills defaults
-    run = subprocess.run([sys.executable, "-m", "multinav", "validate", "--params", str(path), "--stamp", str(stamp)],
-                         capture_output=True, text=True)  # fmt: skip
-    assert run.returncode == 2 and not stamp.exists()
-    assert f"{key}: not stated (default {json.dumps(default)})" in run.stderr, run.stderr
+    assert main(["validate", "--params", str(path), "--stamp", str(stamp)]) == 2 and not stamp.exists()
+    message = capsys.readouterr().err
+    assert f"{key}: not stated (default {json.dumps(default)})" in message, message
     with pytest.raises(SystemExit):
         load_stage_params(path, "train", arch="agnn")
 
@@ -341,6 +341,8 @@ def test_a_stage_computes_on_omp_num_threads_threads_one_when_unset(tmp_path, se
         env["OMP_NUM_THREADS"] = setting
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == [str(threads), str(threads)]
+    if setting:
+        return
     bad = subprocess.run([sys.executable, "-c", code], env={**env, "OMP_NUM_THREADS": "many"}, capture_output=True,
                          text=True)  # fmt: skip
     assert bad.returncode == 2 and "OMP_NUM_THREADS='many' is not a thread count" in bad.stderr

@@ -81,23 +81,33 @@ def test_the_label_fingerprint_covers_every_module_a_solve_loads_and_no_other_so
     assert not closure & absent
 
 
-@pytest.mark.parametrize("arch", TRAINABLE)
-def test_the_training_fingerprint_covers_every_module_a_training_loads(tmp_path, arch):
-    """Brute force, as above: one epoch of ``arch`` (edge geometry where it applies) in a fresh process."""
-    entries = (*TRAINING_MODULES, *member_modules(arch))
-    geometry = arch in EDGE_GEOMETRY_ARCHITECTURES
-    loaded = _loaded_after(
-        f"import importlib\nfor m in {entries!r}: importlib.import_module(m)\n"
-        "from synthetic_labels import synthetic_set\nfrom multinav.config import ModelParams, TrainParams\n"
-        "from multinav.models.registry import build_model\nfrom multinav.training.loop import train_model\n"
-        "train, val = synthetic_set(n_trajectories=6, steps=4).split(0.34, seed=0)\n"
-        f"p = ModelParams(hidden=8, blocks=1, edge_geometry={geometry})\n"
-        f"train_model(build_model({arch!r}, p), train, val, TrainParams(max_epochs=1, batch_size=64), "
-        f"{str(tmp_path)!r}, arch={arch!r}, model_params=p, data_hash='x', log=lambda _: None)")  # fmt: skip
+def _sharing_members() -> list[tuple[str, ...]]:
+    """The trainable architectures grouped by their member modules (one fingerprint closure each)."""
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for arch in TRAINABLE:
+        groups.setdefault(member_modules(arch), []).append(arch)
+    return [tuple(archs) for archs in groups.values()]
+
+
+@pytest.mark.parametrize("archs", _sharing_members(), ids="+".join)
+def test_the_training_fingerprint_covers_every_module_a_training_loads(tmp_path, archs):
+    """Brute force, as above: one epoch of each architecture that shares these member modules
+    (edge geometry where it applies) in one fresh process."""
+    entries = (*TRAINING_MODULES, *member_modules(archs[0]))
+    lines = [f"import importlib\nfor m in {entries!r}: importlib.import_module(m)",
+             "from synthetic_labels import synthetic_set\nfrom multinav.config import ModelParams, TrainParams",
+             "from multinav.models.registry import build_model\nfrom multinav.training.loop import train_model",
+             "train, val = synthetic_set(n_trajectories=6, steps=4).split(0.34, seed=0)"]  # fmt: skip
+    for arch in archs:
+        lines += [f"p = ModelParams(hidden=8, blocks=1, edge_geometry={arch in EDGE_GEOMETRY_ARCHITECTURES})",
+                  f"train_model(build_model({arch!r}, p), train, val, TrainParams(max_epochs=1, batch_size=64), "
+                  f"{str(tmp_path / arch)!r}, arch={arch!r}, model_params=p, data_hash='x', log=lambda _: None)"]
+    loaded = _loaded_after("\n".join(lines))
     closure = import_closure(entries)
-    assert member_modules(arch)[0] in loaded and loaded <= closure, loaded - closure
-    others = {module for name in TRAINABLE for module in member_modules(name)} - set(member_modules(arch))
+    assert member_modules(archs[0])[0] in loaded and loaded <= closure, loaded - closure
+    others = {module for name in TRAINABLE for module in member_modules(name)} - set(member_modules(archs[0]))
     assert not closure & others - {"multinav.models.u_attention"}  # the backbone's attention is everyone's
+    assert {arch for group in _sharing_members() for arch in group} == set(TRAINABLE)
 
 
 def test_the_fingerprint_is_the_same_in_a_fresh_process_and_leaves_out_non_computation():
