@@ -237,9 +237,9 @@ class LocalExpertParams(Block):
     """``gauss_seidel``: each vehicle against the others' latest plans (J never rises);
     ``jacobi``: all against the previous pass's plans."""
     group: PositiveInt = 1
-    """After each pass, vehicles whose pair terms are active together (up to this many; larger
-    groups pair by pair) are solved as one block, which frees a crossing that no single vehicle
-    can resolve. 1: vehicles alone only."""
+    """After each pass, vehicles whose pair terms are active together (up to this many; a larger
+    group is left to its vehicles alone) are solved as one block, which frees a crossing that no
+    single vehicle can resolve. 1: vehicles alone only."""
 
 
 class ExpertParams(Block):
@@ -724,18 +724,18 @@ OVERRIDE_MAPS = ("architectures",)
 """Blocks of per-entry overrides, in which an unstated key means "inherit", not "the default"."""
 
 
-def unstated_keys(raw: dict[str, Any], params: Params) -> list[str]:
+def unstated_keys(raw: dict[str, Any], params: Params) -> dict[str, Any]:
     """The keys of ``params`` that ``raw`` leaves to their defaults (dotted paths; inside
-    :data:`OVERRIDE_MAPS` only the entries themselves count)."""
+    :data:`OVERRIDE_MAPS` only the entries themselves count), with those defaults."""
 
-    def walk(full: dict, given: Any, path: str) -> list[str]:
-        missing = []
+    def walk(full: dict, given: Any, path: str) -> dict[str, Any]:
+        missing = {}
         for key, value in full.items():
             dotted = f"{path}.{key}" if path else key
             if not isinstance(given, dict) or key not in given:
-                missing.append(dotted)
+                missing[dotted] = value
             elif isinstance(value, dict) and path not in OVERRIDE_MAPS:
-                missing += walk(value, given[key], dotted)
+                missing |= walk(value, given[key], dotted)
         return missing
 
     return walk(params.model_dump(mode="json"), raw, "")
@@ -751,15 +751,10 @@ def load_params(path: str | Path = "params.yaml", complete: bool = False) -> Par
     with path.open() as f:
         raw = yaml.safe_load(f)
     params = parse_params(raw, str(path))
-    missing = unstated_keys(raw, params) if complete else []
+    missing = unstated_keys(raw, params) if complete else {}
     if missing:
-        defaults = params.model_dump(mode="json")
         lines = [f"{path}: keys not written out (DVC sees only stated values; write each with its value)"]
-        for key in missing:
-            value = defaults
-            for part in key.split("."):
-                value = value[part]
-            lines.append(f"  {key}: not stated (default {json.dumps(value)})")
+        lines += [f"  {key}: not stated (default {json.dumps(value)})" for key, value in missing.items()]
         raise ConfigError("\n".join(lines))
     return params
 

@@ -34,6 +34,11 @@ previous step's plans, shifted). ``update`` picks how a pass holds the others:
   partner they expect to keep going, and J can rise; the simultaneous moves are also what can
   get a crossing out of a standstill.
 
+With ``group`` above 1, each pass ends with the *engaged groups*: vehicles whose pair terms are
+active under the current plans, connected pair by pair, up to ``group`` of them, each group
+solved as one block against the others' plans (kept only where its cost falls, so J still never
+rises). That moves several vehicles at once, as the scene's solver does.
+
 Each problem is solved by ``slsqp`` (the same SLSQP, ``tol`` and ``maxiter``, with the analytic
 gradient). The cost of a step grows with N times the neighbourhood, not with N^3.
 
@@ -106,11 +111,12 @@ class LocalSolver(_Base):
         groups = (np.flatnonzero(label == root) for root in np.unique(label))
         return [members for members in groups if 1 < len(members) <= self.group]
 
-    def _block(self, problem, plan, paths, held, members, groups) -> tuple[Solution, bool]:
-        """Solve the vehicles ``members`` together against the others' plans ``held``; keep the
-        answer in ``plan`` and ``paths`` where it lowers the block's cost."""
+    def _block(self, problem, plan, paths, held, members, neighbourhoods) -> tuple[Solution, bool]:
+        """Solve the vehicles ``members`` together against the others' plans ``held`` (those in
+        the members' ``neighbourhoods``); keep the answer in ``plan`` and ``paths`` where it
+        lowers the block's cost."""
         model, state = self.spec.model, problem.state
-        others = np.setdiff1d(np.concatenate([groups[i] for i in members]), members)
+        others = np.setdiff1d(np.concatenate([neighbourhoods[i] for i in members]), members)
         block = Problem(state[members], problem.targets[members], problem.obstacles, held[:, others])
         answer = self.vehicle.solve(block, plan[:, members])
         better = answer.cost < self.vehicle.cost(block, plan[:, members])
@@ -122,16 +128,16 @@ class LocalSolver(_Base):
     def _solve(self, problem, warm, previous, started) -> Solution:
         model, state = self.spec.model, problem.state
         plan = self.clip(warm)
-        groups = self.neighbourhoods(state, plan.shape[0])
+        near = self.neighbourhoods(state, plan.shape[0])
         paths = predicted_states(model, state, plan)[..., :2]  # (H, N, 2): the others' positions
-        answers: list[Solution] = [None] * len(groups)
+        answers: list[Solution] = [None] * len(near)
         for _ in range(self.sweeps):
             held = paths.copy() if self.update == "jacobi" else paths  # gauss_seidel: the latest
-            for i in range(len(groups)):
-                answers[i], _ = self._block(problem, plan, paths, held, np.array([i]), groups)
+            for i in range(len(near)):
+                answers[i], _ = self._block(problem, plan, paths, held, np.array([i]), near)
             if self.group > 1:  # then the engaged groups, each as one block
                 for members in self.engaged_groups(paths):
-                    answer, kept = self._block(problem, plan, paths, paths, members, groups)
+                    answer, kept = self._block(problem, plan, paths, paths, members, near)
                     for i in members if kept else ():
                         answers[i] = answer
         status = max((answer.status for answer in answers), key=STATUSES.index)

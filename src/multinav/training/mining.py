@@ -80,12 +80,17 @@ def mining_scenarios(params: Params, per_combination: int, round_: int) -> list[
         raise ValueError(f"per_combination must be at least 1, got {per_combination}")
     cfg = params.sample
     rows = []
-    for key in params.mine.combinations or [c.key for c in cfg.train]:
+    for key in mined_combinations(params):
         vehicles, obstacles = combination_counts(key)
         combo = Combination(vehicles=vehicles, obstacles=obstacles, scenarios=per_combination)
         rows += draw_split("mine", [combo], cfg.seed, params.mine_layout(vehicles), cfg.collision_mode,
                            first=round_ * per_combination)  # fmt: skip
     return rows
+
+
+def mined_combinations(params: Params) -> list[str]:
+    """The combinations mined: ``mine.combinations``, or the training ones."""
+    return params.mine.combinations or [c.key for c in params.sample.train]
 
 
 def mining_max_steps(params: Params, vehicles: int) -> int:
@@ -152,7 +157,7 @@ def mining_settings(params: Params, arch: str) -> dict:
     mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "samples_from", "n_jobs"})
     blocks = {name: getattr(params, name).model_dump(mode="json")
               for name in ("sample", "world", "expert", "train", "evaluate")}  # fmt: skip
-    counts = {combination_counts(key)[0] for key in params.mine.combinations or [c.key for c in params.sample.train]}
+    counts = {combination_counts(key)[0] for key in mined_combinations(params)}
     blocks["scenes"] = {f"{n} vehicles": {"layout": params.mine_layout(n).model_dump(mode="json"),
                                           "max_steps": mining_max_steps(params, n)}
                         for n in sorted(counts)}  # the arena rules' output  # fmt: skip
