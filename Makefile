@@ -25,8 +25,10 @@ repro: env
 	$(BIN)/multinav profile $(PROFILE)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
 
+# One pytest worker per CPU (pytest-xdist); each test file stays on one worker, so its module
+# fixtures are built once.
 test: env
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest -n auto --dist loadfile
 
 lint: env
 	$(BIN)/ruff check src pipeline tests bench

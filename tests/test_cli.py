@@ -50,7 +50,6 @@ def test_multinav_render_draws_paths_and_animations_of_any_controller(tmp_path):
         files = ["--params", str(tmp_path / "params.yaml"), "--scenarios", str(tmp_path / "test.parquet")]
         cmd = [sys.executable, "-m", "multinav", "render", "test-v2_o1-000000", controller, "--out", tmp_path / out]
         return subprocess.run([*cmd, *files], capture_output=True, text=True)
-        return subprocess.run(cmd, capture_output=True, text=True)
 
     for controller, out in (("pursuit", "p.png"), ("original", "o.gif"), ("expert", "e.gif")):
         done = render(controller, out)

@@ -49,7 +49,7 @@ def test_controller_errors(tmp_path):
 
 def test_evaluate_stage_script(tmp_path, repo_root):
     params = default_params_raw(tmp_path)
-    params["evaluate"].update(max_steps=40, batch_size=5, scenarios_per_combination=3)
+    params["evaluate"].update(max_steps=40, batch_size=5, scenarios_per_combination=3, n_jobs=1)
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     combos = [Combination(vehicles=v, obstacles=o, scenarios=4) for v, o in [(1, 1), (2, 0)]]
     rows = list(draw_split("test", combos, 0, LayoutParams()))

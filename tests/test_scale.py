@@ -10,7 +10,7 @@ import pytest
 from default_params import default_params_raw
 
 from multinav.config import ConfigError, arena_max_steps, combination_counts, parse_params
-from multinav.data.scenarios import draw_scale, draw_split, scenario_split, scenarios_to_table
+from multinav.data.scenarios import draw_scale, scenario_seed, scenario_split, scenarios_to_table
 
 
 def tiny(tmp_path, **scale):
@@ -53,7 +53,8 @@ def test_scale_scenarios_have_their_own_streams_and_arena_geometry(tmp_path):
     assert len(rows) == 4 * 3
     ids = [r[0] for r in rows]
     assert ids[0] == "scale-fixed-v8_o0-000000" and "scale-growing-v12_o3-000002" in ids
-    test_seeds = {r[1] for r in draw_split("test", params.sample.test, params.sample.seed, params.sample.layout)}
+    test_seeds = {scenario_seed(params.sample.seed, "test", c.vehicles, c.obstacles, i)
+                  for c in params.sample.test for i in range(c.scenarios)}
     assert not test_seeds & {r[1] for r in rows}  # disjoint from the test split
     fixed10 = {r[1] for r in rows if r[0].startswith("scale-fixed-v10")}
     assert not fixed10 & {r[1] for r in rows if r[0].startswith("scale-growing-v10")}  # arenas differ too

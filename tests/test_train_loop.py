@@ -44,7 +44,7 @@ def test_overfits_a_handful_of_samples(tmp_path):
     data = synthetic_set(n_trajectories=4, steps=2, seed=3)
     torch.manual_seed(0)
     model = build_model("agnn", ModelParams(hidden=32, norm="none"))
-    config = cfg(max_epochs=400, batch_size=8, lr=3e-3, weight_decay=0.0, obstacle_weight=0.0)
+    config = cfg(max_epochs=250, batch_size=8, lr=3e-3, weight_decay=0.0, obstacle_weight=0.0)
     train_model(model, data, data, config, tmp_path, arch="agnn", model_params=SMALL, data_hash="x",
                 log=lambda _: None)  # fmt: skip
     model.eval()

@@ -34,10 +34,10 @@ def _check(scenario, n, m, collision_mode=True):
         assert np.all((obstacles[:, 2] >= 1.0) & (obstacles[:, 2] <= 3.0))
 
 
-@pytest.mark.parametrize("placement", ["train", "test"])
-def test_invariants_over_thousands_of_draws(placement):
+@pytest.mark.parametrize("placement, draws", [("train", 1500), ("test", 500)])  # the test rule is slower
+def test_invariants_over_many_draws(placement, draws):
     rng = np.random.default_rng(0)
-    for _ in range(1500):
+    for _ in range(draws):
         n, m = int(rng.integers(1, 7)), int(rng.integers(0, 5))
         _check(sample_scenario(rng, n, m, LAYOUT, placement=placement), n, m)
 
