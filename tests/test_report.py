@@ -1,7 +1,10 @@
 """Report pieces: ours-beside-paper tables, the attention matrices, figures, the runtime timer."""
 
+import json
+
 import numpy as np
 import pytest
+import yaml
 
 from multinav.config import LayoutParams, combination_order
 from multinav.evaluation.policies import GoalSeekingPolicy
@@ -106,3 +109,33 @@ def test_runtime_timer_counts_calls_after_warmup_in_closed_loop():
     assert not np.allclose(seen[0], seen[6])  # the controller drove the states forward
     with pytest.raises(ValueError, match="must exceed warmup"):
         time_closed_loop(batch_policy_controller(policy), scenarios, BicycleModel(), steps=2, warmup=2)
+
+
+def test_runs_table_sets_each_runs_means_beside_the_papers(tmp_path):
+    from multinav.reporting.variants import committed_variants, describe_run
+
+    rows = {"v1_o1": {"success_to_goal": 0.9, "all_success_share": 0.9, "collision_rate": 1e-3},
+            "v3_o0": {"success_to_goal": 0.5, "all_success_share": 0.2, "collision_rate": 3e-3},
+            "v4_o2": {"success_to_goal": 0.2, "all_success_share": 0.1, "collision_rate": None}}  # fmt: skip
+    variant = tmp_path / "geometry"
+    (variant / "metrics").mkdir(parents=True)
+    (variant / "metrics" / "agnn.json").write_text(json.dumps(rows))
+    (variant / "params.yaml").write_text(yaml.safe_dump({
+        "expert": {"solver": "ipopt"}, "train": {"max_epochs": 25},
+        "architectures": {"agnn": {"edge_geometry": True}, "gain": {}, "transformer": {"edge_geometry": True}}}))
+    (tmp_path / "empty").mkdir()  # no params, no metrics: not a variant
+    found = committed_variants(tmp_path)
+    assert list(found) == ["geometry"] and found["geometry"][1] == {"agnn": rows}
+    assert describe_run(found["geometry"][0]) == (
+        "labels by `ipopt`, at most 25 epochs, `edge_geometry: true` for agnn, transformer")
+    text = tables.runs_table({"this run": {"gain": rows}, "geometry": found["geometry"][1]}, ["agnn", "gain"])
+    head, _, agnn, gain = text.splitlines()
+    assert head == "| model | this run | geometry | paper |"
+    # success over all rows 1.6 / 3, over the 3+ vehicle rows 0.7 / 2, collisions over the rows that have one
+    ours = "0.533 / 0.350 / 2.00e-03"
+    paper = paper_results()["table1"]
+    success = np.mean([paper[k]["agnn"]["success_to_goal"] for k in paper])
+    crowd = np.mean([paper[k]["agnn"]["success_to_goal"] for k in paper if int(k[1]) >= 3])
+    rates = [paper[k]["agnn"]["collision_rate"] for k in paper if paper[k]["agnn"]["collision_rate"] is not None]
+    assert agnn == f"| A-GNN | – | {ours} | {success:.3f} / {crowd:.3f} / {np.mean(rates):.2e} |"
+    assert gain.startswith(f"| GAIN | {ours} | – | ")

@@ -158,9 +158,10 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
     empty = tmp_path / "empty"
     empty.mkdir()
     params = load_stage_params(default_params_file(tmp_path), "report")  # reads only what it declares
-    readme = build_report(params, metrics, empty, empty, empty, tmp_path / "out")
+    readme = build_report(params, metrics, empty, empty, empty, tmp_path / "out", variants_dir=empty)
     text = readme.read_text()
     assert "## The paper's claims, checked on this run" in text
+    assert "## This run beside the committed variants" not in text  # none committed
     assert text.count("**holds**") == 4
     assert "- evaluation: 7 test scenarios per combination" in text
     assert "## Imitation" not in text  # no labels, no checkpoints: nothing to compare
@@ -172,8 +173,18 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
            "max_steps": 300}  # fmt: skip
     (metrics / "scale" / "agnn.json").write_text(json.dumps({"fixed": {"v20_o0": row}}))
     (metrics / "scale" / "mlp.json").write_text("{}")
-    text = build_report(params, metrics, empty, empty, empty, tmp_path / "out").read_text()
+    variant = tmp_path / "variants" / "geometry"
+    (variant / "metrics").mkdir(parents=True)
+    (variant / "metrics" / "agnn.json").write_text((metrics / "agnn.json").read_text())
+    chosen = {"expert": {"solver": "ipopt"}, "train": {"max_epochs": 5},
+              "architectures": {"agnn": {"edge_geometry": True}}}  # fmt: skip
+    (variant / "params.yaml").write_text(yaml.safe_dump(chosen))
+    text = build_report(params, metrics, empty, empty, empty, tmp_path / "out", variants_dir=variant.parent).read_text()
     assert "## Beyond the paper: 8 to 50 vehicles" in text
+    assert "- this run: labels by `slsqp_fd`, at most 30 epochs, every model as published" in text
+    assert "- geometry: labels by `ipopt`, at most 5 epochs, `edge_geometry: true` for agnn" in text
+    same = next(line for line in text.splitlines() if line.startswith("| A-GNN | ") and line.count("|") == 5)
+    assert len(set(same.strip("| ").split(" | ")[1:])) == 1  # the paper's rows as ours: one mean thrice
     assert "| fixed | 20 | 0 | 50 m, 300 | 0.600 / 0.200 / 1.00e-03 | 0.16 | 0.38 |" in text  # with the anchors
 
 

@@ -27,6 +27,7 @@ from multinav.reporting.imitation_fit import (
     validation_losses,
 )
 from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results, scale_anchors
+from multinav.reporting.variants import committed_variants, describe_run
 from multinav.world.geometry import Footprint
 
 
@@ -164,6 +165,22 @@ def build_report(
         "\n## The paper's claims, checked on this run\n",
         claims_section(metrics),
     ]
+    variants = committed_variants(variants_dir)
+    if variants and metrics:
+        chosen = {"expert": {"solver": params.expert.solver}, "train": {"max_epochs": params.train.max_epochs},
+                  "architectures": {a: o.model_dump(mode="json") for a, o in params.architectures.items()}}  # fmt: skip
+        runs = {"this run": (chosen, metrics), **variants}
+        shown = [m for m in (*TABLE1_MODELS, "agnn_no_concat", "agnn_no_unet", "original", "pursuit")
+                 if any(m in run for _, run in runs.values())]  # fmt: skip
+        sections += [
+            "\n## This run beside the committed variants and the paper\n",
+            "Each variant is a run of another configuration kept in `reports/variants/` "
+            "(`multinav variant`). Per model and run: mean success-to-goal over all rows / over the "
+            "rows with 3 or more vehicles / mean collisions per metre, each row counting once as in "
+            "the paper's tables.\n",
+            "\n".join(f"- {name}: {describe_run(raw)}" for name, (raw, _) in runs.items()) + "\n",
+            tables.runs_table({name: run for name, (_, run) in runs.items()}, shown),
+        ]
     losses, proximity, near_obstacles = {}, {}, {}
     if labels and any(models_dir.glob("*/best.pt")):
         from multinav.training.labels import load_imitation_set

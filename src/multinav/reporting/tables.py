@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from multinav.config import combination_counts, combination_order
+from multinav.evaluation.metrics import headline
 from multinav.reporting.paper import DISPLAY, is_unseen, paper_results
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]  # arch -> combination -> metric -> value
@@ -182,4 +183,36 @@ def scale_table(ours: Mapping[str, Mapping[str, Mapping[str, Mapping]]], anchors
         published = anchors.get(arena, {}).get(key, {})
         cells += ["–" if n not in published else f"{published[n]:g}" for n in names]
         lines.append(f"| {arena} | {v} | {o} | {size} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def paper_rows() -> Metrics:
+    """The paper's rows per model (``{model: {combination: metrics}}``): Table I's five models and
+    the ablations of supplementary Table II."""
+    rows: dict[str, dict] = {}
+    for table in ("table1", "ablation"):
+        for key, models in paper_results()[table].items():
+            for model, values in models.items():
+                rows.setdefault(model, {}).setdefault(key, values)
+    return rows
+
+
+def runs_table(runs: Mapping[str, Metrics], models: Sequence[str]) -> str:
+    """Markdown: one line per model, one column per run of ``runs`` (``{name: metrics}``) and one
+    for the paper; each cell the run's means over its rows
+    (:func:`~multinav.evaluation.metrics.headline`): success-to-goal over every row / over the
+    rows with 3 or more vehicles / collisions per metre."""
+    columns = {**runs, "paper": paper_rows()}
+
+    def cell(rows) -> str:
+        if not rows:
+            return "–"
+        means = headline(rows)
+        return " / ".join((_fmt(means["success"], "success_to_goal"), _fmt(means["success_3plus"], "success_to_goal"),
+                           _fmt(means["collisions_per_m"], "collision_rate")))  # fmt: skip
+
+    lines = ["| model | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    for model in models:
+        lines.append(f"| {DISPLAY.get(model, model)} | "
+                     + " | ".join(cell(run.get(model)) for run in columns.values()) + " |")  # fmt: skip
     return "\n".join(lines)

@@ -95,3 +95,27 @@ def save_variant(
         write_json(out / "summary" / f"{controller}.json", headline(rows))
     register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
     return out
+
+
+def committed_variants(variants_dir: Path = VARIANTS) -> dict[str, tuple[dict, dict[str, dict]]]:
+    """``{name: (its params as a mapping, its per-combination metrics)}`` of every committed
+    variant under ``variants_dir`` with a params file and metrics, in name order."""
+    found = {}
+    for params in sorted(Path(variants_dir).glob("*/params.yaml")):
+        metrics = per_combination_metrics(params.parent / "metrics")
+        if metrics:
+            found[params.parent.name] = (yaml.safe_load(params.read_text()), metrics)
+    return found
+
+
+def describe_run(params: dict) -> str:
+    """What a run's params chose, in one line: the expert that labelled, the epochs, and every
+    per-architecture option (``architectures``), grouped by option."""
+    options: dict[str, list[str]] = {}
+    for arch, overrides in (params.get("architectures") or {}).items():
+        for key, value in (overrides or {}).items():
+            if value is not None:
+                options.setdefault(f"`{key}: {json.dumps(value)}`", []).append(arch)
+    chosen = "; ".join(f"{option} for {', '.join(archs)}" for option, archs in options.items())
+    return (f"labels by `{params['expert']['solver']}`, at most {params['train']['max_epochs']} epochs, "
+            + (chosen or "every model as published"))  # fmt: skip
