@@ -189,6 +189,7 @@ stages:
       cmd: >-
         python pipeline/scale.py --arch ${key} --params params.yaml
         --scenarios data/scenarios/scale.parquet --model ${item.model} --metrics reports/metrics/scale/${key}.json
+        --filtered reports/metrics/scale/${key}_filtered.json
       deps:
         - data/params.valid
         - pipeline/scale.py
@@ -205,6 +206,8 @@ stages:
         - world
       outs:
         - reports/metrics/scale/${key}.json:
+            cache: false
+        - reports/metrics/scale/${key}_filtered.json:   # behind the safety filter ({} unless scale.safety_filter.enabled)
             cache: false
 
   runtime:        # per-step wall time of the expert and every model, one run, batch 1

@@ -2,7 +2,9 @@
 
 The JSON holds ``{arena: {v{N}_o{M}: summary}}``, each summary with the Table I fields plus
 ``arena``, ``start_half_width`` and ``max_steps`` (multinav.evaluation.scale); a controller not
-in ``scale.controllers`` writes ``{}``. Logs one MLflow run in the experiment ``evaluate``.
+in ``scale.controllers`` writes ``{}``. ``--filtered`` gets the same for the controller behind
+the run-time safety filter when ``scale.safety_filter.enabled`` (else ``{}``). Logs one MLflow
+run in the experiment ``evaluate``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ def main() -> None:
     parser.add_argument("--scenarios", type=Path, default=Path("data/scenarios/scale.parquet"))
     parser.add_argument("--model", type=Path, help="checkpoint file or folder (trained archs)")
     parser.add_argument("--metrics", type=Path, required=True)
+    parser.add_argument("--filtered", type=Path, required=True, help="the same behind the safety filter")
     parser.add_argument("--no-mlflow", action="store_true")
     args = parser.parse_args()
 
@@ -36,26 +39,33 @@ def main() -> None:
     scale = params.scale
     if args.arch not in scale.controllers:
         write_json(args.metrics, {})
+        write_json(args.filtered, {})
         print(f"scale@{args.arch}: not in scale.controllers ({', '.join(scale.controllers)}); wrote {{}}")
         return
     rows = read_scenarios(args.scenarios)
-    total = scale.scenario_count()
-    start = time.perf_counter()
-    try:
-        with tqdm(total=total, desc=f"scale {args.arch}", unit="ep") as bar:
-            result = evaluate_scale(args.arch, args.model, scale, params.evaluate, params.world, rows,
-                                    progress=bar.update)  # fmt: skip
-    except ValueError as err:
-        raise SystemExit(f"scale@{args.arch}: {err}") from None
-    seconds = time.perf_counter() - start
-    write_json(args.metrics, result)
-    print(f"scale@{args.arch}: {total} episodes in {seconds:.1f} s -> {args.metrics}")
-    for arena, rows_ in result.items():
-        print(f" {arena}:\n" + "\n".join(summary_lines(rows_)))
-    if not args.no_mlflow:
-        metrics = {"scale/seconds": seconds}
+    runs = {"scale": (False, args.metrics)}
+    if scale.safety_filter.enabled:
+        runs["scale_filtered"] = (True, args.filtered)
+    else:
+        write_json(args.filtered, {})
+    metrics = {}
+    for name, (filtered, out) in runs.items():
+        start = time.perf_counter()
+        try:
+            with tqdm(total=scale.scenario_count(), desc=f"{name} {args.arch}", unit="ep") as bar:
+                result = evaluate_scale(args.arch, args.model, scale, params.evaluate, params.world, rows,
+                                        progress=bar.update, filtered=filtered)  # fmt: skip
+        except ValueError as err:
+            raise SystemExit(f"scale@{args.arch}: {err}") from None
+        seconds = time.perf_counter() - start
+        write_json(out, result)
+        print(f"scale@{args.arch}{' (safety filter)' if filtered else ''}: {scale.scenario_count()} episodes "
+              f"in {seconds:.1f} s -> {out}")  # fmt: skip
+        metrics[f"{name}/seconds"] = seconds
         for arena, rows_ in result.items():
-            metrics |= flat_metrics(f"scale/{arena}", rows_)
+            print(f" {arena}:\n" + "\n".join(summary_lines(rows_)))
+            metrics |= flat_metrics(f"{name}/{arena}", rows_)
+    if not args.no_mlflow:
         log_evaluation(f"scale-{args.arch}", args.arch, args.model, {"scale": scale.model_dump()}, metrics,
                        args.metrics)  # fmt: skip
 

@@ -100,15 +100,29 @@ def test_the_stage_writes_nested_metrics_and_an_empty_file_for_others(tmp_path, 
 
     def stage(arch, *extra):
         cmd = [sys.executable, str(repo_root / "pipeline/scale.py"), "--arch", arch, "--params", "params.yaml",
-               "--scenarios", "scale.parquet", "--metrics", f"out/{arch}.json", "--no-mlflow", *extra]  # fmt: skip
+               "--scenarios", "scale.parquet", "--metrics", f"out/{arch}.json",
+               "--filtered", f"out/{arch}_filtered.json", "--no-mlflow", *extra]  # fmt: skip
         return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+
+    def written(name):
+        return json.loads((tmp_path / "out" / f"{name}.json").read_text())
 
     done = stage("pursuit")
     assert done.returncode == 0, done.stderr
-    metrics = json.loads((tmp_path / "out/pursuit.json").read_text())
+    metrics = written("pursuit")
     assert sorted(metrics["fixed"]) == ["v10_o0", "v8_o0"] and metrics["fixed"]["v8_o0"]["max_steps"] == 300
+    assert written("pursuit_filtered") == {}  # the filter is off
     skipped = stage("original")
-    assert skipped.returncode == 0 and json.loads((tmp_path / "out/original.json").read_text()) == {}
+    assert skipped.returncode == 0 and written("original") == {} and written("original_filtered") == {}
+
+    on = tiny(tmp_path, safety_filter={"enabled": True, "horizon": 4, "margin": 0.0})
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(on.model_dump(mode="json")))
+    done = stage("pursuit")
+    assert done.returncode == 0, done.stderr
+    assert written("pursuit") == metrics  # the policy alone, as before
+    filtered = written("pursuit_filtered")
+    assert {a: sorted(k) for a, k in filtered.items()} == {a: sorted(k) for a, k in metrics.items()}
+    assert filtered != metrics  # the filter changed some pursuit controls in these collision-prone scenes
 
 
 def test_the_report_table_puts_anchors_beside_each_controller():
@@ -116,11 +130,12 @@ def test_the_report_table_puts_anchors_beside_each_controller():
 
     row = {"success_to_goal": 0.5, "all_success_share": 0.1, "collision_rate": 0.002, "start_half_width": 25.0,
            "max_steps": 300}  # fmt: skip
-    ours = {"agnn": {"fixed": {"v20_o0": row}}, "mlp": {}}
+    ours = {"agnn": {"fixed": {"v20_o0": row}}, "agnn_filtered": {"fixed": {"v20_o0": row}}, "mlp": {}}
     anchors = {"fixed": {"v20_o0": {"GNN": 0.16}, "v8_o0": {"GNN": 0.82}}, "growing": {"v50_o25": {"GCBF+": 0.48}}}
     lines = scale_table(ours, anchors).splitlines()
-    head = "| arena | vehicles | obstacles | start square, steps | A-GNN: success / all / coll. per m | GNN | GCBF+ |"
+    head = ("| arena | vehicles | obstacles | start square, steps | A-GNN: success / all / coll. per m | "
+            "A-GNN + safety filter: success / all / coll. per m | GNN | GCBF+ |")  # fmt: skip
     assert lines[0] == head
-    assert "| fixed | 20 | 0 | 50 m, 300 | 0.500 / 0.100 / 2.00e-03 | 0.16 | – |" in lines
-    assert "| fixed | 8 | 0 | – | – | 0.82 | – |" in lines
-    assert lines[-1] == "| growing | 50 | 25 | – | – | – | 0.48 |"
+    assert "| fixed | 20 | 0 | 50 m, 300 | 0.500 / 0.100 / 2.00e-03 | 0.500 / 0.100 / 2.00e-03 | 0.16 | – |" in lines
+    assert "| fixed | 8 | 0 | – | – | – | 0.82 | – |" in lines
+    assert lines[-1] == "| growing | 50 | 25 | – | – | – | – | 0.48 |"

@@ -576,6 +576,18 @@ def arena_max_steps(start_half_width: float) -> int:
     return 100 * math.ceil(1 + 2 * start_half_width / 30.0)
 
 
+class SafetyFilterParams(Block):
+    """A run-time safety filter around the learned policy (:mod:`multinav.evaluation.safety`): a
+    deviation beyond the paper; the policy alone is always evaluated too."""
+
+    enabled: bool = False
+    """Also evaluate every controller with the filter (``reports/metrics/scale/{arch}_filtered.json``)."""
+    horizon: PositiveInt = 5
+    """Steps each vehicle's held control is looked ahead."""
+    margin: NonNegFloat = 0.0
+    """Predicted clearance (m, between circles around the footprints) below which a control is replaced."""
+
+
 class ScaleParams(Block):
     """The ``sample_scale`` and ``scale@{arch}`` stages: beyond the paper, 8 to 50 vehicles."""
 
@@ -590,6 +602,8 @@ class ScaleParams(Block):
         start_half_width=15.0, target_reach=20.0, grows_from=6, combinations=["v10_o0", "v20_o0", "v50_o0", "v50_o25"]
     )
     """The density of the 6-vehicle test layouts at every count."""
+    safety_filter: SafetyFilterParams = SafetyFilterParams()
+    """Each controller again with a run-time safety filter (off: the learned policy alone)."""
 
     def arenas(self) -> dict[str, ArenaParams]:
         return {"fixed": self.fixed, "growing": self.growing}

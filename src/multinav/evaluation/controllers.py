@@ -96,19 +96,25 @@ def evaluate_controller(
     *,
     device: str = "cpu",
     progress=None,
+    safety=None,
 ):
     """Controller ``name`` (weights from ``checkpoint``) in closed loop on the test ``rows`` that
     ``evaluate`` (an :class:`~multinav.config.EvaluateParams`) selects: one
     :class:`~multinav.evaluation.runner.CombinationResult` per combination, in key order, yielded
-    as each finishes. What the ``evaluate`` stage and ``multinav evaluate`` both run."""
+    as each finishes. What the ``evaluate`` stage and ``multinav evaluate`` both run. With
+    ``safety`` (a :class:`~multinav.config.SafetyFilterParams`) the controller drives through the
+    run-time safety filter (:class:`~multinav.evaluation.safety.SafetyFilter`)."""
     import torch
 
     from multinav.evaluation.runner import evaluate_policy
+    from multinav.evaluation.safety import SafetyFilter
     from multinav.world.geometry import Footprint
 
     torch.manual_seed(evaluate.seed)
     policy, independent = load_controller(name, checkpoint, world, device)
     model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
+    if safety is not None:
+        policy = SafetyFilter(policy, model, footprint, horizon=safety.horizon, margin=safety.margin)
     alone = independent if evaluate.step_efficiency else None
     return evaluate_policy(policy, rows, evaluate, model, footprint, alone, progress)
 

@@ -31,11 +31,14 @@ def arena_settings(scale: ScaleParams, evaluate: EvaluateParams) -> dict[str, di
     return out
 
 
-def evaluate_scale(name, checkpoint, scale: ScaleParams, evaluate: EvaluateParams, world: WorldParams, rows,
-                   *, device: str = "cpu", progress=None) -> dict[str, dict[str, dict]]:  # fmt: skip
+def evaluate_scale(
+    name, checkpoint, scale: ScaleParams, evaluate: EvaluateParams, world: WorldParams, rows, *,
+    device: str = "cpu", progress=None, filtered: bool = False,
+) -> dict[str, dict[str, dict]]:  # fmt: skip
     """``{arena: {v{N}_o{M}: summary}}`` of controller ``name`` on the scale grid's ``rows``; each
-    summary has the Table I fields plus ``arena``, ``start_half_width`` and ``max_steps``. A
-    ``ValueError`` names a combination with too few scenarios before any episode runs."""
+    summary has the Table I fields plus ``arena``, ``start_half_width`` and ``max_steps``. With
+    ``filtered`` the controller drives through ``scale.safety_filter``. A ``ValueError`` names a
+    combination with too few scenarios before any episode runs."""
     by_arena: dict[str, list] = {}
     for row in rows:
         by_arena.setdefault(scenario_split(row[0]).removeprefix("scale-"), []).append(row)
@@ -46,12 +49,13 @@ def evaluate_scale(name, checkpoint, scale: ScaleParams, evaluate: EvaluateParam
                 select_scenarios(by_arena.get(arena, []), cfg.combinations, cfg.scenarios_per_combination)
             except ValueError as err:
                 raise ValueError(f"scale grid, arena {arena}: {err} (dvc repro sample_scale)") from None
+    safety = scale.safety_filter if filtered else None
     out: dict[str, dict[str, dict]] = {}
     for arena, combos in settings.items():
         geometry = scale.arenas()[arena]
         for key, cfg in combos.items():
             (result,) = evaluate_controller(name, checkpoint, cfg, world, by_arena[arena], device=device,
-                                            progress=progress)  # fmt: skip
+                                            progress=progress, safety=safety)  # fmt: skip
             width = geometry.half_width(combination_counts(key)[0])
             out.setdefault(arena, {})[key] = {**result.summary, "arena": arena, "start_half_width": width,
                                               "max_steps": cfg.max_steps}  # fmt: skip

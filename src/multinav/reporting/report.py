@@ -269,7 +269,10 @@ def build_report(
             "the count (start half-width 15 m · √(N/6), target reach 20 m · √(N/6): the density of the "
             "6-vehicle test layouts) at 10-50 vehicles; the step budget is 100 · ⌈1 + L / 30 m⌉ for a "
             "start square of side L. Per controller: success-to-goal / share of episodes where every "
-            f"vehicle succeeds / collisions per metre. Published columns: {anchors['source']}.\n",
+            f"vehicle succeeds / collisions per metre. A column '+ safety filter' is the same controller "
+            "behind the run-time safety filter (`scale.safety_filter`: each vehicle's control held "
+            "and looked ahead, replaced where it would lose clearance); the controller alone keeps its "
+            f"own column. Published columns: {anchors['source']}.\n",
             tables.scale_table(scale, anchors),
         ]
     if runtime:

@@ -156,6 +156,12 @@ def runtime_table(runtime: Mapping[str, Mapping[str, float | None]], models: Seq
     return "\n".join(lines)
 
 
+def _controller(name: str) -> str:
+    """A controller's display name; ``{arch}_filtered`` is that controller behind the safety filter."""
+    base = name.removesuffix("_filtered")
+    return DISPLAY.get(base, base) + (" + safety filter" if base != name else "")
+
+
 def scale_table(ours: Mapping[str, Mapping[str, Mapping[str, Mapping]]], anchors: Mapping[str, Mapping]) -> str:
     """Markdown: the scale grid, one line per arena and combination; per controller of ``ours``
     (``{controller: {arena: {key: summary}}}``) its success / all-success share / collisions per
@@ -168,7 +174,7 @@ def scale_table(ours: Mapping[str, Mapping[str, Mapping[str, Mapping]]], anchors
     names = list(dict.fromkeys(n for arena in anchors.values() if isinstance(arena, Mapping)
                                for entry in arena.values() for n in entry))  # fmt: skip
     head = ["arena", "vehicles", "obstacles", "start square, steps"]
-    head += [f"{DISPLAY.get(c, c)}: success / all / coll. per m" for c in controllers] + names
+    head += [f"{_controller(c)}: success / all / coll. per m" for c in controllers] + names
     lines = ["| " + " | ".join(head) + " |", "|---|---:|---:|---|" + "---:|" * (len(controllers) + len(names))]
     for arena, key in rows:
         v, o = combination_counts(key)

@@ -1,0 +1,92 @@
+"""A run-time safety filter around any policy (a named deviation, off by default).
+
+The learned controller proposes u_i = [pedal, steering] for every vehicle i. The filter looks
+``horizon`` steps ahead with every control held constant: vehicle i under each candidate c of a
+small set (its own proposal first), every other vehicle j under its proposal u_j. With r the
+radius of the circle around a vehicle's footprint rectangle (half its diagonal), the predicted
+clearance of (i, c) is
+
+    g_i(c) = min_{k = 1..h} min( min_{j != i} |p_i^c(k) - p_j(k)| - 2 r,
+                                 min_o |p_i^c(k) - o| - rho_o - r )
+
+over the other vehicles j and the obstacles o (centre o, radius rho_o) of the scene. A vehicle
+keeps its proposal while g_i(u_i) >= ``margin``; otherwise it takes the candidate of largest
+clearance, the nearest to its proposal among equals. The candidates are every pair of a pedal in
+{proposal, full brake, 0} and a steering in {proposal, -s, -s/2, 0, s/2, s} (s the steering
+bound). Each vehicle decides against the others' proposals, not their filtered controls, so the
+step is one batched computation.
+
+Circles contain the rectangles, so a positive clearance is a sufficient (not a necessary) test of
+no contact at the predicted states; the filter changes nothing when every vehicle's proposal keeps
+its margin over the horizon.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multinav.evaluation.closed_loop import Policy
+from multinav.world.batch import SceneBatch
+from multinav.world.dynamics import BicycleModel
+from multinav.world.geometry import Footprint
+
+
+class SafetyFilter:
+    """``policy`` with its controls replaced where the held-control prediction loses ``margin``
+    (module docstring). Callable like any policy; keeps no state between calls."""
+
+    def __init__(self, policy: Policy, model: BicycleModel, footprint: Footprint, horizon: int = 5,
+                 margin: float = 0.0):  # fmt: skip
+        if horizon < 1:
+            raise ValueError(f"the safety filter's horizon must be at least 1 step, got {horizon}")
+        self.policy, self.model, self.horizon, self.margin = policy, model, horizon, margin
+        self.radius = float(np.hypot(footprint.length / 2, footprint.width / 2))
+        s = model.steer_max
+        self._steers = np.array([np.nan, -s, -s / 2, 0.0, s / 2, s])  # nan: the proposal's
+        self._pedals = np.array([np.nan, -model.pedal_max, 0.0])
+
+    def __getattr__(self, name: str):
+        # start_episodes / keep_episodes of a stateful policy pass through
+        if name in ("start_episodes", "keep_episodes"):
+            return getattr(self.policy, name)
+        raise AttributeError(name)
+
+    def candidates(self, proposal: np.ndarray) -> np.ndarray:
+        """(B, N, C, 2): every candidate control of every vehicle, its proposal first."""
+        pedal = np.where(np.isnan(self._pedals), proposal[..., None, 0], self._pedals)  # (B, N, P)
+        steer = np.where(np.isnan(self._steers), proposal[..., None, 1], self._steers)  # (B, N, S)
+        grid = np.stack(np.broadcast_arrays(pedal[..., :, None], steer[..., None, :]), -1)  # (B, N, P, S, 2)
+        return grid.reshape(*proposal.shape[:2], -1, 2)
+
+    def _held(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """Positions (..., h, 2) at steps 1..h of ``states`` (..., 4) under ``controls`` (..., 2) held."""
+        held = np.broadcast_to(controls[..., None, :], (*controls.shape[:-1], self.horizon, 2))
+        return self.model.rollout(states, held)[..., 1:, :2]
+
+    def clearances(self, batch: SceneBatch, proposal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The candidates (B, N, C, 2) and their predicted clearances g (B, N, C)."""
+        cands = self.candidates(proposal)
+        n = proposal.shape[1]
+        mine = self._held(np.broadcast_to(batch.states[:, :, None], (*cands.shape[:3], 4)), cands)  # (B,N,C,h,2)
+        others = self._held(batch.states, proposal)  # (B, N, h, 2)
+        gap = np.linalg.norm(mine[:, :, None] - others[:, None, :, None], axis=-1) - 2 * self.radius  # (B,N,N,C,h)
+        pair = batch.vehicle_mask[:, None, :] & ~np.eye(n, dtype=bool)  # (B, N, N): j a real other vehicle
+        g = np.where(pair[..., None, None], gap, np.inf).min(axis=(2, 4))  # (B, N, C)
+        if batch.obstacles.shape[1]:
+            obs = batch.obstacles
+            rho = np.linalg.norm(mine[:, :, :, :, None] - obs[:, None, None, None, :, :2], axis=-1)
+            edge = rho - obs[:, None, None, None, :, 2] - self.radius  # (B, N, C, h, M)
+            edge = np.where(batch.obstacle_mask[:, None, None, None], edge, np.inf)
+            g = np.minimum(g, edge.min(axis=(3, 4)))
+        return cands, g
+
+    def __call__(self, batch: SceneBatch) -> np.ndarray:
+        proposal = self.model.clip_control(np.asarray(self.policy(batch), dtype=float))
+        cands, g = self.clearances(batch, proposal)
+        unsafe = (g[..., 0] < self.margin) & batch.vehicle_mask
+        if not unsafe.any():
+            return proposal
+        deviation = np.abs(cands - proposal[:, :, None]).sum(-1)  # ties: the nearest to the proposal
+        best = np.lexsort((deviation, -g), axis=-1)[..., 0]  # (B, N): largest g, then least deviation
+        chosen = np.take_along_axis(cands, best[..., None, None], 2)[:, :, 0]
+        return np.where(unsafe[..., None], chosen, proposal)
