@@ -221,6 +221,7 @@ scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arc
     target_reach: 20.0
     grows_from: 6
     combinations: [v10_o0, v20_o0, v50_o0, v50_o25]
+  radius: null    # a distance gate (m) for every model's graph here; null: each model's own (the released one: dense)
   safety_filter:  # beyond the paper: each controller again with a run-time safety filter (the policy alone is kept)
     enabled: false
     horizon: 5      # steps each vehicle's held control is looked ahead

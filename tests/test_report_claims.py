@@ -170,7 +170,7 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
 
     (metrics / "scale").mkdir()
     row = {"success_to_goal": 0.6, "all_success_share": 0.2, "collision_rate": 0.001, "start_half_width": 25.0,
-           "max_steps": 300}  # fmt: skip
+           "max_steps": 300, "radius": 10.0}  # fmt: skip
     (metrics / "scale" / "agnn.json").write_text(json.dumps({"fixed": {"v20_o0": row}}))
     (metrics / "scale" / "mlp.json").write_text("{}")
     variant = tmp_path / "variants" / "geometry"
@@ -181,6 +181,7 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
     (variant / "params.yaml").write_text(yaml.safe_dump(chosen))
     text = build_report(params, metrics, empty, empty, empty, tmp_path / "out", variants_dir=variant.parent).read_text()
     assert "## Beyond the paper: 8 to 50 vehicles" in text
+    assert "Every model's graph here was gated at 10 m (`scale.radius`)." in text
     assert "- this run: labels by `slsqp_fd`, at most 30 epochs, every model as published" in text
     assert "- geometry: labels by `ipopt`, at most 5 epochs, `edge_geometry: true` for agnn" in text
     same = next(line for line in text.splitlines() if line.startswith("| A-GNN | ") and line.count("|") == 5)

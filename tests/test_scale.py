@@ -83,7 +83,7 @@ def test_evaluate_scale_runs_each_arena_at_its_budget_and_names_missing_scenario
     assert (row["arena"], row["max_steps"], row["episodes"]) == ("growing", 300, 3)
     assert row["start_half_width"] == pytest.approx(15 * math.sqrt(2))
     assert row["step_efficiency"] is None  # no one-at-a-time rerun on the scale grid
-    assert 0 <= row["success_to_goal"] <= 1
+    assert 0 <= row["success_to_goal"] <= 1 and row["radius"] is None
     with pytest.raises(ValueError, match="scale grid, arena growing: .*v12_o3"):
         evaluate_scale("pursuit", None, params.scale, params.evaluate, params.world, rows[:-1])
 
@@ -139,3 +139,20 @@ def test_the_report_table_puts_anchors_beside_each_controller():
     assert "| fixed | 20 | 0 | 50 m, 300 | 0.500 / 0.100 / 2.00e-03 | 0.500 / 0.100 / 2.00e-03 | 0.16 | – |" in lines
     assert "| fixed | 8 | 0 | – | – | – | 0.82 | – |" in lines
     assert lines[-1] == "| growing | 50 | 25 | – | – | – | – | 0.48 |"
+
+
+def test_scale_radius_gates_the_released_models_graph(tmp_path):
+    from multinav.evaluation.controllers import load_controller
+    from multinav.world.batch import SceneBatch
+
+    params = tiny(tmp_path, radius=6.0, fixed={"start_half_width": 25.0, "target_reach": 20.0,
+                                               "combinations": ["v8_o0"]})  # fmt: skip
+    (_, _, scene), *_ = draw_scale(params.scale, params.sample.seed, params.sample.layout)
+    batch = SceneBatch.from_scenarios([scene])
+    dense, _ = load_controller("original", None, params.world)
+    gated, alone = load_controller("original", None, params.world, radius=params.scale.radius)
+    assert dense.radius is None and gated.radius == alone.radius == 6.0
+    graph = gated.graph(batch)
+    src, dst = graph.edge_index.numpy()
+    assert 0 < len(src) < len(dense.graph(batch).edge_index[0])  # the 50 m square leaves far pairs out
+    assert not np.allclose(gated(batch), dense(batch))

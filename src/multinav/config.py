@@ -602,6 +602,9 @@ class ScaleParams(Block):
         start_half_width=15.0, target_reach=20.0, grows_from=6, combinations=["v10_o0", "v20_o0", "v50_o0", "v50_o25"]
     )
     """The density of the 6-vehicle test layouts at every count."""
+    radius: PositiveFloat | None = None
+    """A distance gate (m) for every model's graph on the grid (None: each model's own ``model.radius``;
+    the released checkpoint's is dense)."""
     safety_filter: SafetyFilterParams = SafetyFilterParams()
     """Each controller again with a run-time safety filter (off: the learned policy alone)."""
 

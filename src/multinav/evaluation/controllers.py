@@ -41,12 +41,13 @@ def checkpoint_file(path: str | Path) -> Path:
 
 
 def load_controller(
-    name: str, checkpoint: str | Path | None, world: WorldParams, device: str = "cpu"
+    name: str, checkpoint: str | Path | None, world: WorldParams, device: str = "cpu", radius: float | None = None
 ) -> tuple[Policy, Policy]:
     """(policy, the same policy without vehicle-vehicle edges) for controller ``name``.
 
     ``checkpoint`` is required for trained architectures; ``original`` loads the released weights
-    (from ``checkpoint`` if given) and ``pursuit`` needs none.
+    (from ``checkpoint`` if given) and ``pursuit`` needs none. ``radius`` gates the graphs the
+    model sees at that distance (None: the model's own gate, ``model.radius`` of its training).
     """
     names = controller_names()
     if name not in names:
@@ -68,8 +69,8 @@ def load_controller(
         model, meta = load_checkpoint(checkpoint_file(checkpoint))
         if meta["architecture"] != name:
             raise ValueError(f"{checkpoint}: holds a {meta['architecture']!r} model, not {name!r}")
-    joint = ModelPolicy(model, vehicle_edges=True, device=device)
-    alone = ModelPolicy(model, vehicle_edges=False, device=device)
+    joint = ModelPolicy(model, vehicle_edges=True, radius=radius, device=device)
+    alone = ModelPolicy(model, vehicle_edges=False, radius=radius, device=device)
     return joint, alone
 
 
@@ -97,13 +98,15 @@ def evaluate_controller(
     device: str = "cpu",
     progress=None,
     safety=None,
+    radius: float | None = None,
 ):
     """Controller ``name`` (weights from ``checkpoint``) in closed loop on the test ``rows`` that
     ``evaluate`` (an :class:`~multinav.config.EvaluateParams`) selects: one
     :class:`~multinav.evaluation.runner.CombinationResult` per combination, in key order, yielded
     as each finishes. What the ``evaluate`` stage and ``multinav evaluate`` both run. With
     ``safety`` (a :class:`~multinav.config.SafetyFilterParams`) the controller drives through the
-    run-time safety filter (:class:`~multinav.evaluation.safety.SafetyFilter`)."""
+    run-time safety filter (:class:`~multinav.evaluation.safety.SafetyFilter`); ``radius`` as in
+    :func:`load_controller`."""
     import torch
 
     from multinav.evaluation.runner import evaluate_policy
@@ -111,7 +114,7 @@ def evaluate_controller(
     from multinav.world.geometry import Footprint
 
     torch.manual_seed(evaluate.seed)
-    policy, independent = load_controller(name, checkpoint, world, device)
+    policy, independent = load_controller(name, checkpoint, world, device, radius=radius)
     model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
     if safety is not None:
         policy = SafetyFilter(policy, model, footprint, horizon=safety.horizon, margin=safety.margin)

@@ -36,8 +36,9 @@ def evaluate_scale(
     device: str = "cpu", progress=None, filtered: bool = False,
 ) -> dict[str, dict[str, dict]]:  # fmt: skip
     """``{arena: {v{N}_o{M}: summary}}`` of controller ``name`` on the scale grid's ``rows``; each
-    summary has the Table I fields plus ``arena``, ``start_half_width`` and ``max_steps``. With
-    ``filtered`` the controller drives through ``scale.safety_filter``. A ``ValueError`` names a
+    summary has the Table I fields plus ``arena``, ``start_half_width``, ``max_steps`` and
+    ``radius`` (``scale.radius``, the graphs' gate; None: each model's own). With ``filtered`` the
+    controller drives through ``scale.safety_filter``. A ``ValueError`` names a
     combination with too few scenarios before any episode runs."""
     by_arena: dict[str, list] = {}
     for row in rows:
@@ -55,8 +56,8 @@ def evaluate_scale(
         geometry = scale.arenas()[arena]
         for key, cfg in combos.items():
             (result,) = evaluate_controller(name, checkpoint, cfg, world, by_arena[arena], device=device,
-                                            progress=progress, safety=safety)  # fmt: skip
+                                            progress=progress, safety=safety, radius=scale.radius)  # fmt: skip
             width = geometry.half_width(combination_counts(key)[0])
             out.setdefault(arena, {})[key] = {**result.summary, "arena": arena, "start_half_width": width,
-                                              "max_steps": cfg.max_steps}  # fmt: skip
+                                              "max_steps": cfg.max_steps, "radius": scale.radius}  # fmt: skip
     return out

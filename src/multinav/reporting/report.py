@@ -106,6 +106,15 @@ def deviations(params: Params) -> str:
     return "\n".join(["- options changed from their defaults (README, Deviations):", *(f"  {x}" for x in lines)])
 
 
+def _gate_note(scale: dict) -> str:
+    """A sentence naming the distance gate the scale grid ran every graph with, if it had one."""
+    gates = {row.get("radius") for arenas in scale.values() for rows in arenas.values() for row in rows.values()}
+    gates -= {None}
+    if not gates:
+        return ""
+    return f" Every model's graph here was gated at {', '.join(f'{g:g}' for g in sorted(gates))} m (`scale.radius`)."
+
+
 def variant_imitation(variants_dir: Path) -> dict[str, dict]:
     """``{variant: its imitation.json}`` for the committed variants that have one."""
     found = {}
@@ -272,7 +281,7 @@ def build_report(
             f"vehicle succeeds / collisions per metre. A column '+ safety filter' is the same controller "
             "behind the run-time safety filter (`scale.safety_filter`: each vehicle's control held "
             "and looked ahead, replaced where it would lose clearance); the controller alone keeps its "
-            f"own column. Published columns: {anchors['source']}.\n",
+            f"own column.{_gate_note(scale)} Published columns: {anchors['source']}.\n",
             tables.scale_table(scale, anchors),
         ]
     if runtime:
