@@ -63,30 +63,46 @@ class SafetyFilter:
         held = np.broadcast_to(controls[..., None, :], (*controls.shape[:-1], self.horizon, 2))
         return self.model.rollout(states, held)[..., 1:, :2]
 
-    def clearances(self, batch: SceneBatch, proposal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The candidates (B, N, C, 2) and their predicted clearances g (B, N, C)."""
-        cands = self.candidates(proposal)
-        n = proposal.shape[1]
-        mine = self._held(np.broadcast_to(batch.states[:, :, None], (*cands.shape[:3], 4)), cands)  # (B,N,C,h,2)
-        others = self._held(batch.states, proposal)  # (B, N, h, 2)
-        gap = np.linalg.norm(mine[:, :, None] - others[:, None, :, None], axis=-1) - 2 * self.radius  # (B,N,N,C,h)
-        pair = batch.vehicle_mask[:, None, :] & ~np.eye(n, dtype=bool)  # (B, N, N): j a real other vehicle
-        g = np.where(pair[..., None, None], gap, np.inf).min(axis=(2, 4))  # (B, N, C)
+    def _gaps(self, batch: SceneBatch, others: np.ndarray, rows: np.ndarray, vehicles: np.ndarray,
+              controls: np.ndarray) -> np.ndarray:  # fmt: skip
+        """g (K, C) of vehicle ``vehicles[k]`` of scene ``rows[k]`` under each of ``controls`` (K, C, 2)
+        held, against ``others`` (B, N, h, 2), the held proposals' positions."""
+        start = batch.states[rows, vehicles]  # (K, 4)
+        mine = self._held(np.broadcast_to(start[:, None], (*controls.shape[:2], 4)), controls)  # (K, C, h, 2)
+        gap = np.linalg.norm(mine[:, None] - others[rows][:, :, None], axis=-1) - 2 * self.radius  # (K, N, C, h)
+        pair = batch.vehicle_mask[rows] & (np.arange(others.shape[1]) != vehicles[:, None])  # (K, N): real others
+        g = np.where(pair[:, :, None, None], gap, np.inf).min(axis=(1, 3))
         if batch.obstacles.shape[1]:
-            obs = batch.obstacles
-            rho = np.linalg.norm(mine[:, :, :, :, None] - obs[:, None, None, None, :, :2], axis=-1)
-            edge = rho - obs[:, None, None, None, :, 2] - self.radius  # (B, N, C, h, M)
-            edge = np.where(batch.obstacle_mask[:, None, None, None], edge, np.inf)
-            g = np.minimum(g, edge.min(axis=(3, 4)))
+            obs = batch.obstacles[rows]  # (K, M, 3)
+            rho = np.linalg.norm(mine[:, :, :, None] - obs[:, None, None, :, :2], axis=-1)  # (K, C, h, M)
+            edge = np.where(batch.obstacle_mask[rows][:, None, None], rho - obs[:, None, None, :, 2] - self.radius,
+                            np.inf)  # fmt: skip
+            g = np.minimum(g, edge.min(axis=(2, 3)))
+        return g
+
+    def clearances(self, batch: SceneBatch, proposal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The candidates (B, N, C, 2) and their predicted clearances g (B, N, C); padded vehicle
+        slots get +inf."""
+        cands = self.candidates(proposal)
+        others = self._held(batch.states, proposal)
+        rows, vehicles = np.nonzero(batch.vehicle_mask)
+        g = np.full(cands.shape[:3], np.inf)
+        g[rows, vehicles] = self._gaps(batch, others, rows, vehicles, cands[rows, vehicles])
         return cands, g
 
     def __call__(self, batch: SceneBatch) -> np.ndarray:
         proposal = self.model.clip_control(np.asarray(self.policy(batch), dtype=float))
-        cands, g = self.clearances(batch, proposal)
-        unsafe = (g[..., 0] < self.margin) & batch.vehicle_mask
+        others = self._held(batch.states, proposal)
+        rows, vehicles = np.nonzero(batch.vehicle_mask)
+        own = self._gaps(batch, others, rows, vehicles, proposal[rows, vehicles][:, None])[:, 0]
+        unsafe = own < self.margin
         if not unsafe.any():
             return proposal
-        deviation = np.abs(cands - proposal[:, :, None]).sum(-1)  # ties: the nearest to the proposal
-        best = np.lexsort((deviation, -g), axis=-1)[..., 0]  # (B, N): largest g, then least deviation
-        chosen = np.take_along_axis(cands, best[..., None, None], 2)[:, :, 0]
-        return np.where(unsafe[..., None], chosen, proposal)
+        rows, vehicles = rows[unsafe], vehicles[unsafe]  # only these vehicles try the candidates
+        cands = self.candidates(proposal)[rows, vehicles]  # (K, C, 2)
+        g = self._gaps(batch, others, rows, vehicles, cands)
+        deviation = np.abs(cands - proposal[rows, vehicles][:, None]).sum(-1)  # ties: the nearest to the proposal
+        best = np.lexsort((deviation, -g), axis=-1)[:, 0]  # largest g, then least deviation
+        out = proposal.copy()
+        out[rows, vehicles] = cands[np.arange(len(rows)), best]
+        return out
