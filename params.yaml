@@ -226,3 +226,4 @@ scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arc
     enabled: false
     horizon: 5      # steps each vehicle's held control is looked ahead
     margin: 0.0     # m of predicted clearance below which a vehicle's control is replaced
+    passes: 5       # rounds of checks, each against the others' controls of the round before

@@ -91,6 +91,26 @@ def test_head_on_vehicles_take_the_candidate_of_largest_clearance():
                               proposal)  # fmt: skip
 
 
-def test_the_horizon_must_be_a_step_at_least():
-    with pytest.raises(ValueError, match="at least 1 step"):
-        SafetyFilter(Fixed(np.zeros((1, 1, 2))), MODEL, FOOTPRINT, horizon=0)
+def test_more_passes_end_where_each_vehicle_keeps_its_margin_or_has_no_better_candidate():
+    # a crowd heading for its centre: the first pass decides against proposals that later change
+    rng = np.random.default_rng(1)
+    angle = np.linspace(0, 2 * np.pi, 8, endpoint=False) + rng.uniform(-0.2, 0.2, 8)
+    starts = np.column_stack([7 * np.cos(angle), 7 * np.sin(angle), angle + np.pi, np.full(8, 4.0)])
+    batch = SceneBatch.from_scenarios([_scene(starts, [[0.0, 0.0, 1.0]])])
+    proposal = np.tile([1.0, 0.0], (1, 8, 1))
+    one = SafetyFilter(Fixed(proposal), MODEL, FOOTPRINT, horizon=5, passes=1)
+    many = SafetyFilter(Fixed(proposal), MODEL, FOOTPRINT, horizon=5, passes=50)
+    first, final = one(batch), many(batch)
+    assert not np.array_equal(first, final)  # later rounds revised the first decisions
+    assert 1 < many.rounds < 50  # and came to rest (a crowd may also keep cycling: passes bounds it)
+    cands = many.candidates(proposal)
+    for i in range(8):  # brute force against the others' final controls
+        own = _brute_clearance(batch, final, 0, i, final[0, i], 5, many.radius)
+        best = max(_brute_clearance(batch, final, 0, i, c, 5, many.radius) for c in cands[0, i])
+        assert own >= 0.0 or own == pytest.approx(best, abs=1e-9), i
+
+
+def test_the_horizon_and_passes_are_one_at_least():
+    for bad in ({"horizon": 0}, {"passes": 0}):
+        with pytest.raises(ValueError, match="at least 1"):
+            SafetyFilter(Fixed(np.zeros((1, 1, 2))), MODEL, FOOTPRINT, **bad)

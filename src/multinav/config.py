@@ -586,6 +586,8 @@ class SafetyFilterParams(Block):
     """Steps each vehicle's held control is looked ahead."""
     margin: NonNegFloat = 0.0
     """Predicted clearance (m, between circles around the footprints) below which a control is replaced."""
+    passes: PositiveInt = 5
+    """Rounds of checks, each against the others' controls of the round before (fewer if none changes)."""
 
 
 class ScaleParams(Block):

@@ -117,7 +117,8 @@ def evaluate_controller(
     policy, independent = load_controller(name, checkpoint, world, device, radius=radius)
     model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
     if safety is not None:
-        policy = SafetyFilter(policy, model, footprint, horizon=safety.horizon, margin=safety.margin)
+        policy = SafetyFilter(policy, model, footprint, horizon=safety.horizon, margin=safety.margin,
+                              passes=safety.passes)  # fmt: skip
     alone = independent if evaluate.step_efficiency else None
     return evaluate_policy(policy, rows, evaluate, model, footprint, alone, progress)
 

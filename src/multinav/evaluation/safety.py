@@ -13,8 +13,9 @@ over the other vehicles j and the obstacles o (centre o, radius rho_o) of the sc
 keeps its proposal while g_i(u_i) >= ``margin``; otherwise it takes the candidate of largest
 clearance, the nearest to its proposal among equals. The candidates are every pair of a pedal in
 {proposal, full brake, 0} and a steering in {proposal, -s, -s/2, 0, s/2, s} (s the steering
-bound). Each vehicle decides against the others' proposals, not their filtered controls, so the
-step is one batched computation.
+bound). In the first of ``passes`` rounds each vehicle decides against the others' proposals; in
+each later round every vehicle is checked again against the others' controls of the round
+before (one batched computation a round), until no control changes.
 
 Circles contain the rectangles, so a positive clearance is a sufficient (not a necessary) test of
 no contact at the predicted states; the filter changes nothing when every vehicle's proposal keeps
@@ -33,13 +34,14 @@ from multinav.world.geometry import Footprint
 
 class SafetyFilter:
     """``policy`` with its controls replaced where the held-control prediction loses ``margin``
-    (module docstring). Callable like any policy; keeps no state between calls."""
+    (module docstring), over at most ``passes`` rounds. Callable like any policy; keeps no state
+    between calls."""
 
     def __init__(self, policy: Policy, model: BicycleModel, footprint: Footprint, horizon: int = 5,
-                 margin: float = 0.0):  # fmt: skip
-        if horizon < 1:
-            raise ValueError(f"the safety filter's horizon must be at least 1 step, got {horizon}")
-        self.policy, self.model, self.horizon, self.margin = policy, model, horizon, margin
+                 margin: float = 0.0, passes: int = 1):  # fmt: skip
+        if horizon < 1 or passes < 1:
+            raise ValueError(f"the safety filter needs a horizon and passes of at least 1, got {horizon}, {passes}")
+        self.policy, self.model, self.horizon, self.margin, self.passes = policy, model, horizon, margin, passes
         self.radius = float(np.hypot(footprint.length / 2, footprint.width / 2))
         s = model.steer_max
         self._steers = np.array([np.nan, -s, -s / 2, 0.0, s / 2, s])  # nan: the proposal's
@@ -92,17 +94,31 @@ class SafetyFilter:
 
     def __call__(self, batch: SceneBatch) -> np.ndarray:
         proposal = self.model.clip_control(np.asarray(self.policy(batch), dtype=float))
-        others = self._held(batch.states, proposal)
+        out, self.rounds = proposal, 0  # rounds: how many the last call ran
+        while self.rounds < self.passes:
+            self.rounds += 1
+            out, changed = self._filter_pass(batch, proposal, out)
+            if not changed:
+                break
+        return out
+
+    def _filter_pass(self, batch: SceneBatch, proposal: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, bool]:
+        """One pass: each vehicle checked against the others' ``current`` controls held; the new
+        controls, and whether any changed."""
+        others = self._held(batch.states, current)
         rows, vehicles = np.nonzero(batch.vehicle_mask)
-        own = self._gaps(batch, others, rows, vehicles, proposal[rows, vehicles][:, None])[:, 0]
+        own = self._gaps(batch, others, rows, vehicles, current[rows, vehicles][:, None])[:, 0]
         unsafe = own < self.margin
         if not unsafe.any():
-            return proposal
+            return current, False
         rows, vehicles = rows[unsafe], vehicles[unsafe]  # only these vehicles try the candidates
         cands = self.candidates(proposal)[rows, vehicles]  # (K, C, 2)
         g = self._gaps(batch, others, rows, vehicles, cands)
         deviation = np.abs(cands - proposal[rows, vehicles][:, None]).sum(-1)  # ties: the nearest to the proposal
         best = np.lexsort((deviation, -g), axis=-1)[:, 0]  # largest g, then least deviation
-        out = proposal.copy()
-        out[rows, vehicles] = cands[np.arange(len(rows)), best]
-        return out
+        chosen = cands[np.arange(len(rows)), best]
+        if np.array_equal(chosen, current[rows, vehicles]):
+            return current, False
+        out = current.copy()
+        out[rows, vehicles] = chosen
+        return out, True
