@@ -34,8 +34,8 @@ from multinav.world.geometry import Footprint
 
 class SafetyFilter:
     """``policy`` with its controls replaced where the held-control prediction loses ``margin``
-    (module docstring), over at most ``passes`` rounds. Callable like any policy; keeps no state
-    between calls."""
+    (module docstring), over at most ``passes`` rounds. Callable like any policy; carries nothing
+    from one call to the next (``rounds`` only reports how many rounds the last call ran)."""
 
     def __init__(self, policy: Policy, model: BicycleModel, footprint: Footprint, horizon: int = 5,
                  margin: float = 0.0, passes: int = 1):  # fmt: skip
