@@ -37,19 +37,20 @@ def main() -> None:
     if args.arch not in controller_names():
         parser.error(f"unknown architecture {args.arch!r}; choose one of {', '.join(controller_names())}")
     scale = params.scale
-    if args.arch not in scale.controllers:
-        write_json(args.metrics, {})
-        write_json(args.filtered, {})
-        print(f"scale@{args.arch}: not in scale.controllers ({', '.join(scale.controllers)}); wrote {{}}")
+    listed = args.arch in scale.controllers
+    runs = {"scale": (False, args.metrics, listed),
+            "scale_filtered": (True, args.filtered, listed and scale.safety_filter.enabled)}  # fmt: skip
+    for name, (_, out, wanted) in list(runs.items()):
+        if not wanted:
+            del runs[name]
+            write_json(out, {})
+            why = "scale.safety_filter.enabled is false" if listed else "not in scale.controllers"
+            print(f"scale@{args.arch}: {why}; wrote {{}} to {out}")
+    if not runs:
         return
     rows = read_scenarios(args.scenarios)
-    runs = {"scale": (False, args.metrics)}
-    if scale.safety_filter.enabled:
-        runs["scale_filtered"] = (True, args.filtered)
-    else:
-        write_json(args.filtered, {})
     metrics = {}
-    for name, (filtered, out) in runs.items():
+    for name, (filtered, out, _) in runs.items():
         start = time.perf_counter()
         try:
             with tqdm(total=scale.scenario_count(), desc=f"{name} {args.arch}", unit="ep") as bar:

@@ -19,6 +19,7 @@ from typing import Any
 
 TABLE1_MODELS = ("agnn", "gain", "transformer", "edgeconv", "mlp")
 ABLATION_VARIANTS = ("agnn", "agnn_no_concat", "agnn_no_unet", "transformer")
+REPORT_ORDER = (*TABLE1_MODELS, "agnn_no_concat", "agnn_no_unet", "original", "pursuit")  # every table's rows
 DISPLAY = {
     "agnn": "A-GNN",
     "gain": "GAIN",

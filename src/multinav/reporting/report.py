@@ -26,7 +26,7 @@ from multinav.reporting.imitation_fit import (
     proximity_table,
     validation_losses,
 )
-from multinav.reporting.paper import DISPLAY, TABLE1_MODELS, paper_results, scale_anchors
+from multinav.reporting.paper import DISPLAY, REPORT_ORDER, paper_results, scale_anchors
 from multinav.reporting.variants import committed_variants, describe_run
 from multinav.world.geometry import Footprint
 
@@ -179,8 +179,7 @@ def build_report(
         chosen = {"expert": {"solver": params.expert.solver}, "train": {"max_epochs": params.train.max_epochs},
                   "architectures": {a: o.model_dump(mode="json") for a, o in params.architectures.items()}}  # fmt: skip
         runs = {"this run": (chosen, metrics), **variants}
-        shown = [m for m in (*TABLE1_MODELS, "agnn_no_concat", "agnn_no_unet", "original", "pursuit")
-                 if any(m in run for _, run in runs.values())]  # fmt: skip
+        shown = [m for m in REPORT_ORDER if any(m in run for _, run in runs.values())]
         sections += [
             "\n## This run beside the committed variants and the paper\n",
             "Each variant is a run of another configuration kept in `reports/variants/` "
@@ -239,7 +238,7 @@ def build_report(
         "\n## Table I: the five models\n",
         tables.table1(metrics),
     ]
-    breakdown = failure_breakdown(eval_dir, (*TABLE1_MODELS, "original"))
+    breakdown = failure_breakdown(eval_dir, REPORT_ORDER)
     if breakdown:
         sections += [
             "\n### Why vehicles fail: reached the goal / ever collided\n",
@@ -285,8 +284,7 @@ def build_report(
             tables.scale_table(scale, anchors),
         ]
     if runtime:
-        models = [m for m in ("agnn", "original", *TABLE1_MODELS[1:], "agnn_no_concat", "agnn_no_unet")
-                  if any(m in row for k, row in runtime.items() if k != "_meta")]  # fmt: skip
+        models = [m for m in REPORT_ORDER if any(m in row for k, row in runtime.items() if k != "_meta")]
         meta = runtime.get("_meta", {})
         sections += [
             "\n## Runtime per control step, milliseconds (supplementary Table III)\n",
@@ -299,7 +297,7 @@ def build_report(
 
     # Figures: every model on one scenario, a GIF of the A-GNN, its attention over time.
     figure_lines = ["\n## Figures\n"]
-    trained = [a for a in (*TABLE1_MODELS, "agnn_no_concat", "agnn_no_unet", "original") if (eval_dir / a).exists()]
+    trained = [a for a in REPORT_ORDER if a != "pursuit" and (eval_dir / a).exists()]
     panels, scene_id = {}, None
     for arch in trained:
         ep = _episode(eval_dir, arch, cfg.figure_combination, cfg.figure_index)
