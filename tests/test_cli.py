@@ -59,3 +59,35 @@ def test_multinav_render_draws_paths_and_animations_of_any_controller(tmp_path):
     assert Image.open(tmp_path / "o.gif").n_frames > 1 and Image.open(tmp_path / "e.gif").n_frames > 1
     bad = render("pursuit", "p.svg")
     assert bad.returncode == 2 and "write a .png" in bad.stderr and not (tmp_path / "p.svg").exists()
+
+
+def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(tmp_path):
+    import json
+
+    from multinav.cli import main
+    from multinav.config import load_params
+    from multinav.data.scenarios import read_scenarios
+    from multinav.evaluation.controllers import evaluate_controller
+
+    raw = default_params_raw(tmp_path)
+    raw["evaluate"] = {**raw["evaluate"], "max_steps": 60, "step_efficiency": False, "n_jobs": 1}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
+    rows = draw_split("test", [Combination(vehicles=4, obstacles=0, scenarios=4)], 0, LayoutParams())
+    write_scenarios(scenarios_to_table("test", rows), tmp_path / "test.parquet")
+    params = load_params(tmp_path / "params.yaml")
+
+    def cli(controller, *flags):
+        out = tmp_path / f"{controller}{''.join(flags)}.json"
+        files = ["--params", str(tmp_path / "params.yaml"), "--scenarios", str(tmp_path / "test.parquet")]
+        assert main(["evaluate", controller, *files, "--metrics", str(out), *flags]) == 0
+        return json.loads(out.read_text())
+
+    def direct(controller, **options):
+        scenes = read_scenarios(tmp_path / "test.parquet")
+        runs = evaluate_controller(controller, None, params.evaluate, params.world, scenes, **options)
+        return json.loads(json.dumps({r.key: r.summary for r in runs}))
+
+    plain, filtered = cli("pursuit"), cli("pursuit", "--safety-filter")
+    assert filtered == direct("pursuit", safety=params.scale.safety_filter) != plain
+    dense, gated = cli("original"), cli("original", "--radius", "3")
+    assert gated == direct("original", radius=3.0) != dense

@@ -68,7 +68,8 @@ def validate_command(args: argparse.Namespace) -> int:
 
 def evaluate_command(args: argparse.Namespace) -> int:
     """Evaluate a checkpoint (file or folder), `original` or `pursuit` in closed loop and print
-    its table; writes files only where --metrics or --summary names them."""
+    its table; writes files only where --metrics or --summary names them. --radius gates the
+    model's graph, --safety-filter drives it through scale.safety_filter's filter."""
     import json
 
     from multinav.config import ConfigError, load_params
@@ -89,7 +90,9 @@ def evaluate_command(args: argparse.Namespace) -> int:
         evaluate = params.evaluate.model_validate_json(json.dumps(chosen))
         name, checkpoint = _controller(args.controller)
         rows = read_scenarios(args.scenarios)
-        summaries = {r.key: r.summary for r in evaluate_controller(name, checkpoint, evaluate, params.world, rows)}
+        safety = params.scale.safety_filter if args.safety_filter else None
+        runs = evaluate_controller(name, checkpoint, evaluate, params.world, rows, safety=safety, radius=args.radius)
+        summaries = {r.key: r.summary for r in runs}
     except (ConfigError, CheckpointError, ValueError, OSError) as err:
         print(f"multinav evaluate: {err}", file=sys.stderr)
         return 2
@@ -305,6 +308,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--combinations", nargs="+", metavar="vN_oM", help="default: evaluate.combinations")
     p.add_argument("--per-combination", type=int, help="first K scenarios of each (default: the params')")
     p.add_argument("--no-step-efficiency", action="store_true", help="skip the one-vehicle-at-a-time rerun")
+    p.add_argument("--radius", type=float, help="gate the model's graph at this many m (default: its own)")
+    p.add_argument("--safety-filter", action="store_true", help="behind the filter of scale.safety_filter")
     p.add_argument("--metrics", type=Path, help="write the per-combination metrics JSON here")
     p.add_argument("--summary", type=Path, help="write the summary JSON here")
     p = sub.add_parser("label", help=label_command.__doc__)
