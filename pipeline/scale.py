@@ -37,20 +37,22 @@ def main() -> None:
     if args.arch not in controller_names():
         parser.error(f"unknown architecture {args.arch!r}; choose one of {', '.join(controller_names())}")
     scale = params.scale
-    listed = args.arch in scale.controllers
-    runs = {"scale": (False, args.metrics, listed),
-            "scale_filtered": (True, args.filtered, listed and scale.safety_filter.enabled)}  # fmt: skip
-    for name, (_, out, wanted) in list(runs.items()):
-        if not wanted:
-            del runs[name]
-            write_json(out, {})
-            why = "scale.safety_filter.enabled is false" if listed else "not in scale.controllers"
-            print(f"scale@{args.arch}: {why}; wrote {{}} to {out}")
+    runs = {}
+    for name, filtered, out in (("scale", False, args.metrics), ("scale_filtered", True, args.filtered)):
+        if args.arch not in scale.controllers:
+            why = f"not in scale.controllers ({', '.join(scale.controllers)})"
+        elif filtered and not scale.safety_filter.enabled:
+            why = "scale.safety_filter.enabled is false"
+        else:
+            runs[name] = (filtered, out)
+            continue
+        write_json(out, {})
+        print(f"scale@{args.arch}: {why}; wrote {{}} to {out}")
     if not runs:
         return
     rows = read_scenarios(args.scenarios)
     metrics = {}
-    for name, (filtered, out, _) in runs.items():
+    for name, (filtered, out) in runs.items():
         start = time.perf_counter()
         try:
             with tqdm(total=scale.scenario_count(), desc=f"{name} {args.arch}", unit="ep") as bar:
