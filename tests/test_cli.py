@@ -61,7 +61,7 @@ def test_multinav_render_draws_paths_and_animations_of_any_controller(tmp_path):
     assert bad.returncode == 2 and "write a .png" in bad.stderr and not (tmp_path / "p.svg").exists()
 
 
-def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(tmp_path):
+def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(tmp_path, capsys):
     import json
 
     from multinav.cli import main
@@ -91,3 +91,8 @@ def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(
     assert filtered == direct("pursuit", safety=params.scale.safety_filter) != plain
     dense, gated = cli("original"), cli("original", "--radius", "3")
     assert gated == direct("original", radius=3.0) != dense
+    for controller, radius, said in (("original", "0", "not a distance > 0 m"), ("pursuit", "3", "pursuit has none")):
+        out = tmp_path / "refused.json"
+        code = main(["evaluate", controller, "--params", str(tmp_path / "params.yaml"), "--metrics", str(out),
+                     "--radius", radius])  # fmt: skip
+        assert code == 2 and said in capsys.readouterr().err and not out.exists()

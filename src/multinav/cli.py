@@ -79,6 +79,12 @@ def evaluate_command(args: argparse.Namespace) -> int:
     from multinav.files import write_json
     from multinav.models.checkpoint import CheckpointError
 
+    if args.radius is not None and not args.radius > 0:
+        print(f"multinav evaluate: --radius {args.radius:g} is not a distance > 0 m", file=sys.stderr)
+        return 2
+    if args.radius is not None and args.controller == "pursuit":
+        print("multinav evaluate: --radius gates a model's graph; pursuit has none", file=sys.stderr)
+        return 2
     try:
         params = load_params(args.params)
         update = {"step_efficiency": False} if args.no_step_efficiency else {}
