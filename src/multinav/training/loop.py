@@ -24,6 +24,7 @@ drift apart in the last digits.
 from __future__ import annotations
 
 import math
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ import numpy as np
 import torch
 
 from multinav.config import ModelParams, TrainParams
+from multinav.files import atomic_write
 from multinav.models.backbone import GraphController
 from multinav.models.graph import graph_from_batch
 from multinav.training.checkpoint import load_training_checkpoint, save_training_checkpoint
@@ -224,9 +226,11 @@ def train_model(
         else:
             state.epochs_since_best += 1
         state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
-        if improved:
+        if improved:  # best first: a run killed in between redoes this epoch on resume
             save(out_dir / "best.pt", val_loss)
-        save(last, val_loss)
+            atomic_write(last, lambda tmp: shutil.copyfile(out_dir / "best.pt", tmp))  # same payload
+        else:
+            save(last, val_loss)
         log(
             f"{arch} epoch {state.epoch:4d}/{cfg.max_epochs}  train {train_loss:.5f}  val {val_loss:.5f}  "
             f"lr {lr:.1e}  best {state.best_val_loss:.5f} @ {state.best_epoch}  "
