@@ -185,6 +185,19 @@ def test_the_figure_combination_must_be_among_the_evaluated_ones(raw):
     assert "report.figure_combination: v6_o2 is not evaluated (v1_o0)" in _error(raw)
 
 
+def test_every_mistake_across_blocks_is_named_at_once(raw):
+    raw["evaluate"]["combinations"] = ["v1_o0", "v9_o9"]
+    raw["report"]["attention_combination"] = "v2_o0"
+    raw["scale"]["fixed"]["combinations"] = ["v500_o0", "v600_o0"]
+    raw["mine"] = {"combinations": ["v500_o0"], "arena": "fixed"}
+    raw["architectures"] = {"gain": {"edge_geometry": True}}
+    lines = _error(raw).splitlines()[1:]
+    assert [line.split(":")[0].strip() for line in lines] == [
+        "evaluate.combinations", "report.figure_combination", "report.attention_combination",
+        "scale.fixed.combinations", "scale.fixed.combinations", "mine.combinations", "architectures.gain.edge_geometry",
+    ], lines  # fmt: skip
+
+
 def test_validate_command_prints_every_error_and_stamps_only_valid_params(tmp_path):
     raw = default_params_raw(tmp_path)
     params_path, stamp = tmp_path / "params.yaml", tmp_path / "data" / "params.valid"

@@ -1,5 +1,5 @@
 """The `validate` stage guards every other stage: with bad params, the real `dvc repro` stops before
-DVC removes a single output, whichever block the mistake is in."""
+DVC removes a single output, whichever blocks the mistakes are in, and names every one of them."""
 
 import hashlib
 import os
@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 BAD_INPUTS = {  # class of mistake -> (edit of params.yaml, words the error must contain)
-    "unknown combination": (lambda p: p["evaluate"].update(combinations=["v9_o9"]), "evaluate.combinations: v9_o9"),
+    "unknown combination": (lambda p: p["evaluate"].update(combinations=["v8_o8"]), "evaluate.combinations: v8_o8"),
     "figure not evaluated": (lambda p: p["report"].update(figure_combination="v9_o9"), "report.figure_combination"),
     "NaN": (lambda p: p["label"]["noise"].update(sigma=[0.25, float("nan"), 0.1, 0.25]), "finite number"),
     "crowd": (lambda p: p["sample"]["test"].append({"vehicles": 1000, "obstacles": 0, "scenarios": 2}),
@@ -19,6 +19,8 @@ BAD_INPUTS = {  # class of mistake -> (edit of params.yaml, words the error must
     "misspelt key": (lambda p: p["train"].update(lrr=0.1), "train.lrr: unknown key"),
     "wrong type": (lambda p: p["world"].update(dt="fast"), "world.dt"),
 }
+CROSS_BLOCK_MISTAKES = ("unknown combination", "figure not evaluated")
+FIELD_MISTAKES = tuple(name for name in BAD_INPUTS if name not in CROSS_BLOCK_MISTAKES)
 
 
 def _digests(root) -> dict[str, str]:
@@ -48,16 +50,20 @@ def test_bad_params_leave_every_output_byte_identical(repo_root, tmp_path):
     assert {"data/scenarios/test.parquet", "data/params.valid", "reports/metrics/pursuit.json",
             "reports/summary/pursuit.json"} <= set(before)
 
-    for name, (edit, words) in BAD_INPUTS.items():
+    # the mistakes in one field each are named all at once; those across blocks (checked once the
+    # fields are valid) likewise
+    for group in (FIELD_MISTAKES, CROSS_BLOCK_MISTAKES):
         bad = yaml.safe_load(yaml.safe_dump(good))
-        edit(bad)
+        for name in group:
+            BAD_INPUTS[name][0](bad)
         params_path.write_text(yaml.safe_dump(bad, sort_keys=False))
         result = subprocess.run([dvc, "repro"], cwd=clone, env=env, capture_output=True, text=True)
         output = result.stdout + result.stderr
-        assert result.returncode != 0, f"{name}: {output}"
-        assert words in output, f"{name}: {output}"
-        assert "Running stage 'validate'" in output and "Running stage 'sample'" not in output, name
-        assert _digests(clone) == before, f"{name}: an output changed or vanished"
+        assert result.returncode != 0, output
+        missing = [name for name in group if BAD_INPUTS[name][1] not in output]
+        assert not missing, f"not named: {missing}\n{output}"
+        assert "Running stage 'validate'" in output and "Running stage 'sample'" not in output, group
+        assert _digests(clone) == before, f"{group}: an output changed or vanished"
 
     params_path.write_text(yaml.safe_dump(good, sort_keys=False))
     again = subprocess.run([dvc, "repro", "evaluate@pursuit"], cwd=clone, env=env, capture_output=True, text=True)

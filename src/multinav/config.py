@@ -660,70 +660,78 @@ class Params(Block):
         return self.model.model_copy(update=overrides.model_dump(exclude_unset=True))
 
     @model_validator(mode="after")
-    def _references_resolve(self) -> Params:
+    def _blocks_agree(self) -> Params:
+        """The checks across blocks, each problem of each reported at once."""
+        problems = [problem for check in (self._references_resolve, self._scale_grid_fits, self._mining_resolves,
+                                          self._edge_geometry_only_where_supported) for problem in check()]  # fmt: skip
+        if problems:
+            raise ValueError("\n".join(problems))
+        return self
+
+    def _references_resolve(self) -> list[str]:
         """Combination keys name test combinations that exist, figure episodes exist."""
         test = {c.key: c.scenarios for c in self.sample.test}
         missing = [k for k in self.evaluate.combinations or [] if k not in test]
+        problems = []
         if missing:
-            raise ValueError(
-                f"evaluate.combinations: {', '.join(missing)} not in sample.test ({', '.join(test)})"
-            )
+            problems.append(f"evaluate.combinations: {', '.join(missing)} not in sample.test ({', '.join(test)})")
         evaluated = self.evaluate.combinations or list(test)
         for figure in ("figure", "attention"):
             key = getattr(self.report, f"{figure}_combination")
             index = getattr(self.report, f"{figure}_index")
             if key not in evaluated:
-                raise ValueError(f"report.{figure}_combination: {key} is not evaluated ({', '.join(evaluated)})")
+                problems.append(f"report.{figure}_combination: {key} is not evaluated ({', '.join(evaluated)})")
+            if key not in evaluated or key not in test:  # an evaluated key not in test is named above
+                continue
             count = min(test[key], self.evaluate.scenarios_per_combination or test[key])
             if index >= count:
-                raise ValueError(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
-        return self
+                problems.append(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
+        return problems
 
-    @model_validator(mode="after")
-    def _scale_grid_fits(self) -> Params:
+    def _scale_grid_fits(self) -> list[str]:
+        problems = []
         for name, arena in self.scale.arenas().items():
             for key in arena.combinations:
                 vehicles = combination_counts(key)[0]
                 capacity = arena.layout(self.sample.layout, vehicles).vehicle_capacity()
                 if vehicles > capacity:
-                    raise ValueError(f"scale.{name}.combinations: {key}: at most {capacity} vehicles fit this arena")
-        return self
+                    problems.append(f"scale.{name}.combinations: {key}: at most {capacity} vehicles fit this arena")
+        return problems
 
-    @model_validator(mode="after")
-    def _mining_resolves(self) -> Params:
+    def _mining_resolves(self) -> list[str]:
         try:
             self.mine_expert()
         except ValidationError as err:
-            raise ValueError(f"mine.expert: {err.errors()[0]['msg'].removeprefix('Value error, ')}") from None
+            return [f"mine.expert: {err.errors()[0]['msg'].removeprefix('Value error, ')}"]
+        problems = []
         for key in self.mine.combinations or []:
             vehicles = combination_counts(key)[0]
             capacity = self.mine_layout(vehicles).vehicle_capacity()
             if vehicles > capacity:
                 where = f"the {self.mine.arena} arena" if self.mine.arena else "the training layout"
-                raise ValueError(f"mine.combinations: {key}: at most {capacity} vehicles fit {where}")
-        return self
+                problems.append(f"mine.combinations: {key}: at most {capacity} vehicles fit {where}")
+        return problems
 
-    @model_validator(mode="after")
-    def _edge_geometry_only_where_supported(self) -> Params:
+    def _edge_geometry_only_where_supported(self) -> list[str]:
         wrong = [a for a in TRAINABLE_ARCHITECTURES
                  if a not in EDGE_GEOMETRY_ARCHITECTURES and self.model_for(a).edge_geometry]  # fmt: skip
-        if wrong:
-            where = "model.edge_geometry" if self.model.edge_geometry else f"architectures.{wrong[0]}.edge_geometry"
-            raise ValueError(
-                f"{where}: edge geometry is for {', '.join(EDGE_GEOMETRY_ARCHITECTURES)} only, "
-                f"not {', '.join(wrong)}; set it under architectures.agnn"
-            )
-        return self
+        if not wrong:
+            return []
+        where = "model.edge_geometry" if self.model.edge_geometry else f"architectures.{wrong[0]}.edge_geometry"
+        return [f"{where}: edge geometry is for {', '.join(EDGE_GEOMETRY_ARCHITECTURES)} only, "
+                f"not {', '.join(wrong)}; set it under architectures.agnn"]  # fmt: skip
 
 
 def _format(err: ValidationError, source: str) -> str:
     lines = [f"{source}: invalid parameters"]
     for e in err.errors():
-        path = ".".join(str(p) for p in e["loc"]) or "<root>"
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key (misspelt?)"
-        lines.append(f"  {path}: {msg}")
+        if e["loc"]:
+            lines.append(f"  {'.'.join(str(p) for p in e['loc'])}: {msg}")
+        else:  # the checks across blocks: each problem names its own keys
+            lines.extend(f"  {problem}" for problem in msg.split("\n"))
     return "\n".join(lines)
 
 
