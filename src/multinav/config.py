@@ -681,11 +681,10 @@ class Params(Block):
             index = getattr(self.report, f"{figure}_index")
             if key not in evaluated:
                 problems.append(f"report.{figure}_combination: {key} is not evaluated ({', '.join(evaluated)})")
-            if key not in evaluated or key not in test:  # an evaluated key not in test is named above
-                continue
-            count = min(test[key], self.evaluate.scenarios_per_combination or test[key])
-            if index >= count:
-                problems.append(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
+            elif key in test:  # an evaluated key outside sample.test is named above
+                count = min(test[key], self.evaluate.scenarios_per_combination or test[key])
+                if index >= count:
+                    problems.append(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
         return problems
 
     def _scale_grid_fits(self) -> list[str]:
