@@ -101,6 +101,9 @@ def test_dvc_repro_sample_on_a_fresh_clone(repo_root, tmp_path):
     from multinav.profiles import apply_profile
 
     apply_profile("default", clone / "params.yaml", clone / "profiles")  # the tiny embedded default
+    raw = yaml.safe_load((clone / "params.yaml").read_text())
+    raw["sample"]["layout"]["widening_batch"] = 200  # a small reference batch: the draws are tested elsewhere
+    (clone / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     result = subprocess.run([dvc, "repro", "sample"], cwd=clone, env=env, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr + result.stdout
     train = read_scenarios(clone / "data/scenarios/train.parquet")

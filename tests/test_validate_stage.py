@@ -42,6 +42,7 @@ def test_bad_params_leave_every_output_byte_identical(repo_root, tmp_path):
     good = yaml.safe_load(params_path.read_text())
     good["evaluate"].update(scenarios_per_combination=1, step_efficiency=False)
     good["report"].update(figure_index=0, attention_index=0)
+    good["sample"]["layout"]["widening_batch"] = 200  # a small reference batch: the draws are tested elsewhere
     params_path.write_text(yaml.safe_dump(good, sort_keys=False))
     # a cheap but real run: the scenarios and the pursuit baseline's episodes and metrics
     run = subprocess.run([dvc, "repro", "evaluate@pursuit"], cwd=clone, env=env, capture_output=True, text=True)
