@@ -121,6 +121,17 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     assert f"| released checkpoint | {losses['original']:.4f} | 1.00 | – | – | 0.4078 |" in table
     mlp_row = next(line for line in table.splitlines() if line.startswith("| No Graph (MLP) |"))
     assert mlp_row.endswith(" – |")  # the variant has no loss for it
+    # the released checkpoint's loss on the variant's labels, named when another expert made them
+    from multinav.reporting.imitation_fit import released_across_labels
+
+    assert released_across_labels(losses, "slsqp_fd", variant_imitation(tmp_path / "variants")) == ""  # solver unknown
+    (tmp_path / "variants" / "old" / "params.yaml").write_text(yaml.safe_dump({"expert": {"solver": "ipopt"}}))
+    others = variant_imitation(tmp_path / "variants")
+    word = "better" if losses["original"] < 0.4078 else "no better"
+    assert (f"agrees {word} with this run's `slsqp_fd` labels than with the `ipopt` labels of old: validation loss "
+            f"{losses['original']:.4f} against 0.4078 ({losses['original'] / 0.4078:.2f}×)") in (
+        released_across_labels(losses, "slsqp_fd", others))  # fmt: skip
+    assert released_across_labels(losses, "ipopt", others) == ""  # the same expert: its labels, nothing to set beside
 
     # the obstacle bands: lone vehicles with obstacles only, each vehicle in the band of its gap
     from multinav.reporting.imitation_fit import OBSTACLE_BANDS, control_errors, obstacle_breakdown

@@ -155,3 +155,26 @@ def fit_table(losses: dict[str, float], histories: dict[str, dict], others: dict
         cells = "".join(f" {o['losses'][arch]:.4f} |" if arch in o["losses"] else " – |" for o in others.values())
         lines.append(f"| {DISPLAY.get(arch, arch)} | {loss:.4f} | {ratio} | {epochs} | {best} |{cells}")
     return "\n".join(lines)
+
+
+def released_across_labels(losses: dict[str, float], solver: str, others: dict[str, dict]) -> str:
+    """Markdown: the released checkpoint's validation loss on this run's labels (expert ``solver``)
+    beside its loss on the labels of each committed variant whose expert was another solver
+    (``others`` as for :func:`fit_table`, each with its ``solver``); empty when there is none.
+    A lower loss says the authors' model agrees better with that expert."""
+    here = losses.get("original")
+    groups: dict[tuple[str, float], list[str]] = {}
+    for name, other in others.items():
+        theirs, loss = other.get("solver"), other.get("losses", {}).get("original")
+        if here is not None and loss is not None and theirs not in (None, solver):
+            groups.setdefault((theirs, loss), []).append(name.removesuffix(" (its labels)"))
+    sentences = [
+        f"The released checkpoint agrees {'better' if here < loss else 'no better'} with this run's "
+        f"`{solver}` labels than with the `{theirs}` labels of {', '.join(names)}: validation loss "
+        f"{here:.4f} against {loss:.4f} ({here / loss:.2f}×)."
+        for (theirs, loss), names in groups.items()
+    ]
+    if not sentences:
+        return ""
+    return " ".join(sentences) + (" Each validation split holds its own expert's trajectories, so the states "
+                                  "differ as well as the labels.")

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from multinav.config import TRAINABLE_ARCHITECTURES, ModelParams, Params, TrainParams
 from multinav.evaluation.episodes import episode_states, read_episodes
@@ -24,6 +25,7 @@ from multinav.reporting.imitation_fit import (
     obstacle_breakdown,
     proximity_breakdown,
     proximity_table,
+    released_across_labels,
     validation_losses,
 )
 from multinav.reporting.paper import DISPLAY, REPORT_ORDER, paper_results, scale_anchors
@@ -116,10 +118,14 @@ def _gate_note(scale: dict) -> str:
 
 
 def variant_imitation(variants_dir: Path) -> dict[str, dict]:
-    """``{variant: its imitation.json}`` for the committed variants that have one."""
+    """``{variant: its imitation.json}`` for the committed variants that have one, with the
+    ``solver`` of its labels where its params file names it."""
     found = {}
     for path in sorted(Path(variants_dir).glob("*/imitation.json")):
-        found[f"{path.parent.name} (its labels)"] = json.loads(path.read_text())
+        params = path.parent / "params.yaml"
+        raw = yaml.safe_load(params.read_text()) if params.is_file() else None
+        solver = (raw or {}).get("expert", {}).get("solver")
+        found[f"{path.parent.name} (its labels)"] = {**json.loads(path.read_text()), "solver": solver}
     return found
 
 
@@ -206,7 +212,8 @@ def build_report(
             "with our expert on the states our expert visited; closed-loop success also depends on "
             "what a model does in the states it drives itself into, so read this table beside "
             "Table I, not alone.\n",
-            fit_table(losses, histories, variant_imitation(variants_dir)),
+            fit_table(losses, histories, others := variant_imitation(variants_dir)),
+            "\n" + released_across_labels(losses, params.expert.solver, others) + "\n",
         ]
         write_json(out_dir / "imitation.json", {"losses": losses, "labels_sha256": labels_hash})
     ship_models(models_dir, out_dir / "models")
