@@ -128,6 +128,9 @@ def test_runs_table_sets_each_runs_means_beside_the_papers(tmp_path):
     assert list(found) == ["geometry"] and found["geometry"][1] == {"agnn": rows}
     assert describe_run(found["geometry"][0]) == (
         "labels by `ipopt`, at most 25 epochs, `edge_geometry: true` for agnn, transformer")
+    distilled = {"expert": {"solver": "slsqp_fd"}, "train": {"max_epochs": 25, "teacher": "original"}}
+    assert describe_run(distilled) == ("labels by `slsqp_fd`, trained on the released checkpoint's controls at "
+                                       "those states, at most 25 epochs, every model as published")
     text = tables.runs_table({"this run": {"gain": rows}, "geometry": found["geometry"][1]}, ["agnn", "gain"])
     head, _, agnn, gain = text.splitlines()
     assert head == "| model | this run | geometry | paper |"

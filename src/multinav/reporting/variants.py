@@ -109,13 +109,17 @@ def committed_variants(variants_dir: Path = VARIANTS) -> dict[str, tuple[dict, d
 
 
 def describe_run(params: dict) -> str:
-    """What a run's params chose, in one line: the expert that labelled, the epochs, and every
-    per-architecture option (``architectures``), grouped by option."""
+    """What a run's params chose, in one line: the expert that labelled, the targets when they are
+    not its labels (``train.teacher``), the epochs, and every per-architecture option
+    (``architectures``), grouped by option."""
     options: dict[str, list[str]] = {}
     for arch, overrides in (params.get("architectures") or {}).items():
         for key, value in (overrides or {}).items():
             if value is not None:
                 options.setdefault(f"`{key}: {json.dumps(value)}`", []).append(arch)
     chosen = "; ".join(f"{option} for {', '.join(archs)}" for option, archs in options.items())
-    return (f"labels by `{params['expert']['solver']}`, at most {params['train']['max_epochs']} epochs, "
+    teacher = params["train"].get("teacher", "expert")
+    who = {"original": "the released checkpoint's"}.get(teacher, f"the `{teacher}` teacher's")
+    targets = "" if teacher == "expert" else f"trained on {who} controls at those states, "
+    return (f"labels by `{params['expert']['solver']}`, {targets}at most {params['train']['max_epochs']} epochs, "
             + (chosen or "every model as published"))  # fmt: skip
