@@ -127,10 +127,10 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     assert released_across_labels(losses, "slsqp_fd", variant_imitation(tmp_path / "variants")) == ""  # solver unknown
     (tmp_path / "variants" / "old" / "params.yaml").write_text(yaml.safe_dump({"expert": {"solver": "ipopt"}}))
     others = variant_imitation(tmp_path / "variants")
-    word = "better" if losses["original"] < 0.4078 else "no better"
-    assert (f"agrees {word} with this run's `slsqp_fd` labels than with the `ipopt` labels of old: validation loss "
-            f"{losses['original']:.4f} against 0.4078 ({losses['original'] / 0.4078:.2f}×)") in (
-        released_across_labels(losses, "slsqp_fd", others))  # fmt: skip
+    assert ("agrees better with this run's `slsqp_fd` labels than with the `ipopt` labels of old: validation loss "
+            "0.3711 against 0.4078 (0.91×).") in released_across_labels({"original": 0.3711}, "slsqp_fd", others)
+    assert ("agrees no better with this run's `slsqp_fd` labels than with the `ipopt` labels of old: validation "
+            "loss 0.4500 against 0.4078 (1.10×).") in released_across_labels({"original": 0.45}, "slsqp_fd", others)
     assert released_across_labels(losses, "ipopt", others) == ""  # the same expert: its labels, nothing to set beside
 
     # the obstacle bands: lone vehicles with obstacles only, each vehicle in the band of its gap

@@ -141,11 +141,11 @@ def validation_losses(params: Params, data: ImitationSet, models_dir: Path) -> d
 def fit_table(losses: dict[str, float], histories: dict[str, dict], others: dict[str, dict] | None = None) -> str:
     """Markdown: validation loss per model, against the released checkpoint, with the epochs run;
     ``others`` ({name: {"losses": {arch: loss}, ...}}, the ``imitation.json`` of committed
-    variants) add a column each: the same model's loss in that run, on that run's labels."""
+    variants, by name) add a column each: the same model's loss in that run, on that run's labels."""
     others = {name: o for name, o in (others or {}).items() if o.get("losses")}
     reference = losses.get("original")
     head = "| model | validation loss | × released checkpoint's | epochs run | best epoch |"
-    head += "".join(f" {name} |" for name in others)
+    head += "".join(f" {name} (its labels) |" for name in others)
     lines = [head, "|---|---:|---:|---:|---:|" + "---:|" * len(others)]
     for arch, loss in sorted(losses.items(), key=lambda item: item[1]):
         history = histories.get(arch, {})
@@ -167,7 +167,7 @@ def released_across_labels(losses: dict[str, float], solver: str, others: dict[s
     for name, other in others.items():
         theirs, loss = other.get("solver"), other.get("losses", {}).get("original")
         if here is not None and loss is not None and theirs not in (None, solver):
-            groups.setdefault((theirs, loss), []).append(name.removesuffix(" (its labels)"))
+            groups.setdefault((theirs, loss), []).append(name)
     sentences = [
         f"The released checkpoint agrees {'better' if here < loss else 'no better'} with this run's "
         f"`{solver}` labels than with the `{theirs}` labels of {', '.join(names)}: validation loss "

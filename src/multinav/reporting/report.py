@@ -125,7 +125,7 @@ def variant_imitation(variants_dir: Path) -> dict[str, dict]:
         params = path.parent / "params.yaml"
         raw = yaml.safe_load(params.read_text()) if params.is_file() else None
         solver = (raw or {}).get("expert", {}).get("solver")
-        found[f"{path.parent.name} (its labels)"] = {**json.loads(path.read_text()), "solver": solver}
+        found[path.parent.name] = {**json.loads(path.read_text()), "solver": solver}
     return found
 
 
