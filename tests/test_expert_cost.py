@@ -5,13 +5,13 @@ import pytest
 from expert_problems import random_problem
 
 from multinav.config import CostWeights
+from multinav.expert.compiled import loop_costs
 from multinav.expert.cost import (
     OBSTACLE_EPS,
     CostSpec,
     check_problem,
     mpc_cost,
     mpc_cost_loop,
-    mpc_cost_sequential,
     predicted_states,
 )
 from multinav.world.dynamics import BicycleModel, angle_error
@@ -50,16 +50,16 @@ def test_vectorised_cost_equals_plain_loop(n, m, horizon, smoothness, pairs):
 
 @pytest.mark.parametrize("smoothness, pairs", FORMS)
 @pytest.mark.parametrize("n, m, horizon", [(1, 0, 20), (1, 3, 20), (2, 2, 13), (3, 0, 20), (5, 2, 9)])
-def test_sequential_batch_equals_the_plain_loop_bit_for_bit(n, m, horizon, smoothness, pairs):
+def test_compiled_batch_equals_the_plain_loop_bit_for_bit(n, m, horizon, smoothness, pairs):
     # what a finite-difference gradient divides: cost differences of plans 1e-8 apart, so the
-    # batched values must be the loop's exactly, not approximately (5 vehicles: more than 8
-    # smoothness terms a step, where numpy's pairwise sum would reorder them)
+    # compiled values must be the loop's exactly, not approximately (the kernel calls the C
+    # library's cos and sin; the steering's tangent it takes from numpy, whose tan differs)
     spec = spec_of(smoothness, pairs)
     rng = np.random.default_rng([n, m, horizon, 7])
     for _ in range(3):
         state, targets, obstacles, controls = random_problem(rng, n, m, horizon)
         plans = controls + 1e-8 * rng.normal(size=(2 * n * horizon + 1, *controls.shape))
-        batch = mpc_cost_sequential(spec, state, targets, obstacles, plans)
+        batch = loop_costs(spec, state, targets, obstacles, plans)
         loop = [mpc_cost_loop(spec, state, targets, obstacles, plan) for plan in plans]
         assert batch.tolist() == loop
         assert len(set(loop)) > 1  # the perturbations change the cost: the test can see order

@@ -9,9 +9,11 @@ from multinav.config import CostWeights, ExpertParams, WorldParams
 from multinav.expert.cost import CostSpec, mpc_cost
 from multinav.expert.rollout import ExpertPolicy
 from multinav.expert.solvers import (
+    FD_STEP,
     SOLVERS,
     Problem,
     control_box,
+    forward_differences,
     make_solver,
     shift_and_hold,
     solver_from_params,
@@ -97,6 +99,31 @@ def test_slsqp_fd_returns_the_legacy_plan_bit_for_bit(n, m, horizon):
         assert (a.status, a.iterations, a.cost) == (b.status, b.iterations, b.cost)
         moved += not np.allclose(a.controls, np.clip(warm, LOWER, UPPER))
     assert moved == 3  # the solver did work: equality is not that of two untouched warm starts
+
+
+def test_forward_differences_are_scipys_bit_for_bit_at_and_near_the_bounds():
+    # the rule SLSQP applies when it is given no gradient: steps reversed where they would leave
+    # the box, shrunk where neither direction fits, relative where the absolute step vanishes
+    from scipy.optimize._numdiff import approx_derivative
+
+    rng = np.random.default_rng(5)
+    lower, upper = np.full(12, -1.0), np.full(12, 1.0)
+    lower[10], upper[10] = 0.3, 0.3 + 1e-9  # neither direction fits a full step
+    x0 = rng.uniform(-1, 1, 12)
+    x0[:4] = [-1.0, 1.0, 1.0 - 1e-9, -1.0 + 1e-9]
+    x0[10] = 0.3 + 4e-10
+
+    def cost(x):
+        return float(np.sum(np.sin(3 * x) * x**2) + np.prod(np.cos(x)))
+
+    expected = approx_derivative(cost, x0, method="2-point", abs_step=FD_STEP, bounds=(lower, upper))
+    ours = forward_differences(lambda points: np.array([cost(p) for p in points]), x0, lower, upper)
+    assert ours.tolist() == expected.tolist()
+    huge = np.array([3e8, -5e8])  # x + 1.5e-8 == x: SciPy's relative fallback step
+    expected = approx_derivative(cost, huge, method="2-point", abs_step=FD_STEP, bounds=(-np.inf, np.inf))
+    ours = forward_differences(lambda points: np.array([cost(p) for p in points]), huge,
+                               np.full(2, -np.inf), np.full(2, np.inf))
+    assert ours.tolist() == expected.tolist() and np.all(ours != 0)
 
 
 def test_a_rounding_level_change_moves_the_original_algorithms_label():
@@ -190,7 +217,7 @@ def test_exception_in_the_analytic_cost_becomes_an_error_status(monkeypatch):
     expect_error_fallback(solution, problem, warm, LOWER, UPPER, "FloatingPointError: boom in the gradient")
 
 
-@pytest.mark.parametrize("name, cost", [("legacy", "mpc_cost_loop"), ("slsqp_fd", "mpc_cost_sequential")])
+@pytest.mark.parametrize("name, cost", [("legacy", "mpc_cost_loop"), ("slsqp_fd", "loop_costs")])
 def test_exception_in_a_finite_difference_cost_becomes_an_error_status(monkeypatch, name, cost):
     def broken(*args):
         raise RuntimeError(f"{name} cost failed")

@@ -284,8 +284,8 @@ def mpc_cost_loop(
 
     Independent of :func:`mpc_cost` (it never forms the cumulative sums); same definition. The
     terms are added one at a time in a fixed order (step k; per vehicle: distance, heading, each
-    obstacle; then each pair; last the smoothness terms), which :func:`mpc_cost_sequential`
-    reproduces bit for bit on a whole batch of plans.
+    obstacle; then each pair; last the smoothness terms), which
+    :func:`multinav.expert.compiled.loop_costs` reproduces bit for bit on a whole batch of plans.
     """
     model, w = spec.model, spec.weights
     horizon, n = controls.shape[0], controls.shape[1]
@@ -323,95 +323,6 @@ def mpc_cost_loop(
     return float(total)
 
 
-def _norm(dx, dy):
-    """sqrt(dx^2 + dy^2) in plain IEEE operations: bit for bit the same on floats and arrays."""
-    if isinstance(dx, float):
-        return math.sqrt(dx * dx + dy * dy)
-    return np.sqrt(dx * dx + dy * dy)
-
-
-def _sequential_rollout(model: BicycleModel, state: np.ndarray, plans: np.ndarray):
-    """x, y, psi (B, H, N) at steps 1..H: :meth:`BicycleModel.step` H times, bit for bit.
-
-    Only the two recursions that cannot be unrolled exactly run as a loop over the horizon (the
-    speed, and the wrapped heading); the steering terms are formed for all steps at once, and the
-    positions are running sums, which ``cumsum`` adds in the same order as the stepping does.
-    """
-    dt = model.dt
-    pedal, tan = plans[..., 0], np.tan(plans[..., 1])
-    push = model.pedal_gain * pedal * dt
-    # (time-major buffers: each step's slice is contiguous; in-place ufuncs, same operations as
-    # the step's expressions, in the same order)
-    horizon = plans.shape[1]
-    v = np.empty((horizon, *pedal.shape[::2]))
-    v[0] = state[:, 3]
-    push_t = np.ascontiguousarray(push.swapaxes(0, 1))
-    for k in range(horizon - 1):
-        np.multiply(model.velocity_decay, v[k], out=v[k + 1])
-        v[k + 1] += push_t[k]
-    v = v.swapaxes(0, 1)
-    turn = np.ascontiguousarray((v * dt * tan / model.wheelbase).swapaxes(0, 1))
-    psi_t = np.empty((horizon + 1, *pedal.shape[::2]))
-    psi_t[0] = state[:, 2]
-    for k in range(horizon):
-        now = psi_t[k + 1]
-        np.add(psi_t[k], turn[k], out=now)
-        now += math.pi
-        np.remainder(now, 2 * math.pi, out=now)
-        now -= math.pi
-    psi = psi_t.swapaxes(0, 1)
-    heading = psi[:, :-1]
-    x = np.cumsum(np.concatenate([np.broadcast_to(state[:, 0], v[:, :1].shape),
-                                  v * np.cos(heading) * dt], 1), 1)[:, 1:]
-    y = np.cumsum(np.concatenate([np.broadcast_to(state[:, 1], v[:, :1].shape),
-                                  v * np.sin(heading) * dt], 1), 1)[:, 1:]
-    return x, y, psi[:, 1:]
-
-
-def mpc_cost_sequential(
-    spec: CostSpec,
-    state: np.ndarray,
-    targets: np.ndarray,
-    obstacles: np.ndarray,
-    plans: np.ndarray,
-) -> np.ndarray:
-    """J of every plan in ``plans`` (B, H, N, 2), bit for bit equal to :func:`mpc_cost_loop`.
-
-    The rollout reproduces the loop's H model steps on the whole batch
-    (:func:`_sequential_rollout`); every term of the loop is then formed with the same
-    floating-point operations, laid out in the loop's order along one axis, and accumulated left
-    to right by ``cumsum`` (a sequential sum, unlike ``sum``). Inactive margin terms enter as
-    exact zeros, which leave a running sum unchanged. This is what makes a finite-difference
-    gradient over all 2 N H perturbations one call and still the original's gradient: the cost
-    differences it divides are the loop's, not merely close to them.
-    """
-    model, w = spec.model, spec.weights
-    plans = np.asarray(plans, dtype=float)
-    batch, horizon, n = plans.shape[:3]
-    x, y, psi = _sequential_rollout(model, np.asarray(state, dtype=float), plans)
-
-    per_vehicle = [
-        (w.distance * _norm(x - targets[:, 0], y - targets[:, 1]))[..., None],
-        (w.heading * angle_error(psi, targets[:, 2]))[..., None],
-    ]
-    if w.obstacle > 0 and obstacles.shape[0] > 0:
-        rho = _norm(x[..., None] - obstacles[:, 0], y[..., None] - obstacles[:, 1])
-        d = np.maximum(rho - obstacles[:, 2], 0.0) + OBSTACLE_EPS
-        per_vehicle.append(np.where(d < w.obstacle_margin,
-                                    w.obstacle * (1.0 / d - 1.0 / w.obstacle_margin), 0.0))
-    terms = [np.concatenate(per_vehicle, -1).reshape(batch, horizon, -1)]
-    if w.vehicle > 0 and n > 1:
-        pairs = (itertools.permutations(range(n), 2) if spec.pair_counting == "ordered"
-                 else itertools.combinations(range(n), 2))
-        first, second = (np.array(side) for side in zip(*pairs))
-        dd = np.maximum(_norm(x[..., first] - x[..., second], y[..., first] - y[..., second]),
-                        PAIR_FLOOR)
-        terms.append(np.where(dd < w.vehicle_margin,
-                              w.vehicle * (1.0 / dd - 1.0 / w.vehicle_margin), 0.0))
-    ordered = [np.concatenate(terms, -1).reshape(batch, -1)]
-    if w.smoothness > 0 and horizon > 1:
-        step = plans[:, 1:] - plans[:, :-1]
-        if spec.smoothness_form == "squared":
-            step = step * step
-        ordered.append(w.smoothness * step.reshape(batch, -1))
-    return np.cumsum(np.concatenate(ordered, -1), axis=-1)[:, -1]
+def _norm(dx: float, dy: float) -> float:
+    """sqrt(dx^2 + dy^2) in plain IEEE operations (not ``hypot``), as the compiled loop has it."""
+    return math.sqrt(dx * dx + dy * dy)

@@ -10,10 +10,11 @@ name     method
 legacy   the original algorithm: scipy SLSQP, ``tol``, ``maxiter``, gradients by SciPy's
          forward finite differences of the plain-loop cost (2 N H + 1 evaluations each).
          Kept as the benchmark baseline.
-slsqp_fd the original algorithm, faster (**the default**): the same SLSQP and the same
-         finite differences, with all 2 N H perturbed plans evaluated in one vectorised call
-         (:func:`~multinav.expert.cost.mpc_cost_sequential`, bit for bit the plain-loop
-         cost). Its plans are identical to ``legacy``'s, iterate for iterate.
+slsqp_fd the original algorithm, faster (**the default**): the same SLSQP and SciPy's same
+         forward differences (:func:`forward_differences`), with x and all 2 N H perturbed
+         plans costed in one call of the compiled plain loop
+         (:func:`~multinav.expert.compiled.loop_costs`, bit for bit :func:`mpc_cost_loop`).
+         Its plans are identical to ``legacy``'s, iterate for iterate.
 slsqp    the same SLSQP with the analytic (adjoint) gradient: faster again, but not the
          original's plans. The original's finite-difference gradients carry rounding noise
          that steers SLSQP's path: a warm start moved by 1e-12 changes the first steering of
@@ -39,7 +40,8 @@ import numpy as np
 from scipy.optimize import Bounds, minimize
 
 from multinav.config import ExpertParams, IpoptParams, WorldParams
-from multinav.expert.cost import CostSpec, mpc_cost, mpc_cost_loop, mpc_cost_sequential
+from multinav.expert.compiled import loop_costs
+from multinav.expert.cost import CostSpec, mpc_cost, mpc_cost_loop
 from multinav.expert.problem import (  # noqa: F401 (re-exported: the solvers' interface)
     Problem,
     Solution,
@@ -50,15 +52,43 @@ from multinav.expert.problem import (  # noqa: F401 (re-exported: the solvers' i
 )
 
 SOLVERS = ("slsqp_fd", "slsqp", "legacy", "ipopt", "best")
+FD_STEP = float(np.sqrt(np.finfo(float).eps))
+"""SciPy SLSQP's absolute finite-difference step (its ``eps`` option's default)."""
+
+
+def forward_differences(costs, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                        step: float = FD_STEP) -> np.ndarray:
+    """SciPy's forward-difference gradient of SLSQP (``jac=None``), bit for bit, with the cost
+    of x0 and of all n perturbed points taken by one call ``costs(points (n + 1, n)) -> (n + 1,)``.
+
+    The rule is SciPy's (``approx_derivative``, 2-point, absolute step): h_i = ``step``, or the
+    relative step sign(x_i) max(1, |x_i|) ``step`` where x_i + h_i rounds back to x_i; a step
+    that would leave the box is reversed if the reversed one fits, else shrunk to the far side;
+    then dJ/dx_i = (J(x + h_i e_i) - J(x)) / ((x_i + h_i) - x_i).
+    """
+    sign = (x0 >= 0).astype(float) * 2 - 1
+    h = np.full_like(x0, step)
+    h = np.where((x0 + h) - x0 == 0, step * sign * np.maximum(1.0, np.abs(x0)), h)
+    below, above = x0 - lower, upper - x0
+    fits = np.abs(h) <= np.maximum(below, above)
+    moved = x0 + h
+    h = np.where(((moved < lower) | (moved > upper)) & fits, -h, h)
+    h = np.where(~fits, np.where(above >= below, above, -below), h)
+    points = np.repeat(x0[None], x0.size + 1, axis=0)
+    index = np.arange(x0.size)
+    points[index + 1, index] = x0 + h
+    values = costs(points)
+    return (values[1:] - values[0]) / ((x0 + h) - x0)
+
+
 class SlsqpSolver(_Base):
     """scipy SLSQP on the flat plan ((k N) + i) 2 + c, as the original orders it.
 
     ``gradient`` picks how SLSQP gets dJ/du: ``analytic`` (the adjoint, :func:`mpc_cost`),
     ``loop`` (the original algorithm: SciPy's forward differences of :func:`mpc_cost_loop`, one
-    call per perturbed plan) or ``batched`` (SciPy's same differences, its perturbed plans
-    handed over at once through its ``workers`` hook and costed in one
-    :func:`mpc_cost_sequential` call; every value equals the loop's, so SLSQP takes the same
-    path).
+    call per perturbed plan) or ``batched`` (the same differences by :func:`forward_differences`,
+    all perturbed plans costed in one :func:`~multinav.expert.compiled.loop_costs` call; every
+    value equals the loop's, so SLSQP takes the same path).
     """
 
     NAMES = {"analytic": "slsqp", "loop": "legacy", "batched": "slsqp_fd"}
@@ -75,26 +105,29 @@ class SlsqpSolver(_Base):
     def _solve(self, problem, warm, previous, started) -> Solution:
         shape = warm.shape
         args = (self.spec, problem.state, problem.targets, problem.obstacles)
-        options = {"maxiter": self.maxiter}
+        lower = np.broadcast_to(self.lower, shape).ravel()
+        upper = np.broadcast_to(self.upper, shape).ravel()
         if self.gradient == "analytic":
             def fun(flat):
                 value, grad = mpc_cost(*args, flat.reshape(shape), grad=True,
                                        neighbours=problem.neighbours)
                 return value, grad.ravel()
+            jac = True
         elif self.gradient == "loop":
             def fun(flat):
                 return mpc_cost_loop(*args, flat.reshape(shape))
+            jac = None  # SciPy's own forward differences
         else:
-            def fun(flat):
-                return float(mpc_cost_sequential(*args, flat.reshape((1, *shape)))[0])
+            def costs(flats):
+                return loop_costs(*args, flats.reshape((-1, *shape)))
 
-            def evaluate_all(_fun, plans):
-                return mpc_cost_sequential(*args, np.stack(list(plans)).reshape((-1, *shape)))
-            options["workers"] = evaluate_all
-        box = Bounds(np.broadcast_to(self.lower, shape).ravel(),
-                     np.broadcast_to(self.upper, shape).ravel())
-        res = minimize(fun, self.clip(warm).ravel(), jac=self.gradient == "analytic" or None,
-                       method="SLSQP", bounds=box, tol=self.tol, options=options)
+            def fun(flat):
+                return float(costs(flat)[0])
+
+            def jac(flat):
+                return forward_differences(costs, flat, lower, upper)
+        res = minimize(fun, self.clip(warm).ravel(), jac=jac, method="SLSQP",
+                       bounds=Bounds(lower, upper), tol=self.tol, options={"maxiter": self.maxiter})
         if res.status == 0:
             status = "converged"
         elif res.status == 9:
