@@ -155,6 +155,42 @@ def test_a_finished_training_resumed_opens_no_run_and_logs_nothing(params, tmp_p
     assert len(client.list_artifacts(done.info.run_id, "checkpoint")) == 1
 
 
+KILLED_TRAINING = """
+import sys
+sys.path.insert(0, {tests!r})
+from default_params import default_params_raw
+from pathlib import Path
+from synthetic_labels import synthetic_set
+from multinav.config import parse_params
+from multinav.training.run import run_training
+raw = default_params_raw(Path({tmp!r}))
+raw["train"] = {{"max_epochs": 100000, "early_stop": 100000, "batch_size": 32, "seed": 0}}
+raw["model"] = {{"hidden": 8}}
+print("training", flush=True)
+run_training("mlp", parse_params(raw), synthetic_set(), "abc", Path({tmp!r}) / "model", log=lambda _: None)
+"""
+
+
+def test_a_training_killed_by_sigterm_ends_its_mlflow_run_as_killed(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    script = KILLED_TRAINING.format(tests=str(Path(__file__).parent), tmp=str(tmp_path))
+    env = {**os.environ, "MLFLOW_TRACKING_URI": uri}
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=tmp_path, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    last = tmp_path / "model" / "last.pt"
+    for _ in range(1200):  # the run is open once the first epoch is checkpointed
+        if last.exists() or proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate()
+    proc.terminate()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    (run,) = client.search_runs([client.get_experiment_by_name("multinav-train").experiment_id])
+    assert run.info.status == "KILLED" and run.info.end_time is not None
+
+
 PROBE_STAGE = """
 import mlflow, yaml
 from multinav.training import tracking

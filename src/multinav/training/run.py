@@ -171,7 +171,7 @@ def run_training(
             step=epoch,
         )
 
-    try:
+    with tracking.tracked_run_status(mlflow):
         state = train_model(
             model,
             train_set,
@@ -195,7 +195,4 @@ def run_training(
             mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
             mlflow.log_artifact(str(curve))
             mlflow.log_artifact(str(out_dir / "best.pt"), artifact_path="checkpoint")
-    finally:
-        if mlflow.active_run():
-            mlflow.end_run()
     return state

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sqlite3
 import subprocess
 import tempfile
-from collections.abc import Mapping
+import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +71,31 @@ def open_experiment(mlflow, name: str) -> str:
             _relocate(db, experiment_id, old, new)
     mlflow.set_experiment(experiment_id=experiment_id)
     return experiment_id
+
+
+@contextmanager
+def tracked_run_status(mlflow) -> Iterator[None]:
+    """End the active MLflow run, if any, when the block ends: ``FINISHED`` if it completed,
+    ``KILLED`` if it was interrupted (Ctrl-C, or SIGTERM, which the block turns into
+    ``SystemExit(143)`` in the main thread instead of an exit that skips all cleanup), ``FAILED``
+    on any other exception. Without it a killed process leaves its run ``RUNNING`` for good."""
+    def terminate(signum, _frame):
+        raise SystemExit(128 + signum)
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, terminate) if main else None
+    status = "FAILED"
+    try:
+        yield
+        status = "FINISHED"
+    except (KeyboardInterrupt, SystemExit):
+        status = "KILLED"
+        raise
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
+        if mlflow.active_run():
+            mlflow.end_run(status=status)
 
 
 def run_exists(mlflow, run_id: str) -> bool:
