@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 
 import numpy as np
 import pytest
@@ -91,7 +92,7 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
 
     from multinav.config import parse_params
     from multinav.models.checkpoint import load_checkpoint
-    from multinav.reporting.imitation_fit import fit_table, validation_losses
+    from multinav.reporting.imitation_fit import fit_table, training_batches, validation_losses
     from multinav.training.run import run_training
 
     raw = default_params_raw(tmp_path)
@@ -108,17 +109,23 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     assert set(losses) == {"mlp", "original"}
     assert losses["mlp"] == pytest.approx(history["best_val_loss"], rel=1e-6)
     assert 0 < losses["original"] < 10  # the released model on the synthetic rule: finite, not zero
-    table = fit_table(losses, {"mlp": history})
+    # BatchNorm's counter: one per training batch up to the best epoch (validation runs in eval
+    # mode and counts none); the released weights say 66,056 batches
+    batches = training_batches(params, tmp_path / "models")
+    n_train = len(data.split(params.train.val_fraction, params.train.seed, by=params.train.split)[0])
+    assert batches == {"mlp": history["best_epoch"] * math.ceil(n_train / 16), "original": 66056}
+    table = fit_table(losses, {"mlp": history}, batches=batches)
     ratio = losses["mlp"] / losses["original"]
-    assert f"| No Graph (MLP) | {losses['mlp']:.4f} | {ratio:.2f} | 2 | {history['best_epoch']} |" in table
+    assert (f"| No Graph (MLP) | {losses['mlp']:.4f} | {ratio:.2f} | 2 | {history['best_epoch']} "
+            f"| {batches['mlp']:,} |") in table
     # a committed variant's losses on its own labels, as one more column
     (tmp_path / "variants" / "old").mkdir(parents=True)
     (tmp_path / "variants" / "old" / "imitation.json").write_text(json.dumps({"losses": {"original": 0.4078}}))
     from multinav.reporting.report import variant_imitation
 
-    table = fit_table(losses, {"mlp": history}, variant_imitation(tmp_path / "variants"))
-    assert table.splitlines()[0].endswith("| best epoch | old (its labels) |")
-    assert f"| released checkpoint | {losses['original']:.4f} | 1.00 | – | – | 0.4078 |" in table
+    table = fit_table(losses, {"mlp": history}, variant_imitation(tmp_path / "variants"), batches)
+    assert table.splitlines()[0].endswith("| best epoch | training batches | old (its labels) |")
+    assert f"| released checkpoint | {losses['original']:.4f} | 1.00 | – | – | 66,056 | 0.4078 |" in table
     mlp_row = next(line for line in table.splitlines() if line.startswith("| No Graph (MLP) |"))
     assert mlp_row.endswith(" – |")  # the variant has no loss for it
     # the released checkpoint's loss on the variant's labels, named when another expert made them

@@ -138,22 +138,39 @@ def validation_losses(params: Params, data: ImitationSet, models_dir: Path) -> d
     return {arch: evaluate_loss(model, val_set, cfg, cpu) for arch, model in _models(params, models_dir).items()}
 
 
-def fit_table(losses: dict[str, float], histories: dict[str, dict], others: dict[str, dict] | None = None) -> str:
-    """Markdown: validation loss per model, against the released checkpoint, with the epochs run;
-    ``others`` ({name: {"losses": {arch: loss}, ...}}, the ``imitation.json`` of committed
-    variants, by name) add a column each: the same model's loss in that run, on that run's labels."""
+def training_batches(params: Params, models_dir: Path) -> dict[str, int]:
+    """How many training batches each model of :func:`validation_losses` has been through, by
+    its BatchNorm layers' own counter (``num_batches_tracked``: one per forward pass in training
+    mode, saved with the weights); models without BatchNorm are left out. For the released
+    checkpoint this is the one record of how long the authors trained it."""
+    counts = {}
+    for arch, model in _models(params, models_dir).items():
+        tracked = [int(b) for name, b in model.named_buffers() if name.endswith("num_batches_tracked")]
+        if tracked:
+            counts[arch] = max(tracked)
+    return counts
+
+
+def fit_table(losses: dict[str, float], histories: dict[str, dict], others: dict[str, dict] | None = None,
+              batches: dict[str, int] | None = None) -> str:
+    """Markdown: validation loss per model, against the released checkpoint, with the epochs run
+    and the training batches behind the weights (:func:`training_batches`); ``others``
+    ({name: {"losses": {arch: loss}, ...}}, the ``imitation.json`` of committed variants, by
+    name) add a column each: the same model's loss in that run, on that run's labels."""
     others = {name: o for name, o in (others or {}).items() if o.get("losses")}
+    batches = batches or {}
     reference = losses.get("original")
-    head = "| model | validation loss | × released checkpoint's | epochs run | best epoch |"
+    head = "| model | validation loss | × released checkpoint's | epochs run | best epoch | training batches |"
     head += "".join(f" {name} (its labels) |" for name in others)
-    lines = [head, "|---|---:|---:|---:|---:|" + "---:|" * len(others)]
+    lines = [head, "|---|---:|---:|---:|---:|---:|" + "---:|" * len(others)]
     for arch, loss in sorted(losses.items(), key=lambda item: item[1]):
         history = histories.get(arch, {})
         ratio = "–" if not reference else f"{loss / reference:.2f}"
         epochs = len(history.get("val_loss", [])) or "–"
         best = history.get("best_epoch", "–")
+        count = f"{batches[arch]:,}" if arch in batches else "–"
         cells = "".join(f" {o['losses'][arch]:.4f} |" if arch in o["losses"] else " – |" for o in others.values())
-        lines.append(f"| {DISPLAY.get(arch, arch)} | {loss:.4f} | {ratio} | {epochs} | {best} |{cells}")
+        lines.append(f"| {DISPLAY.get(arch, arch)} | {loss:.4f} | {ratio} | {epochs} | {best} | {count} |{cells}")
     return "\n".join(lines)
 
 

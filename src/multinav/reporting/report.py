@@ -26,6 +26,7 @@ from multinav.reporting.imitation_fit import (
     proximity_breakdown,
     proximity_table,
     released_across_labels,
+    training_batches,
     validation_losses,
 )
 from multinav.reporting.paper import DISPLAY, REPORT_ORDER, paper_results, scale_anchors
@@ -211,8 +212,11 @@ def build_report(
             "trained on the paper's 2.5 M samples of their own expert. The loss measures agreement "
             "with our expert on the states our expert visited; closed-loop success also depends on "
             "what a model does in the states it drives itself into, so read this table beside "
-            "Table I, not alone.\n",
-            fit_table(losses, histories, others := variant_imitation(variants_dir)),
+            "Table I, not alone. Training batches: each model's BatchNorm counter, saved with its "
+            f"weights (this run's batches hold up to {params.train.batch_size:,} samples; the "
+            "original's training code used 4,096).\n",
+            fit_table(losses, histories, others := variant_imitation(variants_dir),
+                      training_batches(params, models_dir)),
             "\n" + released_across_labels(losses, params.expert.solver, others) + "\n",
         ]
         write_json(out_dir / "imitation.json", {"losses": losses, "labels_sha256": labels_hash})
