@@ -29,6 +29,7 @@ from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 
 FP = Footprint()  # 2.5 m x 1 m, centred on the state's position
+BOUNDS = (1.0, 0.8)  # the default world's pedal and steering limits
 
 
 def _rollouts(paths, speed, targets, obstacles):
@@ -213,9 +214,18 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     assert not (out / "r2/model").exists()  # the last round's model is train@mlp's to train
     for entry in summary["rounds"]:
         assert entry["episodes"] == 12 and 0 <= entry["contact_share"] <= 1
-    extra, digest = mined_samples(out, seed=0)
+    extra, digest = mined_samples(out, seed=0, teacher="expert", bounds=BOUNDS)
     assert len(extra) == sum(r["samples"] for r in summary["rounds"]) > 0  # a one-epoch MLP does collide
     files = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*") if p.is_file()}
+    # train.teacher: original imitates the released checkpoint at the mined states too
+    from multinav.models.checkpoint import load_original
+    from multinav.training.labels import vehicle_controls
+
+    distilled, same = mined_samples(out, seed=0, teacher="original", bounds=BOUNDS)
+    assert same == digest and np.array_equal(distilled.states, extra.states)
+    released = vehicle_controls(load_original(bounds=BOUNDS), extra)[extra.vehicle_mask]
+    np.testing.assert_array_equal(distilled.controls[extra.vehicle_mask], released)
+    assert np.abs(released - extra.controls[extra.vehicle_mask]).mean() > 0.05  # not the expert's
 
     said = []
     assert mine_rounds("mlp", params, data, "labels", out, log=said.append) == summary
@@ -226,11 +236,11 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     said = []
     mine_rounds("mlp", changed, data, "labels", out, log=said.append)
     assert any("starting afresh" in line for line in said)
-    assert mined_samples(out, seed=0)[1] != digest
+    assert mined_samples(out, seed=0, teacher="expert", bounds=BOUNDS)[1] != digest
 
     off = _mining_params(tmp_path, enabled=False)
     assert mine_rounds("mlp", off, None, "", tmp_path / "off") == {"mined": False, "rounds": []}
-    assert mined_samples(tmp_path / "off", seed=0) == (None, "")
+    assert mined_samples(tmp_path / "off", seed=0, teacher="expert", bounds=BOUNDS) == (None, "")
 
 
 def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, monkeypatch):

@@ -15,22 +15,30 @@ import pyarrow.parquet as pq
 
 from multinav.config import MineParams
 from multinav.training.dataset import ImitationSet
-from multinav.training.labels import imitation_set_from_table
+from multinav.training.labels import imitation_set_from_table, with_teacher
 
 SUMMARY = "summary.json"
 
 
-def mined_samples(directory: str | Path, seed: int) -> tuple[ImitationSet | None, str]:
+def mined_samples(directory: str | Path, seed: int, *, teacher: str, bounds: tuple[float, float]
+                  ) -> tuple[ImitationSet | None, str]:  # fmt: skip
     """The samples of every round ``mine@{arch}`` completed in ``directory`` (its summary lists
-    them) as one imitation set, and their content hash; ``(None, "")`` when there are none."""
+    them) as one imitation set with ``teacher``'s targets (:func:`mined_set`), and their content
+    hash; ``(None, "")`` when there are none."""
     directory = Path(directory)
     summary = directory / SUMMARY
     rounds = json.loads(summary.read_text()).get("rounds", []) if summary.is_file() else []
-    return mined_set([directory / entry["file"] for entry in rounds], seed)
+    return mined_set([directory / entry["file"] for entry in rounds], seed, teacher=teacher, bounds=bounds)
 
 
-def mined_set(files: list[Path], seed: int) -> tuple[ImitationSet | None, str]:
-    """The samples of the round files ``files`` as one imitation set, and their content hash."""
+def mined_set(files: list[Path], seed: int, *, teacher: str, bounds: tuple[float, float]
+              ) -> tuple[ImitationSet | None, str]:  # fmt: skip
+    """The samples of the round files ``files`` as one imitation set, and their content hash.
+
+    Their targets are ``teacher``'s (``train.teacher``, :func:`~multinav.training.labels.with_teacher`),
+    as the labels' are: with ``original`` the mined states, too, are imitated with the released
+    checkpoint's controls (the distillation test at the states near the learner's own contacts).
+    The hash is the files'; the teacher is in the labels' hash it is joined with."""
     if not files:
         return None, ""
     digest = hashlib.sha256(b"".join(hashlib.sha256(f.read_bytes()).digest() for f in files)).hexdigest()
@@ -38,7 +46,7 @@ def mined_set(files: list[Path], seed: int) -> tuple[ImitationSet | None, str]:
     if not tables:  # rounds without a single contact
         return None, digest
     extra, _ = imitation_set_from_table(pa.concat_tables(tables), seed=seed + len(files))
-    return extra, digest
+    return with_teacher(extra, teacher, bounds), digest
 
 
 def mined_source(mine: MineParams, arch: str) -> str | None:

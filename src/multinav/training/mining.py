@@ -181,6 +181,7 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
 
     out_dir = Path(out_dir)
     cfg = params.mine
+    bounds = (params.world.pedal_max, params.world.steer_max)
     settings = mining_settings(params, arch)
     if not (cfg.enabled and arch in cfg.architectures):
         summary = {"mined": False, "rounds": []}
@@ -194,7 +195,8 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
     rounds = []
     for r in range(1, cfg.rounds + 1):
         model_dir = out_dir / f"r{r - 1}" / "model"
-        extra, mined_hash = mined_set([out_dir / e["file"] for e in rounds], params.train.seed)
+        extra, mined_hash = mined_set([out_dir / e["file"] for e in rounds], params.train.seed,
+                                      teacher=params.train.teacher, bounds=bounds)
         run_training(arch, params, data, combined_hash(data_hash, mined_hash), model_dir,
                      experiment=MINE_EXPERIMENT, extra=extra, log=log)  # fmt: skip
         folder = out_dir / f"r{r}"

@@ -50,7 +50,8 @@ def training_inputs(params: Params, arch: str, labels_dir: str | Path, mined_dir
     data, data_hash = teacher_set(labels_dir, params.train.seed, params.train.teacher, bounds)
     extra, source = None, mined_source(params.mine, arch)
     if source is not None:
-        extra, mined_hash = mined_samples(mined_dir, seed=params.train.seed)
+        extra, mined_hash = mined_samples(mined_dir, seed=params.train.seed, teacher=params.train.teacher,
+                                          bounds=bounds)
         if not mined_hash:
             raise SystemExit(f"train: mine.enabled, but {mined_dir} holds no rounds (dvc repro mine@{source})")
         data_hash = combined_hash(data_hash, mined_hash)
