@@ -92,3 +92,23 @@ def test_the_committed_shipped_models_are_the_committed_runs():
         assert meta["extra"]["data_hash"] == labels, path.name
         assert meta["model_params"] == params.model_for(path.stem), path.name
         assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path.name
+
+
+def test_the_committed_variants_shipped_models_are_their_runs():
+    # A variant that ships weights (reports/variants/{name}/models/{arch}.pt) ships them for every
+    # trained architecture it has metrics for, each with the variant's label hash and params.
+    from multinav.config import TRAINABLE_ARCHITECTURES
+
+    for folder in sorted((REPO / "reports" / "variants").glob("*/models")):
+        variant = folder.parent
+        params = load_params(variant / "params.yaml")
+        labels = json.loads((variant / "imitation.json").read_text())["labels_sha256"]
+        shipped = sorted(folder.glob("*.pt"))
+        evaluated = {p.stem for p in (variant / "metrics").glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
+        assert shipped and {p.stem for p in shipped} == evaluated, variant.name
+        for path in shipped:
+            _, meta = load_checkpoint(path)
+            assert set(meta["extra"]) == set(SHIPPED_EXTRA), path
+            assert meta["extra"]["data_hash"] == labels, path
+            assert meta["model_params"] == params.model_for(path.stem), path
+            assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path
