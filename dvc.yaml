@@ -282,3 +282,5 @@ stages:
 metrics:   # committed variants (multinav variant), beside the main run in `dvc metrics show`
   - reports/variants/ipopt_edge_geometry/summary
   - reports/variants/ipopt_paper_models_e10/summary
+  - reports/variants/slsqp_fd_distilled/summary
+  - reports/variants/slsqp_fd_edge_geometry/summary
