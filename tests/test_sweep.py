@@ -107,3 +107,20 @@ def test_a_key_with_words_for_values_has_a_table_but_no_figure(tmp_path):
 
     with pytest.raises(ValueError, match="not numbers"):
         sweep_curve(result, tmp_path / "x.png")
+
+
+def test_models_an_experiment_did_not_rerun_are_left_out_unless_named():
+    # An experiment that reruns train@mlp and evaluate@mlp carries every other summary over from
+    # its baseline; a column of those would read as measured at each value.
+    def point(name, f, mlp):
+        return {"rev": name, "name": name, "data": {
+            "params": {"params.yaml": {"data": {"train": {"data_fraction": f}}}},
+            "metrics": {"reports/summary/mlp.json": {"data": {"success": mlp}},
+                        "reports/summary/agnn.json": {"data": {"success": 0.42, "rows": 25}}}}}  # fmt: skip
+    listing = [point("main", 1.0, 0.422), point("q", 0.25, 0.428), point("h", 0.5, 0.432)]
+    result = sweep(read_points(listing), "train.data_fraction", "success")
+    assert (result["models"], result["unchanged"]) == (["mlp"], ["agnn"])
+    named = sweep(read_points(listing), "train.data_fraction", "success", models=["agnn", "mlp"])
+    assert (named["models"], named["unchanged"]) == (["agnn", "mlp"], [])
+    alone = sweep(read_points(listing[:1]), "train.data_fraction", "success")
+    assert alone["models"] == ["agnn", "mlp"]

@@ -148,6 +148,8 @@ def sweep_command(args: argparse.Namespace) -> int:
         print(f"multinav sweep: {err}", file=sys.stderr)
         return 2
     text = f"{args.metric} by {args.key}\n\n" + sweep_table(result, DISPLAY) + "\n"
+    if result["unchanged"]:
+        text += f"\nLeft out, the same summary in every experiment (not rerun): {', '.join(result['unchanged'])}\n"
     print(text, end="")
     if args.out is not None:
         atomic_write(args.out, lambda tmp: tmp.write_text(text))

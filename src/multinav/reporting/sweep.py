@@ -114,13 +114,19 @@ def sweep(points: Iterable[Point], key: str, metric: str, models: Sequence[str] 
     """``{"key", "metric", "models", "values", "cells": {value: {model: Cell}}, "points": {value:
     [names]}}``: the points grouped by their value of ``key`` (sorted), the mean of ``metric`` per
     model in each group, and the mean over all points per model (``"all"``). ``models`` defaults to
-    every model that has a summary in some point. A ``ValueError`` names a key or metric no point has."""
+    every model whose summary differs between the points: an experiment that reruns only some
+    stages carries the others' summaries over unchanged, and a column of them would read as
+    measured at every value. Those are listed as ``"unchanged"`` (with one point, or when no summary
+    differs, every model is kept). A ``ValueError`` names a key or metric no point has."""
     points = list(points)
     if not points:
         raise ValueError("no finished experiments to read (run `dvc exp run --queue ...` and `dvc queue start`)")
     if not any(key in p.params for p in points):
         raise ValueError(f"no experiment has the params key {key!r}")
-    models = list(models) or sorted({m for p in points for m in p.summaries})
+    found = sorted({m for p in points for m in p.summaries})
+    varied = [m for m in found if len({json.dumps(p.summaries.get(m), sort_keys=True) for p in points}) > 1]
+    models = list(models) or varied or found
+    unchanged = [m for m in found if m not in models]
     present = {name for p in points for s in p.summaries.values() for name in s}
     if metric not in present:
         raise ValueError(f"no summary has the metric {metric!r} (there are: {', '.join(sorted(present)) or 'none'})")
@@ -140,6 +146,7 @@ def sweep(points: Iterable[Point], key: str, metric: str, models: Sequence[str] 
         "key": key,
         "metric": metric,
         "models": models,
+        "unchanged": unchanged,
         "values": values,
         "cells": cells,
         "points": {v: [p.name for p in groups[v]] for v in values},
