@@ -122,5 +122,7 @@ def test_models_an_experiment_did_not_rerun_are_left_out_unless_named():
     assert (result["models"], result["unchanged"]) == (["mlp"], ["agnn"])
     named = sweep(read_points(listing), "train.data_fraction", "success", models=["agnn", "mlp"])
     assert (named["models"], named["unchanged"]) == (["agnn", "mlp"], [])
+    chosen = sweep(read_points(listing), "train.data_fraction", "success", models=["mlp"])
+    assert (chosen["models"], chosen["unchanged"]) == (["mlp"], [])  # not asked for is not "not rerun"
     alone = sweep(read_points(listing[:1]), "train.data_fraction", "success")
     assert alone["models"] == ["agnn", "mlp"]

@@ -125,8 +125,12 @@ def sweep(points: Iterable[Point], key: str, metric: str, models: Sequence[str] 
         raise ValueError(f"no experiment has the params key {key!r}")
     found = sorted({m for p in points for m in p.summaries})
     varied = [m for m in found if len({json.dumps(p.summaries.get(m), sort_keys=True) for p in points}) > 1]
-    models = list(models) or varied or found
-    unchanged = [m for m in found if m not in models]
+    if models:
+        models, unchanged = list(models), []
+    elif varied:
+        models, unchanged = varied, [m for m in found if m not in varied]
+    else:
+        models, unchanged = found, []
     present = {name for p in points for s in p.summaries.values() for name in s}
     if metric not in present:
         raise ValueError(f"no summary has the metric {metric!r} (there are: {', '.join(sorted(present)) or 'none'})")
