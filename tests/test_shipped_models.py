@@ -15,6 +15,7 @@ from multinav.config import Combination, LayoutParams, load_params, parse_params
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
 from multinav.models.checkpoint import SHIPPED_EXTRA, CheckpointError, load_checkpoint, ship_checkpoint
 from multinav.reporting.report import ship_models
+from multinav.reporting.variants import save_variant
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -74,6 +75,21 @@ def test_multinav_evaluate_on_the_shipped_file_gives_the_training_checkpoints_me
     assert set(json.loads(outputs["best"])) == {"v1_o1", "v2_o0"}
 
 
+def _assert_ships_the_run(shipped: list[Path], metrics_dir: Path, params, labels: str) -> None:
+    """Every trained architecture with metrics in ``metrics_dir`` is shipped, each file slim and
+    carrying the run's label hash, train block and model settings."""
+    from multinav.config import TRAINABLE_ARCHITECTURES
+
+    evaluated = {p.stem for p in metrics_dir.glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
+    assert {p.stem for p in shipped} == evaluated
+    for path in shipped:
+        _, meta = load_checkpoint(path)
+        assert set(meta["extra"]) == set(SHIPPED_EXTRA), path
+        assert meta["extra"]["data_hash"] == labels, path
+        assert meta["model_params"] == params.model_for(path.stem), path
+        assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path
+
+
 def test_the_committed_shipped_models_are_the_committed_runs():
     # Every shipped file loads and carries the committed run's label hash (reports/imitation.json)
     # and its params (params.yaml's train block and the architecture's model settings); once any
@@ -81,34 +97,29 @@ def test_the_committed_shipped_models_are_the_committed_runs():
     shipped = sorted((REPO / "reports" / "models").glob("*.pt"))
     if not shipped:
         return  # the committed run predates shipping (the relabel of issue 14 brings it)
-    params = load_params(REPO / "params.yaml")
     labels = json.loads((REPO / "reports" / "imitation.json").read_text())["labels_sha256"]
-    from multinav.config import TRAINABLE_ARCHITECTURES
-
-    evaluated = {p.stem for p in (REPO / "reports" / "metrics").glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
-    assert {p.stem for p in shipped} == evaluated
-    for path in shipped:
-        _, meta = load_checkpoint(path)
-        assert meta["extra"]["data_hash"] == labels, path.name
-        assert meta["model_params"] == params.model_for(path.stem), path.name
-        assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path.name
+    _assert_ships_the_run(shipped, REPO / "reports" / "metrics", load_params(REPO / "params.yaml"), labels)
 
 
 def test_the_committed_variants_shipped_models_are_their_runs():
     # A variant that ships weights (reports/variants/{name}/models/{arch}.pt) ships them for every
     # trained architecture it has metrics for, each with the variant's label hash and params.
-    from multinav.config import TRAINABLE_ARCHITECTURES
-
     for folder in sorted((REPO / "reports" / "variants").glob("*/models")):
         variant = folder.parent
-        params = load_params(variant / "params.yaml")
-        labels = json.loads((variant / "imitation.json").read_text())["labels_sha256"]
         shipped = sorted(folder.glob("*.pt"))
-        evaluated = {p.stem for p in (variant / "metrics").glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
-        assert shipped and {p.stem for p in shipped} == evaluated, variant.name
-        for path in shipped:
-            _, meta = load_checkpoint(path)
-            assert set(meta["extra"]) == set(SHIPPED_EXTRA), path
-            assert meta["extra"]["data_hash"] == labels, path
-            assert meta["model_params"] == params.model_for(path.stem), path
-            assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path
+        assert shipped, variant.name
+        labels = json.loads((variant / "imitation.json").read_text())["labels_sha256"]
+        _assert_ships_the_run(shipped, variant / "metrics", load_params(variant / "params.yaml"), labels)
+
+
+def test_multinav_variant_ships_the_runs_weights_beside_its_metrics(trained, tmp_path):
+    metrics = tmp_path / "metrics"
+    metrics.mkdir()
+    (metrics / "mlp.json").write_text(json.dumps({"v1_o1": {"success_to_goal": 0.5, "collision_rate": 0.01}}))
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n")
+    with pytest.raises(ValueError, match="no trained models"):
+        save_variant("v", trained / "params.yaml", metrics, root=tmp_path, models=tmp_path / "metrics")
+    assert not (tmp_path / "reports").exists()
+    out = save_variant("v", trained / "params.yaml", metrics, root=tmp_path, models=trained / "models")
+    (expected,) = ship_models(trained / "models", tmp_path / "direct")
+    assert (out / "models" / "mlp.pt").read_bytes() == expected.read_bytes()

@@ -30,7 +30,7 @@ from multinav.reporting.imitation_fit import (
     validation_losses,
 )
 from multinav.reporting.paper import DISPLAY, REPORT_ORDER, paper_results, scale_anchors
-from multinav.reporting.variants import committed_variants, describe_run
+from multinav.reporting.variants import committed_variants, describe_run, ship_models
 from multinav.world.geometry import Footprint
 
 
@@ -128,20 +128,6 @@ def variant_imitation(variants_dir: Path) -> dict[str, dict]:
         solver = (raw or {}).get("expert", {}).get("solver")
         found[path.parent.name] = {**json.loads(path.read_text()), "solver": solver}
     return found
-
-
-def ship_models(models_dir: Path, out_dir: Path) -> list[Path]:
-    """``out_dir/{arch}.pt`` for every ``models_dir/{arch}/best.pt``: the run's weights without the
-    resuming state (:func:`~multinav.models.checkpoint.ship_checkpoint`), small enough for git;
-    ``multinav evaluate out_dir/{arch}.pt`` reproduces the run's metrics without retraining."""
-    from multinav.models.checkpoint import ship_checkpoint
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    shipped = []
-    for best in sorted(models_dir.glob("*/best.pt")):
-        shipped.append(out_dir / f"{best.parent.name}.pt")
-        ship_checkpoint(best, shipped[-1])
-    return shipped
 
 
 def build_report(

@@ -8,6 +8,7 @@ labels) is a run of another configuration whose results are kept beside it:
     reports/variants/{name}/metrics/{arch}.json  per combination, as reports/metrics/
     reports/variants/{name}/summary/{arch}.json  the means over the rows, as reports/summary/
     reports/variants/{name}/imitation.json       its validation losses, as reports/imitation.json
+    reports/variants/{name}/models/{arch}.pt     its weights, as reports/models (when given)
 
 Each ``summary`` folder is listed among dvc.yaml's top-level ``metrics``, so ``dvc metrics show``,
 ``dvc metrics diff`` and ``dvc exp show`` put every variant beside the main run.
@@ -71,11 +72,13 @@ def register(dvc_yaml: Path, entry: str) -> bool:
 
 
 def save_variant(
-    name: str, params_file: Path, metrics_dir: Path, root: Path = Path("."), imitation: Path | None = None
+    name: str, params_file: Path, metrics_dir: Path, root: Path = Path("."), imitation: Path | None = None,
+    models: Path | None = None,
 ) -> Path:
     """Copy a run's params and per-combination metrics into ``reports/variants/{name}/``, write
     each controller's summary (:func:`multinav.evaluation.metrics.headline`), copy its
-    ``imitation`` file (the report's validation losses) when given, and list the summary folder in
+    ``imitation`` file (the report's validation losses) and ship the ``models`` folder's weights
+    (``models/{arch}/best.pt``, :func:`ship_models`) when given, and list the summary folder in
     dvc.yaml. A ``ValueError`` names bad input before anything is written."""
     if not NAME.match(name):
         raise ValueError(f"{name!r}: a variant's name is lower-case letters, digits and underscores")
@@ -86,6 +89,8 @@ def save_variant(
         raise ValueError(f"{metrics_dir}: no per-combination metrics files")
     if imitation is not None and "losses" not in json.loads(Path(imitation).read_text()):
         raise ValueError(f"{imitation}: not the report's imitation.json (no losses)")
+    if models is not None and not any(Path(models).glob("*/best.pt")):
+        raise ValueError(f"{models}: no trained models ({{arch}}/best.pt)")
     out = root / VARIANTS / name
     atomic_write(out / "params.yaml", lambda tmp: shutil.copyfile(params_file, tmp))
     if imitation is not None:
@@ -93,8 +98,24 @@ def save_variant(
     for controller, rows in metrics.items():
         write_json(out / "metrics" / f"{controller}.json", rows)
         write_json(out / "summary" / f"{controller}.json", headline(rows))
+    if models is not None:
+        ship_models(Path(models), out / "models")
     register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
     return out
+
+
+def ship_models(models_dir: Path, out_dir: Path) -> list[Path]:
+    """``out_dir/{arch}.pt`` for every ``models_dir/{arch}/best.pt``: the run's weights without the
+    resuming state (:func:`~multinav.models.checkpoint.ship_checkpoint`), small enough for git;
+    ``multinav evaluate out_dir/{arch}.pt`` reproduces the run's metrics without retraining."""
+    from multinav.models.checkpoint import ship_checkpoint
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    shipped = []
+    for best in sorted(models_dir.glob("*/best.pt")):
+        shipped.append(out_dir / f"{best.parent.name}.pt")
+        ship_checkpoint(best, shipped[-1])
+    return shipped
 
 
 def committed_variants(variants_dir: Path = VARIANTS) -> dict[str, tuple[dict, dict[str, dict]]]:
