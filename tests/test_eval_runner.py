@@ -213,4 +213,5 @@ def test_chunked_model_evaluation_equals_the_unchunked_one(rows):
         for col in ("id", "steps", "stopped", "success", "settle_steps", "vehicle_onsets", "obstacle_onsets"):
             assert x.episodes[col].equals(y.episodes[col]), col
         for k, v in x.summary.items():
-            assert y.summary[k] == (v if not isinstance(v, float) else pytest.approx(v, rel=1e-9)), k
+            # a chunk of one combination runs the dense layout: float32 rounding differs, outcomes do not
+            assert y.summary[k] == (v if not isinstance(v, float) else pytest.approx(v, rel=1e-6)), k

@@ -1,6 +1,7 @@
 """The folded eval-mode forward equals the module; the policy adapter maps scene batches to
 controls of the right slots."""
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -11,7 +12,8 @@ from test_models_layers import randomise
 
 from multinav.config import ModelParams
 from multinav.models.checkpoint import load_original
-from multinav.models.inference import compile_controller
+from multinav.models.graph import build_graph
+from multinav.models.inference import DenseLayout, _FusedUAttention, compile_controller
 from multinav.models.policy import Policy
 from multinav.models.registry import build_model
 from multinav.world.batch import SceneBatch
@@ -72,6 +74,50 @@ def test_folded_forward_with_edge_geometry_equals_the_module_before_saturation(p
     assert (reference.abs() < 0.9 * model.bounds).all()  # the comparison sees every difference
     torch.testing.assert_close(compile_controller(model)(g.x, g.edge_index), reference, rtol=1e-4, atol=2e-6)
     assert compile_controller(model).__qualname__.startswith("_fused_controller")  # the folded path ran
+
+
+def uniform_graph(scenes, vehicles, obstacles, vehicle_edges, seed=0):
+    rng = np.random.default_rng(seed)
+    nv, no = np.full(scenes, vehicles), np.full(scenes, obstacles)
+    v, o = scenes * vehicles, scenes * obstacles
+    states = np.c_[rng.uniform(-20, 20, (v, 2)), rng.uniform(-3, 3, v), rng.normal(0, 3, v)]
+    targets = np.c_[rng.uniform(-20, 20, (v, 2)), rng.uniform(-3, 3, v)]
+    obstacle_rows = np.c_[rng.uniform(-20, 20, (o, 2)), rng.uniform(1, 3, o)]
+    return build_graph(states, targets, nv, obstacle_rows, no, vehicle_edges=vehicle_edges)
+
+
+@pytest.mark.parametrize("counts", [(3, 4, 2), (2, 6, 0), (2, 1, 3), (2, 1, 0), (1, 5, 1)])
+@pytest.mark.parametrize("vehicle_edges", [True, False])
+@pytest.mark.parametrize("params", [ModelParams(), ModelParams(norm="none", latent=12, hidden=10)])
+def test_dense_layout_equals_the_module_without_listing_edges(counts, vehicle_edges, params, monkeypatch):
+    model = unsaturated(randomise(build_model("agnn", params), seed=7))
+    g = uniform_graph(*counts, vehicle_edges)
+    # the module in float64: its float32 run is itself 3e-5 off on some of these graphs
+    reference = module_eval(copy.deepcopy(model).double(), replace(g, x=g.x.double())).float()
+    assert (reference.abs() < 0.9 * model.bounds).all()  # the comparison sees every difference
+    fast = compile_controller(model)
+
+    def listed(*_):
+        raise AssertionError("the edge-list layer ran")
+
+    monkeypatch.setattr(_FusedUAttention, "__call__", listed)  # only the dense layer may run
+    out = fast(g.x, g.edge_index, DenseLayout(*counts, vehicle_edges))
+    torch.testing.assert_close(out, reference, rtol=1e-4, atol=1e-5)
+
+
+def test_dense_layout_of_the_checkpoint_and_the_policy_hint():
+    model = load_original()
+    g = uniform_graph(4, 5, 3, True, seed=2)
+    fast = compile_controller(model)
+    torch.testing.assert_close(fast(g.x, g.edge_index, DenseLayout(4, 5, 3)), module_eval(model, g),
+                               rtol=1e-4, atol=2e-5)  # fmt: skip
+    rng = np.random.default_rng(3)
+    policy = Policy(model)
+    uniform = SceneBatch.from_scenarios(scenes(rng, [(3, 2), (3, 2)]))
+    assert policy.dense_layout(uniform) == DenseLayout(2, 3, 2, True)
+    assert Policy(model, vehicle_edges=False).dense_layout(uniform) == DenseLayout(2, 3, 2, False)
+    assert policy.dense_layout(SceneBatch.from_scenarios(scenes(rng, [(3, 2), (2, 2)]))) is None  # padded
+    assert Policy(model, radius=5.0).dense_layout(uniform) is None  # a gated graph is listed
 
 
 def test_folded_forward_of_the_checkpoint_and_snapshot_semantics():

@@ -88,6 +88,21 @@ def test_evaluate_scale_runs_each_arena_at_its_budget_and_names_missing_scenario
         evaluate_scale("pursuit", None, params.scale, params.evaluate, params.world, rows[:-1])
 
 
+def test_each_combination_is_split_over_the_workers_with_the_same_result(tmp_path):
+    from multinav.evaluation.scale import arena_settings, evaluate_scale
+
+    params = tiny(tmp_path)
+    rows = list(draw_scale(params.scale, params.sample.seed, params.sample.layout))
+    results = {}
+    for workers in (1, 2):
+        evaluate = params.evaluate.model_copy(update={"n_jobs": workers})
+        sizes = {cfg.batch_size for combos in arena_settings(params.scale, evaluate).values()
+                 for cfg in combos.values()}  # fmt: skip
+        assert sizes == {math.ceil(3 / workers)}  # 3 scenarios per combination: 2 batches with 2 workers
+        results[workers] = evaluate_scale("pursuit", None, params.scale, evaluate, params.world, rows)
+    assert results[1] == results[2]
+
+
 def test_the_stage_writes_nested_metrics_and_an_empty_file_for_others(tmp_path, repo_root):
     import yaml
 

@@ -78,8 +78,9 @@ class ChunkedPolicy:
 
     For a policy whose controls for one scene do not depend on the other scenes of the batch
     (every model here: the scene graphs are disjoint), the result equals one call on the whole
-    batch; it is only faster, because a graph of a few dozen scenes keeps the per-edge tensors of
-    the forward in cache. A stateful policy (``start_episodes`` / ``keep_episodes``) sees whole
+    batch to float32 rounding (a chunk of one combination may take the model's dense layout); it
+    is only faster, because a graph of a few dozen scenes keeps the per-edge tensors of the
+    forward in cache. A stateful policy (``start_episodes`` / ``keep_episodes``) sees whole
     batches by contract, so it cannot be chunked.
     """
 

@@ -3,14 +3,18 @@
 The grid (:class:`~multinav.config.ScaleParams`, drawn by ``sample_scale``) has two arenas: a
 fixed 50 m start square at 8-20 vehicles, and an arena that grows with the count so the density
 stays that of the 6-vehicle test layouts, at 10-50 vehicles and 50 vehicles with 25 obstacles.
-Each combination runs with the ``evaluate`` block's settings except three: the arena's own step
+Each combination runs with the ``evaluate`` block's settings except four: the arena's own step
 budget (:func:`~multinav.config.arena_max_steps`), ``scale.scenarios_per_combination`` scenarios,
-and no step-efficiency rerun (50 single-vehicle reruns per scene would dominate the cost).
+no step-efficiency rerun (50 single-vehicle reruns per scene would dominate the cost), and
+batches small enough that every one of ``evaluate.n_jobs`` workers gets one (a combination is
+evaluated alone, and a single batch would run in one process).
 """
 
 from __future__ import annotations
 
-from multinav.config import EvaluateParams, ScaleParams, WorldParams, combination_counts
+import math
+
+from multinav.config import EvaluateParams, ScaleParams, WorldParams, combination_counts, worker_count
 from multinav.data.scenarios import scenario_split
 from multinav.evaluation.controllers import evaluate_controller
 from multinav.evaluation.runner import select_scenarios
@@ -19,6 +23,7 @@ from multinav.evaluation.runner import select_scenarios
 def arena_settings(scale: ScaleParams, evaluate: EvaluateParams) -> dict[str, dict[str, EvaluateParams]]:
     """``{arena: {key: the evaluate settings of that combination}}``."""
     out: dict[str, dict[str, EvaluateParams]] = {}
+    per_worker = math.ceil(scale.scenarios_per_combination / worker_count(evaluate.n_jobs))
     for name, arena in scale.arenas().items():
         for key in arena.combinations:
             update = {
@@ -26,6 +31,7 @@ def arena_settings(scale: ScaleParams, evaluate: EvaluateParams) -> dict[str, di
                 "scenarios_per_combination": scale.scenarios_per_combination,
                 "max_steps": arena.max_steps(combination_counts(key)[0]),
                 "step_efficiency": False,
+                "batch_size": min(evaluate.batch_size, per_worker),
             }
             out.setdefault(name, {})[key] = evaluate.model_copy(update=update)
     return out

@@ -22,6 +22,18 @@ the layer's output maps). With :math:`z = [x_i \| x_j - x_i]` and the query
 The softmax is aggregated unnormalised, :math:`\sum_j e^{l_{ij} - m_i} [f_{ij} \| 1]`, whose last
 column is the denominator (at least 1 wherever a node has incoming edges, 0 elsewhere).
 
+Biases ride on constant columns: :math:`[e_1 \| 1]` carries the second encoder layer's bias, and
+that layer gains a column that is always 1 (ReLU of 1), which carries the key and value hidden
+layers' biases. Every per-edge product is then a plain matrix product.
+
+**Dense scenes.** Where a batch is S scenes of the same counts (n_v vehicles, n_o obstacles) on
+the paper's dense graph (or its obstacle-only variant), the caller passes
+:class:`DenseLayout` and the edges are never listed: the per-edge sums become a broadcast
+(S, n_v, n, .) of target rows plus source rows, the softmax runs along the source axis with the
+self-pair masked, and the aggregation is one batched matrix product. The numbers are those of the
+edge list (to float32 rounding); at 50 vehicles and 25 obstacles a layer runs about twice as fast,
+because no gather, scatter or concatenation touches the E-sized tensors.
+
 Folded weights of magnitude below 1e-30 are set to 0, and softmax terms below exp(-80) relative
 to a node's largest are raised to exp(-80); both changes are far below float32 resolution. The
 released checkpoint holds 245,039 float32 *subnormal* values (about half of its parameters:
@@ -39,6 +51,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -47,8 +60,37 @@ from multinav.models.backbone import GraphController
 from multinav.models.layers import Dense
 from multinav.models.u_attention import UAttention
 
-Forward = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 _F64 = torch.float64
+
+
+@dataclass(frozen=True)
+class DenseLayout:
+    """A hint that a graph is S scenes of ``vehicles`` vehicles then ``obstacles`` obstacles
+    each, with the dense edges (``vehicle_edges``) or only the obstacle -> vehicle ones."""
+
+    scenes: int
+    vehicles: int
+    obstacles: int
+    vehicle_edges: bool = True
+
+    @property
+    def nodes(self) -> int:
+        return self.vehicles + self.obstacles
+
+    @property
+    def first_source(self) -> int:
+        """The first node of a scene that sends edges (vehicles too, or only the obstacles)."""
+        return 0 if self.vehicle_edges else self.vehicles
+
+    @property
+    def degree(self) -> int:
+        """Incoming edges of every vehicle."""
+        return self.nodes - 1 if self.vehicle_edges else self.obstacles
+
+
+Forward = Callable[..., torch.Tensor]
+"""``forward(x, edge_index, dense=None) -> controls``; ``dense`` a :class:`DenseLayout` hint
+that ``edge_index`` is that layout's (a forward may ignore it)."""
 
 
 class NotFoldable(Exception):
@@ -124,18 +166,29 @@ class _FusedUAttention:
         w_edge = torch.cat([e1w[:, 2 * c :], torch.zeros(1, ge, dtype=_F64), g[:, 2 * c :] * a3])
         w_node = torch.cat([w_target, w_source, rw])
         b_node = torch.cat([b_target, torch.zeros(width, dtype=_F64), rb])
-        # e2 reads [e1, 1]: a zero column for the constant
-        e2w = torch.cat([e2w, torch.zeros(k, 1, dtype=_F64)], 1)
-        kvw, kvb = torch.cat([khw, vhw]), torch.cat([khb, vhb])
+        # e2 reads [e1, 1], its bias on the constant column, and gains an output that is always 1
+        always_one = torch.zeros(1, half + 1, dtype=_F64)
+        always_one[0, half] = 1.0
+        e2w = torch.cat([torch.cat([e2w, e2b[:, None]], 1), always_one])
+        # the key and value hidden layers read [e2, 1], their biases on the constant column
+        kvw = torch.cat([torch.cat([khw, vhw]), torch.cat([khb, vhb])[:, None]], 1)
         vo = torch.cat([vow[:, h2:], vob[:, None], vow[:, :h2]], 1) * s_post[:, None]
 
         f32 = _to_float32
         self.w_node_t, self.b_node = f32(w_node.T), f32(b_node)
-        self.e2w_t, self.e2b = f32(e2w.T), f32(e2b)
-        self.kvw_t, self.kvb = f32(kvw.T), f32(kvb)
-        self.vo_t = f32(vo.T)
+        self.e2w_t, self.kvw_t, self.vo_t = f32(e2w.T), f32(kvw.T), f32(vo.T)
         self.w_edge_t = f32(w_edge.T) if ge else None
         self.width, self.half, self.h1 = width, half, h1
+
+    def _edge_features(self, per_edge: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(logits, e1 = [e1, 1], kv) of edges whose node-level sums are ``per_edge`` (E, width)."""
+        h1, half = self.h1, self.half
+        e1 = per_edge[:, : half + 1].relu_()
+        u = per_edge[:, half + 1 :]
+        kv = (e1 @ self.e2w_t).relu_() @ self.kvw_t
+        kv.relu_()
+        logits = torch.linalg.vecdot(u[:, :h1], kv[:, :h1]) + torch.linalg.vecdot(u[:, h1:], e1)
+        return logits, e1, kv
 
     def __call__(self, x: torch.Tensor, source: torch.Tensor, target: torch.Tensor,
                  edge_attr: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
@@ -144,20 +197,43 @@ class _FusedUAttention:
         per_edge = node[:, :w].index_select(0, target) + node[:, w : 2 * w].index_select(0, source)
         if self.w_edge_t is not None:
             per_edge.addmm_(edge_attr, self.w_edge_t)
-        e1 = per_edge[:, : half + 1].relu_()  # [e1, 1]
-        u = per_edge[:, half + 1 :]
-        e2 = torch.addmm(self.e2b, e1, self.e2w_t).relu_()
-        kv = torch.addmm(self.kvb, e2, self.kvw_t).relu_()
-        f = torch.cat([kv[:, :h1], e1, kv[:, h1:]], 1)
-        logits = torch.linalg.vecdot(u, f[:, : h1 + half + 1])
+        logits, e1, kv = self._edge_features(per_edge)
         peak = logits.new_full((n,), -math.inf).scatter_reduce_(0, target, logits, "amax")
         # exp(-80) ~ 2e-35 is already negligible next to the peak's 1; clamping keeps the
         # weights out of the subnormal range, where CPU arithmetic is slow
-        ex = (logits - peak.index_select(0, target)).clamp_min_(-80.0).exp_()
-        values = f[:, h1:]
-        agg = values.new_zeros(n, values.shape[1]).index_add_(0, target, values * ex[:, None])
+        ex = (logits - peak.index_select(0, target)).clamp_min_(-80.0).exp_()[:, None]
+        agg = x.new_zeros(n, half + 1 + kv.shape[1] - h1)
+        agg[:, : half + 1].index_add_(0, target, e1 * ex)
+        agg[:, half + 1 :].index_add_(0, target, kv[:, h1:] * ex)
         agg = agg / agg[:, half : half + 1].clamp_min(1.0)
         return torch.addmm(node[:, 2 * w :], agg, self.vo_t)
+
+    def dense(self, x: torch.Tensor, layout: DenseLayout) -> torch.Tensor:
+        """The layer on the edges of ``layout`` (see the module docstring), without listing them."""
+        w, h1, half = self.width, self.h1, self.half
+        s, nv, first = layout.scenes, layout.vehicles, layout.first_source
+        node = torch.addmm(self.b_node, x, self.w_node_t)
+        out = node[:, 2 * w :]
+        if layout.degree == 0:
+            return out.contiguous()
+        nodes = node.view(s, layout.nodes, -1)
+        sources = layout.nodes - first
+        per_edge = nodes[:, :nv, None, :w] + nodes[:, None, first:, w : 2 * w]  # (s, nv, sources, w)
+        logits, e1, kv = self._edge_features(per_edge.view(-1, w))
+        logits = logits.view(s, nv, sources)
+        if layout.vehicle_edges:
+            self_pair = torch.eye(nv, sources, dtype=torch.bool)
+            logits.masked_fill_(self_pair, -math.inf)
+        ex = (logits - logits.amax(2, keepdim=True)).clamp_min_(-80.0).exp_()
+        if layout.vehicle_edges:
+            ex.masked_fill_(self_pair, 0.0)
+        ex = ex.unsqueeze(2)  # (s, nv, 1, sources): one batched product per vehicle
+        agg = torch.cat([(ex @ e1.view(s, nv, sources, -1)).squeeze(2),
+                         (ex @ kv[:, h1:].reshape(s, nv, sources, -1)).squeeze(2)], 2)  # fmt: skip
+        agg = agg / agg[..., half : half + 1]
+        out = out.contiguous().view(s, layout.nodes, -1)
+        out[:, :nv] += agg @ self.vo_t
+        return out.view(s * layout.nodes, -1)
 
 
 def _fused_controller(model: GraphController) -> Forward:
@@ -175,22 +251,28 @@ def _fused_controller(model: GraphController) -> Forward:
     bounds = model.bounds.detach().clone()
     with_geometry = model.edge_geometry
 
-    def forward(x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
+    def forward(x: torch.Tensor, edge_index: torch.Tensor, dense: DenseLayout | None = None) -> torch.Tensor:
         with torch.inference_mode():
-            source, target = edge_index[0].contiguous(), edge_index[1].contiguous()
-            geometry = edge_geometry(x, edge_index) if with_geometry else None
+            if dense is not None and not with_geometry:
+                run = lambda layer, h: layer.dense(h, dense)  # noqa: E731
+            else:
+                source, target = edge_index[0].contiguous(), edge_index[1].contiguous()
+                geometry = edge_geometry(x, edge_index) if with_geometry else None
+                run = lambda layer, h: layer(h, source, target, geometry)  # noqa: E731
             h = torch.addmm(enc_b, x, enc_w_t).relu_()
             for first, second in layers:
-                u = first(h, source, target, geometry).relu_()
-                h = second(u, source, target, geometry).add_(h).relu_()
+                u = run(first, h).relu_()
+                h = run(second, u).add_(h).relu_()
             return torch.addmm(dec_b, h, dec_w_t).tanh_().mul_(bounds)
 
     return forward
 
 
 def compile_controller(model: GraphController) -> Forward:
-    """An eval-mode forward ``(x, edge_index) -> controls (num_nodes, 2)`` for ``model`` (on the
-    CPU): folded for U-Attention with BatchNorm or no norm, the module itself otherwise."""
+    """An eval-mode forward ``(x, edge_index, dense=None) -> controls (num_nodes, 2)`` for
+    ``model`` (on the CPU): folded for U-Attention with BatchNorm or no norm (without listing the
+    edges where ``dense`` describes them and the model has no edge geometry), the module itself
+    otherwise."""
     was_training = model.training
     model.eval()
     try:
@@ -200,7 +282,7 @@ def compile_controller(model: GraphController) -> Forward:
     finally:
         model.train(was_training)
 
-    def forward(x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
+    def forward(x: torch.Tensor, edge_index: torch.Tensor, dense: DenseLayout | None = None) -> torch.Tensor:
         training = model.training
         model.eval()
         try:

@@ -19,7 +19,7 @@ import torch
 
 from multinav.models.backbone import GraphController
 from multinav.models.graph import SceneGraph, graph_from_batch
-from multinav.models.inference import compile_controller
+from multinav.models.inference import DenseLayout, compile_controller
 from multinav.models.u_attention import Attention
 from multinav.world.batch import SceneBatch
 
@@ -63,7 +63,8 @@ class Policy:
     def graph(self, batch: SceneBatch) -> SceneGraph:
         return graph_from_batch(batch, vehicle_edges=self.vehicle_edges, radius=self.radius)
 
-    def _module_forward(self, x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
+    def _module_forward(self, x: torch.Tensor, edge_index: torch.Tensor, dense: DenseLayout | None = None
+                        ) -> torch.Tensor:  # fmt: skip
         training = self.model.training
         self.model.to(self.device).eval()
         try:
@@ -72,9 +73,17 @@ class Policy:
         finally:
             self.model.train(training)
 
+    def dense_layout(self, batch: SceneBatch) -> DenseLayout | None:
+        """The layout of ``batch``'s graph where it is dense and every scene has the same counts
+        (no padded slot), else None."""
+        if self.radius is not None or not (batch.vehicle_mask.all() and batch.obstacle_mask.all()):
+            return None
+        (b, n), m = batch.vehicle_mask.shape, batch.obstacle_mask.shape[1]
+        return DenseLayout(b, n, m, self.vehicle_edges)
+
     def __call__(self, batch: SceneBatch) -> np.ndarray:
         graph = self.graph(batch)
-        controls = self._forward(graph.x, graph.edge_index)
+        controls = self._forward(graph.x, graph.edge_index, self.dense_layout(batch))
         return graph.to_padded(controls[graph.is_vehicle]).numpy().astype(np.float64)
 
     def attention(self, batch: SceneBatch) -> tuple[SceneGraph, list[Attention]]:
