@@ -12,7 +12,10 @@ a fixed test-like scene of 6 vehicles and 2 obstacles:
 * ``crowd``: the A-GNN's batch-1 step on 50 vehicles and 25 obstacles, dense graph against the
   distance gate ``model.radius`` (``--radius``), edges and milliseconds of each and their ratio;
 * ``edge_geometry``: the edge-geometry A-GNN's forward folded against its module, beside the
-  plain A-GNN folded, on the 6v2o scene and the gated crowd scene.
+  plain A-GNN folded, on the 6v2o scene and the gated crowd scene;
+* ``dense_layout``: the released checkpoint's folded forward on a chunk of 32 scenes of one
+  combination (what the closed loop hands it) on the dense graph, edges listed against the
+  :class:`~multinav.models.inference.DenseLayout` that never lists them, at 6v2o and 50v25o.
 
 Times are medians over rounds of CPU time of this process (``time.process_time``: robust to other
 processes on a shared machine; one thread), after warm-up. The released checkpoint's module
@@ -118,6 +121,30 @@ def geometry_fold(scenes: dict[str, SceneBatch], radius: float, calls: int, roun
     return out
 
 
+def dense_layout(models: dict, calls: int, rounds: int) -> dict:
+    """The released checkpoint's folded forward on 32 scenes of one combination, dense graph, its
+    edges listed against the dense layout, same run."""
+    from multinav.models.inference import compile_controller
+
+    forward, grow = compile_controller(models["original"]), (50 / 6) ** 0.5
+    crowd = LayoutParams(start_half_width=15.0 * grow, target_reach=20.0 * grow)
+    out = {}
+    for nv, no, layout, n in ((6, 2, LayoutParams(), calls), (50, 25, crowd, 3)):
+        rng = np.random.default_rng(nv)
+        chunk = SceneBatch.from_scenarios([sample_scenario(rng, nv, no, layout, placement="test") for _ in range(32)])
+        policy = Policy(models["original"])
+        graph, hint = policy.graph(chunk), policy.dense_layout(chunk)
+        row = {"edges": graph.num_edges}
+        row["listed_ms"] = cpu_ms(lambda g=graph: forward(g.x, g.edge_index), n, rounds, warmup=2)
+        row["dense_ms"] = cpu_ms(lambda g=graph, h=hint: forward(g.x, g.edge_index, h), n, rounds, warmup=2)
+        row = {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}
+        row["speedup"] = round(row["listed_ms"] / row["dense_ms"], 2)
+        out[f"v{nv}_o{no}"] = row
+        print(f"original, 32 scenes v{nv}_o{no}: edges listed {row['listed_ms']:.2f} ms, dense layout "
+              f"{row['dense_ms']:.2f} ms: {row['speedup']:.2f}x", flush=True)  # fmt: skip
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -162,6 +189,7 @@ def main() -> None:
     crowd_scene = SceneBatch.from_scenarios([sample_scenario(np.random.default_rng(50), 50, 25, layout,
                                                              placement="test")])  # fmt: skip
     geometry = geometry_fold({"v6_o2": one, "v50_o25": crowd_scene}, args.radius, calls, rounds)
+    dense = dense_layout(models, calls, rounds)
 
     torch.set_flush_denormal(True)
     with torch.inference_mode():
@@ -184,6 +212,7 @@ def main() -> None:
                 "speedup_agnn": round(speedup, 2),
                 "crowd": crowd,
                 "edge_geometry": geometry,
+                "dense_layout": dense,
             }
         )
     )
