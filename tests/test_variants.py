@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from multinav.cli import main
-from multinav.reporting.variants import register, save_variant
+from multinav.reporting.variants import committed_scale, register, save_variant
 
 ROWS = {
     "v1_o0": {"success_to_goal": 1.0, "collision_rate": None, "step_efficiency": None, "all_success_share": 1.0},
@@ -52,6 +52,32 @@ def test_a_variant_keeps_params_metrics_and_the_means_over_the_rows(run):
     listed = yaml.safe_load((run / "dvc.yaml").read_text())["metrics"]
     assert listed[-2:] == ["reports/variants/edge_geometry/summary", "reports/variants/mined/summary"]
     assert listed.count("reports/variants/edge_geometry/summary") == 1  # listed once, saved twice
+
+
+def test_a_variant_keeps_the_scale_grid_it_ran_and_the_report_names_its_column(run):
+    from multinav.reporting.report import _gate_note
+    from multinav.reporting.tables import scale_table
+
+    row = {"success_to_goal": 0.9, "all_success_share": 0.4, "collision_rate": 0.001, "start_half_width": 25.0,
+           "max_steps": 300, "radius": 10.0}  # fmt: skip
+    scale = run / "run" / "metrics" / "scale"
+    scale.mkdir()
+    (scale / "agnn.json").write_text(json.dumps({"fixed": {"v20_o0": row}}))
+    (scale / "agnn_filtered.json").write_text("{}")  # the stage's file of a filter left off
+    out = save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    assert sorted(p.name for p in (out / "metrics" / "scale").iterdir()) == ["agnn.json"]
+    found = committed_scale(run / "reports" / "variants")
+    assert found == {"edge_geometry/agnn": {"fixed": {"v20_o0": row}}}
+    dense = {"fixed": {"v20_o0": {**row, "radius": None}}}
+    table = scale_table({"original": dense, **found}, {})
+    assert "A-GNN (`edge_geometry`): success / all / coll. per m" in table.splitlines()[0]
+    assert "| fixed | 20 | 0 | 50 m, 300 | 0.900 / 0.400 / 1.00e-03 | 0.900 / 0.400 / 1.00e-03 |" in table
+    note = _gate_note({"original": dense, **found})
+    assert note == " Graphs gated by distance (`scale.radius`): A-GNN (`edge_geometry`) at 10 m; the others dense."
+    (scale / "agnn.json").write_text(json.dumps({"v20_o0": row}))  # a per-combination file in the wrong place
+    with pytest.raises(ValueError, match="agnn.json: not a scale grid's metrics"):
+        save_variant("broken", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    assert not (run / "reports" / "variants" / "broken").exists()
 
 
 def test_dvc_metrics_show_lists_the_variant_beside_the_main_run(run, repo_root):

@@ -30,7 +30,7 @@ from multinav.reporting.imitation_fit import (
     validation_losses,
 )
 from multinav.reporting.paper import DISPLAY, REPORT_ORDER, paper_results, scale_anchors
-from multinav.reporting.variants import committed_variants, describe_run, ship_models
+from multinav.reporting.variants import committed_scale, committed_variants, describe_run, ship_models
 from multinav.world.geometry import Footprint
 
 
@@ -110,12 +110,20 @@ def deviations(params: Params) -> str:
 
 
 def _gate_note(scale: dict) -> str:
-    """A sentence naming the distance gate the scale grid ran every graph with, if it had one."""
-    gates = {row.get("radius") for arenas in scale.values() for rows in arenas.values() for row in rows.values()}
-    gates -= {None}
-    if not gates:
+    """A sentence naming the distance gate each controller's graph ran with on the scale grid, if
+    any had one."""
+    gates = {}
+    for controller, arenas in scale.items():
+        if not arenas:
+            continue  # a controller the grid skipped
+        found = {row.get("radius") for rows in arenas.values() for row in rows.values()}
+        gates[controller] = ", ".join(f"{g:g}" for g in sorted(found - {None})) + (" m" if found - {None} else "")
+    if not any(gates.values()):
         return ""
-    return f" Every model's graph here was gated at {', '.join(f'{g:g}' for g in sorted(gates))} m (`scale.radius`)."
+    if all(gates.values()) and len(set(gates.values())) == 1:
+        return f" Every model's graph here was gated at {next(iter(gates.values()))} (`scale.radius`)."
+    named = "; ".join(f"{tables._controller(c)} at {g}" for c, g in gates.items() if g)
+    return f" Graphs gated by distance (`scale.radius`): {named}; the others dense."
 
 
 def variant_imitation(variants_dir: Path) -> dict[str, dict]:
@@ -265,6 +273,7 @@ def build_report(
             tables.fidelity_table(metrics["original"]),
         ]
     scale = {p.stem: json.loads(p.read_text()) for p in sorted((metrics_dir / "scale").glob("*.json"))}
+    scale |= committed_scale(variants_dir)
     if any(scale.values()):
         anchors = scale_anchors()
         sections += [
@@ -277,7 +286,8 @@ def build_report(
             f"vehicle succeeds / collisions per metre. A column '+ safety filter' is the same controller "
             "behind the run-time safety filter (`scale.safety_filter`: each vehicle's control held "
             "and looked ahead, replaced where it would lose clearance); the controller alone keeps its "
-            f"own column.{_gate_note(scale)} Published columns: {anchors['source']}.\n",
+            "own column. A column naming a variant is that committed variant's model "
+            f"(`reports/variants/NAME/metrics/scale/`).{_gate_note(scale)} Published columns: {anchors['source']}.\n",
             tables.scale_table(scale, anchors),
         ]
     if runtime:

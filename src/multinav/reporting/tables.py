@@ -157,9 +157,12 @@ def runtime_table(runtime: Mapping[str, Mapping[str, float | None]], models: Seq
 
 
 def _controller(name: str) -> str:
-    """A controller's display name; ``{arch}_filtered`` is that controller behind the safety filter."""
+    """A controller's display name; ``{arch}_filtered`` is that controller behind the safety filter,
+    ``{variant}/{arch}`` the controller of a committed variant."""
+    variant, _, name = name.rpartition("/")
     base = name.removesuffix("_filtered")
-    return DISPLAY.get(base, base) + (" + safety filter" if base != name else "")
+    shown = DISPLAY.get(base, base) + (f" (`{variant}`)" if variant else "")
+    return shown + (" + safety filter" if base != name else "")
 
 
 def scale_table(ours: Mapping[str, Mapping[str, Mapping[str, Mapping]]], anchors: Mapping[str, Mapping]) -> str:

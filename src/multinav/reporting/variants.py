@@ -6,6 +6,7 @@ labels) is a run of another configuration whose results are kept beside it:
 
     reports/variants/{name}/params.yaml         the params that produced it
     reports/variants/{name}/metrics/{arch}.json  per combination, as reports/metrics/
+    reports/variants/{name}/metrics/scale/*.json the scale grid, as reports/metrics/scale/ (when run)
     reports/variants/{name}/summary/{arch}.json  the means over the rows, as reports/summary/
     reports/variants/{name}/imitation.json       its validation losses, as reports/imitation.json
     reports/variants/{name}/models/{arch}.pt     its weights, as reports/models (when given)
@@ -78,8 +79,9 @@ def save_variant(
     """Copy a run's params and per-combination metrics into ``reports/variants/{name}/``, write
     each controller's summary (:func:`multinav.evaluation.metrics.headline`), copy its
     ``imitation`` file (the report's validation losses) and ship the ``models`` folder's weights
-    (``models/{arch}/best.pt``, :func:`ship_models`) when given, and list the summary folder in
-    dvc.yaml. A ``ValueError`` names bad input before anything is written."""
+    (``models/{arch}/best.pt``, :func:`ship_models`) when given, keep the scale grid's files of
+    ``metrics_dir/scale/`` that hold results, and list the summary folder in dvc.yaml. A
+    ``ValueError`` names bad input before anything is written."""
     if not NAME.match(name):
         raise ValueError(f"{name!r}: a variant's name is lower-case letters, digits and underscores")
     if not Path(params_file).is_file():
@@ -87,6 +89,7 @@ def save_variant(
     metrics = per_combination_metrics(metrics_dir) if Path(metrics_dir).is_dir() else {}
     if not metrics:
         raise ValueError(f"{metrics_dir}: no per-combination metrics files")
+    scale = scale_metrics(Path(metrics_dir) / "scale")
     if imitation is not None and "losses" not in json.loads(Path(imitation).read_text()):
         raise ValueError(f"{imitation}: not the report's imitation.json (no losses)")
     if models is not None and not any(Path(models).glob("*/best.pt")):
@@ -98,6 +101,8 @@ def save_variant(
     for controller, rows in metrics.items():
         write_json(out / "metrics" / f"{controller}.json", rows)
         write_json(out / "summary" / f"{controller}.json", headline(rows))
+    for controller, arenas in scale.items():
+        write_json(out / "metrics" / "scale" / f"{controller}.json", arenas)
     if models is not None:
         ship_models(Path(models), out / "models")
     register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
@@ -116,6 +121,31 @@ def ship_models(models_dir: Path, out_dir: Path) -> list[Path]:
         shipped.append(out_dir / f"{best.parent.name}.pt")
         ship_checkpoint(best, shipped[-1])
     return shipped
+
+
+def scale_metrics(scale_dir: Path) -> dict[str, dict]:
+    """``{controller: {arena: {v{N}_o{M}: summary}}}`` of the scale grid's files in ``scale_dir``
+    that hold results (``scale@{arch}`` writes ``{}`` for a controller it skips); a file of another
+    shape is an error naming it."""
+    found = {}
+    for path in sorted(Path(scale_dir).glob("*.json")):
+        content = json.loads(path.read_text())
+        try:
+            for rows in content.values():
+                for key in rows:
+                    combination_counts(key)
+        except (AttributeError, ValueError):
+            raise ValueError(f"{path}: not a scale grid's metrics ({{arena: {{v{{N}}_o{{M}}: ...}}}})") from None
+        if content:
+            found[path.stem] = content
+    return found
+
+
+def committed_scale(variants_dir: Path = VARIANTS) -> dict[str, dict]:
+    """``{variant/controller: its scale grid}`` of every committed variant that ran the grid."""
+    return {f"{folder.parent.parent.name}/{controller}": arenas
+            for folder in sorted(Path(variants_dir).glob("*/metrics/scale"))
+            for controller, arenas in scale_metrics(folder).items()}  # fmt: skip
 
 
 def committed_variants(variants_dir: Path = VARIANTS) -> dict[str, tuple[dict, dict[str, dict]]]:
