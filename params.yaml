@@ -181,7 +181,6 @@ mine:             # collision mining (mine@{arch}); a deviation, off: the paper 
   n_jobs: -1
 
 evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 25 x 4000)
-  seed: 0
   max_steps: 200
   stop_window: 10           # an episode ends once every vehicle was still over 10 states
   stop_tolerance: 0.05      # still: path < 0.05 m and summed |d psi| < 0.1 rad over the window
@@ -209,7 +208,7 @@ report:           # which test episodes the figures show
   gif_every: 2
 
 scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale
-  controllers: [agnn, original]   # which scale@{arch} evaluate; the others write {}
+  controllers: [original]   # which scale@{arch} evaluate; the others write {} (the edge-geometry A-GNN: reports/variants)
   scenarios_per_combination: 200
   fixed:          # a 50 m start square at every count, no scene shift
     start_half_width: 25.0

@@ -474,8 +474,6 @@ class MineParams(Block):
 class EvaluateParams(Block):
     """The ``evaluate`` stage: closed-loop rollouts on the test scenarios and their metrics."""
 
-    seed: NonNegInt = 0
-    """Seeds torch before the rollouts (the rollouts themselves are deterministic)."""
     max_steps: PositiveInt = 200
     stop_window: Annotated[int, Field(ge=2)] = 10
     """An episode ends once every vehicle was still over this many states."""

@@ -182,7 +182,6 @@ model:
   norm: batch
   radius: null
 evaluate:
-  seed: 0
   max_steps: 200
   stop_window: 10
   stop_tolerance: 0.05

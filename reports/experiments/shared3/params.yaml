@@ -116,7 +116,6 @@ model:            # graph controllers; `original` (the released checkpoint) keep
   radius: null    # distance gate in m; null = the paper's dense graph
 
 evaluate:         # closed-loop rollouts on data/scenarios/test.parquet (paper: 25 x 4000)
-  seed: 0
   max_steps: 200
   stop_window: 10           # an episode ends once every vehicle was still over 10 states
   stop_tolerance: 0.05      # still: path < 0.05 m and summed |d psi| < 0.1 rad over the window

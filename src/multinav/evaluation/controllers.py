@@ -107,13 +107,10 @@ def evaluate_controller(
     ``safety`` (a :class:`~multinav.config.SafetyFilterParams`) the controller drives through the
     run-time safety filter (:class:`~multinav.evaluation.safety.SafetyFilter`); ``radius`` as in
     :func:`load_controller`."""
-    import torch
-
     from multinav.evaluation.runner import evaluate_policy
     from multinav.evaluation.safety import SafetyFilter
     from multinav.world.geometry import Footprint
 
-    torch.manual_seed(evaluate.seed)
     policy, independent = load_controller(name, checkpoint, world, device, radius=radius)
     model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
     if safety is not None:
