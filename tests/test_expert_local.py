@@ -250,3 +250,17 @@ def test_a_local_expert_rollout_crosses_two_routes_at_the_pair_margin():
     assert gap.min() > 0.95 * expert.weights.vehicle_margin
     assert gap.min() < 1.05 * expert.weights.vehicle_margin  # the routes do meet
     assert run.success
+
+
+def test_the_update_rule_reaches_the_local_expert_and_changes_its_plans():
+    # Jacobi holds every other vehicle at the plans of the pass before, Gauss-Seidel at the latest:
+    # on vehicles close enough to interact the two passes end at different plans.
+    plans = {}
+    for update in ("gauss_seidel", "jacobi"):
+        expert = ExpertParams(solver="slsqp", scope="local", local={"update": update})
+        solver = solver_from_params(expert, WorldParams())
+        assert solver.update == update
+        state, targets, obstacles, warm = random_problem(np.random.default_rng(11), 4, 1, 20)
+        state[:, :2] *= 0.3  # crowd the vehicles
+        plans[update] = solver.solve(Problem(state, targets, obstacles), warm).controls
+    assert np.abs(plans["gauss_seidel"] - plans["jacobi"]).max() > 1e-3

@@ -92,6 +92,10 @@ def test_figures_render(tmp_path):
     for path in (out, gif, att):
         assert path.stat().st_size > 1000
     assert gif.read_bytes()[:6] == b"GIF89a"
+    from PIL import Image
+
+    strided = figures.episode_gif(states, targets, obstacles, fp, tmp_path / "e2.gif", every=2)  # report.gif_every
+    assert [Image.open(g).n_frames for g in (gif, strided)] == [5, 3]  # states 0, 2, 4
 
 
 def test_runtime_timer_counts_calls_after_warmup_in_closed_loop():

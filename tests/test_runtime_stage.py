@@ -1,8 +1,10 @@
 """The runtime table: every controller timed on the same scenes, read through the stage's params."""
 
+import torch
 import yaml
 from default_params import default_params_raw
 
+import multinav.evaluation.runtime as runtime
 from multinav.config import Combination, LayoutParams, ModelParams, load_stage_params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.runtime import runtime_table
@@ -10,9 +12,9 @@ from multinav.models.registry import build_model
 from multinav.training.checkpoint import save_training_checkpoint
 
 
-def test_runtime_table_times_the_expert_the_release_and_every_trained_model(tmp_path):
+def test_runtime_table_times_the_expert_the_release_and_every_trained_model(tmp_path, monkeypatch):
     raw = default_params_raw(tmp_path)
-    raw["runtime"].update(scenarios_per_combination=1, steps=3, warmup=1, expert_max_vehicles=1)
+    raw["runtime"].update(scenarios_per_combination=1, steps=3, warmup=1, expert_max_vehicles=1, threads=2)
     raw["expert"]["horizon"] = 5
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
     params = load_stage_params(tmp_path / "params.yaml", "runtime")  # reads only what it declares
@@ -21,8 +23,19 @@ def test_runtime_table_times_the_expert_the_release_and_every_trained_model(tmp_
     (tmp_path / "models" / "mlp").mkdir(parents=True)
     save_training_checkpoint(tmp_path / "models" / "mlp" / "best.pt", build_model("mlp", ModelParams(hidden=8)),
                              "mlp", ModelParams(hidden=8), {})  # fmt: skip
-    said = []
-    table = runtime_table(params, rows, tmp_path / "models", log=said.append)
+    said, timed, threads = [], [], torch.get_num_threads()
+    real = runtime.time_closed_loop
+
+    def recorded(controller, scenarios, *args):
+        timed.append((len(scenarios), torch.get_num_threads()))
+        return real(controller, scenarios, *args)
+
+    monkeypatch.setattr(runtime, "time_closed_loop", recorded)
+    try:
+        table = runtime_table(params, rows, tmp_path / "models", log=said.append)
+    finally:
+        torch.set_num_threads(threads)
+    assert set(timed) == {(1, 2)}  # runtime.scenarios_per_combination scenes, on runtime.threads threads
     assert set(table) == {"v1_o1", "v2_o0", "_meta"}
     assert set(table["v1_o1"]) == {"expert", "expert_median", "original", "original_median", "mlp", "mlp_median"}
     assert "expert" not in table["v2_o0"]  # beyond expert_max_vehicles

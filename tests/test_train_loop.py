@@ -10,7 +10,7 @@ from multinav.config import ModelParams, TrainParams
 from multinav.models.registry import TRAINABLE, build_model
 from multinav.training.checkpoint import CheckpointError, load_training_checkpoint
 from multinav.training.dataset import ImitationSet
-from multinav.training.loop import evaluate_loss, train_model
+from multinav.training.loop import evaluate_loss, pick_device, train_model
 
 SMALL = ModelParams(hidden=16)
 
@@ -92,6 +92,31 @@ def test_same_seed_same_weights(tmp_path):
     a = load_training_checkpoint(tmp_path / "a" / "best.pt")[0].state_dict()
     b = load_training_checkpoint(tmp_path / "b" / "best.pt")[0].state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_optimiser_keys_reach_adam_and_the_plateau_rule_and_the_seed_the_weights(tmp_path):
+    data = synthetic_set(seed=2)
+    keys = dict(lr=0.003, weight_decay=0.1, lr_factor=0.5, lr_patience=3, min_lr=1e-3)
+    _, state = _train("mlp", tmp_path / "a", data, max_epochs=2, **keys)
+    assert state.history["lr"][0] == pytest.approx(0.003)
+    saved = load_training_checkpoint(tmp_path / "a" / "last.pt")[1]["extra"]
+    (group,) = saved["optimizer_state"]["param_groups"]
+    assert group["weight_decay"] == 0.1
+    plateau = saved["scheduler_state"]
+    assert (plateau["factor"], plateau["patience"], plateau["min_lrs"]) == (0.5, 3, [1e-3])
+    _train("mlp", tmp_path / "b", data, max_epochs=2, seed=1, **keys)
+    a = load_training_checkpoint(tmp_path / "a" / "best.pt")[0].state_dict()
+    b = load_training_checkpoint(tmp_path / "b" / "best.pt")[0].state_dict()
+    assert not all(torch.equal(a[k], b[k]) for k in a)  # another seed, other weights
+
+
+def test_train_device_picks_the_cpu_and_refuses_a_missing_gpu(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert pick_device("cpu") == pick_device("auto") == torch.device("cpu")
+    with pytest.raises(RuntimeError, match="train.device is 'cuda' but no CUDA device"):
+        pick_device("cuda")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert pick_device("auto") == torch.device("cuda")
 
 
 def test_finished_run_is_not_retrained(tmp_path):

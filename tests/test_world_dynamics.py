@@ -101,3 +101,18 @@ def test_clip_control_both_backends():
     u = np.array([[2.0, -1.0], [0.5, 0.1]])
     np.testing.assert_array_equal(MODEL.clip_control(u), [[1.0, -0.8], [0.5, 0.1]])
     np.testing.assert_array_equal(MODEL.clip_control(torch.from_numpy(u)).numpy(), MODEL.clip_control(u))
+
+
+def test_the_world_block_sets_every_constant_of_the_model_and_the_footprint():
+    from multinav.config import WorldParams
+    from multinav.world.geometry import Footprint
+
+    world = WorldParams(dt=0.1, velocity_decay=0.9, pedal_gain=2.0, wheelbase=3.0, pedal_max=0.5, steer_max=0.4,
+                        vehicle_length=4.0, vehicle_width=2.0)  # fmt: skip
+    model = BicycleModel.from_params(world)
+    x, y, psi, v = model.step(np.array([1.0, 2.0, 0.0, 1.5]), np.array([0.5, 0.3]))
+    assert (x, y) == pytest.approx((1.0 + 1.5 * 0.1, 2.0))
+    assert psi == pytest.approx(1.5 * 0.1 * math.tan(0.3) / 3.0)
+    assert v == pytest.approx(0.9 * 1.5 + 2.0 * 0.5 * 0.1)  # decay and pedal gain
+    assert model.control_bounds.tolist() == [0.5, 0.4]
+    assert Footprint.from_params(world).half_extents.tolist() == [2.0, 1.0]

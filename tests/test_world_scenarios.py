@@ -217,3 +217,25 @@ def test_test_obstacles_redraw_at_once_exactly_as_one_at_a_time(n, m):
         ours = sample_obstacles(np.random.default_rng([seed, 1]), starts, targets, m, layout, "test")
         reference = _one_at_a_time_test_obstacles(np.random.default_rng([seed, 1]), starts, targets, m, layout)
         np.testing.assert_array_equal(ours, reference)  # bit for bit: the same stream, the same order
+
+
+def test_the_root_seed_and_the_lateral_spread_of_the_targets_act():
+    from multinav.config import Combination
+    from multinav.data.scenarios import draw_split
+
+    combos = [Combination(vehicles=3, obstacles=0, scenarios=4)]
+    first = [s for _, _, s in draw_split("train", combos, 0, LayoutParams())]
+    again = [s for _, _, s in draw_split("train", combos, 0, LayoutParams())]
+    other = [s for _, _, s in draw_split("train", combos, 1, LayoutParams())]
+    assert all(np.array_equal(a.starts, b.starts) for a, b in zip(first, again))
+    assert not any(np.allclose(a.starts, b.starts) for a, b in zip(first, other))  # sample.seed
+    for scenario in (s for _, _, s in draw_split("train", combos, 0, LayoutParams(target_lateral_sigma=0.0))):
+        center = scenario.starts[:, :2].mean(0)
+        toward = center - scenario.starts[:, :2]
+        offset = scenario.targets[:, :2] - center
+        # no spread: every target lies on its start's line through the starts' centre
+        np.testing.assert_allclose(toward[:, 0] * offset[:, 1] - toward[:, 1] * offset[:, 0], 0.0, atol=1e-9)
+    spread = [s for _, _, s in draw_split("train", combos, 0, LayoutParams(target_lateral_sigma=3.0))]
+    center = spread[0].starts[:, :2].mean(0)
+    toward, offset = center - spread[0].starts[:, :2], spread[0].targets[:, :2] - center
+    assert np.abs(toward[:, 0] * offset[:, 1] - toward[:, 1] * offset[:, 0]).max() > 1.0
