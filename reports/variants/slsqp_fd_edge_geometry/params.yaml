@@ -208,7 +208,7 @@ report:           # which test episodes the figures show
   gif_every: 2
 
 scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale
-  controllers: [agnn, original]   # which scale@{arch} evaluate; the others write {}
+  controllers: [agnn]   # which scale@{arch} evaluate; the others write {}
   scenarios_per_combination: 200
   fixed:          # a 50 m start square at every count, no scene shift
     start_half_width: 25.0
@@ -220,7 +220,7 @@ scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arc
     target_reach: 20.0
     grows_from: 6
     combinations: [v10_o0, v20_o0, v50_o0, v50_o25]
-  radius: null    # a distance gate (m) for every model's graph here; null: each model's own (the released one: dense)
+  radius: 10.0    # a distance gate (m) for every model's graph here; null: each model's own (the released one: dense)
   safety_filter:  # beyond the paper: each controller again with a run-time safety filter (the policy alone is kept)
     enabled: false
     horizon: 5      # steps each vehicle's held control is looked ahead
