@@ -126,3 +126,31 @@ def test_models_an_experiment_did_not_rerun_are_left_out_unless_named():
     assert (chosen["models"], chosen["unchanged"]) == (["mlp"], [])  # not asked for is not "not rerun"
     alone = sweep(read_points(listing[:1]), "train.data_fraction", "success")
     assert alone["models"] == ["agnn", "mlp"]
+
+
+def test_unfinished_experiments_are_left_out_and_other_settings_get_lines_of_their_own(tmp_path):
+    def point(name, seed, count, success, state=None):
+        chosen = {"train": {"seed": seed}, "evaluate": {"scenarios": count, "n_jobs": 1}}
+        entry = {"rev": name, "name": name, "data": {
+            "params": {"params.yaml": {"data": chosen}},
+            "metrics": {"reports/summary/agnn.json": {"data": {"success": success}}}}}  # fmt: skip
+        return {"executor": {"state": state}, "revs": [entry]} if state else entry
+
+    base = point("main", 0, 500, 0.424)
+    base["experiments"] = [point("s0", 0, 100, 0.429, "success"), point("s1", 1, 100, 0.419, "success"),
+                           point("s2", 2, 100, 0.424, "running"), point("s3", 3, 100, 0.424, "queued"),
+                           point("s4", 4, 100, 0.424, "failed")]  # fmt: skip
+    result = sweep(read_points([base]), "train.seed", "success")
+    assert result["others"] == ["evaluate.scenarios"]  # n_jobs changes no number: not a setting
+    assert sorted(n for names in result["points"].values() for n in names) == ["main", "s0", "s1"]
+    lines = sweep_table(result).splitlines()
+    assert lines[0] == "| train.seed | with | experiments | agnn |"
+    assert "| 0 | evaluate.scenarios=100 | s0 | 0.429 |" in lines
+    assert "| 0 | evaluate.scenarios=500 | main | 0.424 |" in lines
+    assert not any(line.startswith("| all") for line in lines)  # no mean across settings
+    from multinav.reporting.figures import sweep_curve
+
+    with pytest.raises(ValueError, match="also differ in evaluate.scenarios"):
+        sweep_curve(result, tmp_path / "x.png")
+    seeds = sweep(read_points([{**base, "data": None}]), "evaluate.scenarios", "success")
+    assert str(seeds["cells"][100]["agnn"]) == "0.424 ± 0.007 (2)"  # seeds pool: mean ± sd (n)

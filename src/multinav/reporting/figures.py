@@ -205,6 +205,8 @@ def sweep_curve(result: dict, out: Path, display: dict[str, str] | None = None) 
     """A sweep (:func:`multinav.reporting.sweep.sweep`): its metric against the swept key's value,
     one line per model, error bars where a value has several points; the values must be numbers."""
     values = result["values"]
+    if result.get("others"):
+        raise ValueError(f"the points also differ in {', '.join(result['others'])}: no single curve")
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
         raise ValueError(f"{result['key']} takes values that are not numbers: no figure")
     display = display or {}

@@ -10,7 +10,11 @@ Each experiment commits its ``reports/summary/{arch}.json`` (the evaluate stage'
 metrics), so ``dvc exp show --json`` holds every point: the key's value in ``params.yaml`` and
 every model's summary. This module reads that listing, groups the points by the key's value and
 writes one line per value, one column per model. Several points at one value (seeds at a data
-share, say) give the mean, the sample standard deviation and their count.
+share, say) give the mean, the sample standard deviation and their count. Seeds are the only
+other keys pooled so: points that also differ in another key that changes results (a scenario
+count, a second data share) get lines of their own, named by those keys, and no line "all".
+Queued, running and failed experiments are left out: ``dvc exp show`` gives them their
+baseline's metrics.
 """
 
 from __future__ import annotations
@@ -24,6 +28,15 @@ from pathlib import Path
 
 SUMMARY_DIR = "reports/summary/"
 """Where the evaluate stage writes its headline metrics, one ``{arch}.json`` per controller."""
+
+SAME_RESULTS = ("profile", "label.backend", "evaluate.batch_size", "evaluate.chunk_scenes")
+"""Keys that change how a stage runs but not its numbers (with every ``*.n_jobs``)."""
+
+
+def pooled(key: str) -> bool:
+    """Whether points that differ in ``key`` share a line: seeds (replicates) and the keys of
+    :data:`SAME_RESULTS`."""
+    return key.endswith((".seed", ".n_jobs")) or key in SAME_RESULTS
 
 
 @dataclass(frozen=True)
@@ -58,7 +71,8 @@ def _point(name: str, data: dict) -> Point:
 def read_points(listing: list[dict], baseline: bool = True) -> list[Point]:
     """The points of a ``dvc exp show --json`` listing: every experiment of every listed commit,
     and with ``baseline`` the commits themselves (the workspace is left out: it is a copy of one
-    of them or unfinished work). Experiments that failed or have no data are skipped."""
+    of them or unfinished work). Experiments that failed, have no data or have not finished (a
+    queue's ``executor.state`` other than ``success``) are skipped."""
     points = []
     for commit in listing:
         if commit.get("rev") == "workspace":
@@ -66,6 +80,8 @@ def read_points(listing: list[dict], baseline: bool = True) -> list[Point]:
         if baseline and commit.get("data") and not commit.get("error"):
             points.append(_point(commit.get("name") or commit["rev"][:7], commit["data"]))
         for experiment in commit.get("experiments") or []:
+            if (experiment.get("executor") or {}).get("state", "success") != "success":
+                continue
             for rev in experiment.get("revs") or []:
                 if rev.get("data") and not rev.get("error"):
                     points.append(_point(rev.get("name") or rev["rev"][:7], rev["data"]))
@@ -134,23 +150,29 @@ def sweep(points: Iterable[Point], key: str, metric: str, models: Sequence[str] 
     present = {name for p in points for s in p.summaries.values() for name in s}
     if metric not in present:
         raise ValueError(f"no summary has the metric {metric!r} (there are: {', '.join(sorted(present)) or 'none'})")
+    swept = [p for p in points if key in p.params]
+    others = sorted(k for k in {k for p in swept for k in p.params} if k != key and not pooled(k)
+                    and len({json.dumps(p.params.get(k), sort_keys=True) for p in swept}) > 1)  # fmt: skip
     groups: dict[object, list[Point]] = {}
-    for p in points:
-        if key in p.params:
-            groups.setdefault(p.params[key], []).append(p)
-    values = sorted(groups, key=_order)
+    for p in swept:
+        value = p.params[key]
+        row = (value, ", ".join(f"{k}={p.params.get(k)}" for k in others)) if others else value
+        groups.setdefault(row, []).append(p)
+    values = sorted(groups, key=lambda row: (_order(row[0]), row[1]) if others else _order(row))
 
     def column(group: list[Point], model: str) -> Cell:
         found = [p.summaries.get(model, {}).get(metric) for p in group]
         return _cell([float(v) for v in found if v is not None])
 
     cells = {v: {m: column(groups[v], m) for m in models} for v in values}
-    cells["all"] = {m: column([p for v in values for p in groups[v]], m) for m in models}
+    if not others:
+        cells["all"] = {m: column([p for v in values for p in groups[v]], m) for m in models}
     return {
         "key": key,
         "metric": metric,
         "models": models,
         "unchanged": unchanged,
+        "others": others,
         "values": values,
         "cells": cells,
         "points": {v: [p.name for p in groups[v]] for v in values},
@@ -160,20 +182,25 @@ def sweep(points: Iterable[Point], key: str, metric: str, models: Sequence[str] 
 def sweep_table(result: dict, display: dict[str, str] | None = None) -> str:
     """Markdown: one line per value of the key, one column per model, the mean over all last."""
     display = display or {}
-    models = result["models"]
-    lines = [
-        f"| {result['key']} | experiments | " + " | ".join(display.get(m, m) for m in models) + " |",
-        "|---|---|" + "---:|" * len(models),
-    ]
-    for value in result["values"]:
-        names = ", ".join(result["points"][value])
-        lines.append(f"| {value} | {names} | " + " | ".join(str(result["cells"][value][m]) for m in models) + " |")
-    lines.append("| all | | " + " | ".join(str(result["cells"]["all"][m]) for m in models) + " |")
+    models, split = result["models"], bool(result.get("others"))
+    head = f"| {result['key']} | " + ("with | " if split else "") + "experiments | "
+    lines = [head + " | ".join(display.get(m, m) for m in models) + " |",
+             "|---|" + ("---|" if split else "") + "---|" + "---:|" * len(models)]  # fmt: skip
+    for row in result["values"]:
+        names = ", ".join(result["points"][row])
+        label = f"{row[0]} | {row[1]}" if split else f"{row}"
+        lines.append(f"| {label} | {names} | " + " | ".join(str(result["cells"][row][m]) for m in models) + " |")
+    if "all" in result["cells"]:
+        lines.append("| all | | " + " | ".join(str(result["cells"]["all"][m]) for m in models) + " |")
     return "\n".join(lines)
 
 
 def sweep_json(result: dict) -> dict:
     """``result`` with plain values, for a JSON file beside the table."""
-    cells = {str(v): {m: vars(c) for m, c in row.items()} for v, row in result["cells"].items()}
-    points = {str(value): names for value, names in result["points"].items()}
-    return {**result, "cells": cells, "points": points}
+    def text(row: object) -> str:
+        return f"{row[0]} with {row[1]}" if isinstance(row, tuple) else str(row)
+
+    cells = {text(v): {m: vars(c) for m, c in row.items()} for v, row in result["cells"].items()}
+    points = {text(value): names for value, names in result["points"].items()}
+    return {**result, "values": [text(v) if isinstance(v, tuple) else v for v in result["values"]],
+            "cells": cells, "points": points}  # fmt: skip
