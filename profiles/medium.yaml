@@ -1,8 +1,8 @@
 # Profile `medium`: a tenth of the paper's training mix, 500 test scenarios per
-# combination, 25 epochs. Measured here for the committed run: labels 52 min for 251,520 samples,
-# training of the seven models 1 h 16 min (two one-thread processes side by side), evaluation of
-# the nine controllers 39 min, runtime 5 min, report 3 min (2 h 52 min in all; about 3 h 15 min
-# estimated for one plain `dvc repro`). At 10 epochs it took 2 h 05 min.
+# combination, 25 epochs. Measured here for the committed run (2 cores): labels 2 h 13 min for
+# 251,520 samples (`slsqp_fd`, 2 workers), training of the seven models 1 h 4 min (two one-thread
+# processes side by side), evaluation of the nine controllers 36 min, the scale grid of the
+# released checkpoint 54 min (dense graph, 2 workers), runtime 6 min, report 3 min.
 # Apply with `multinav profile medium` (rewrites the keys below in params.yaml), then `dvc repro`.
 # Every profile sets the same keys, so any profile can be switched back.
 
