@@ -1,6 +1,6 @@
 stages:
   validate:       # every stage depends on it: bad params stop `dvc repro` before any output is removed
-    cmd: python -m multinav validate --params params.yaml --stamp data/params.valid
+    cmd: PYTHONPATH=src python -m multinav validate --params params.yaml --stamp data/params.valid
     deps:
       - src/multinav/config.py
       - src/multinav/cli.py
@@ -24,7 +24,7 @@ stages:
           persist: true   # a failed validation keeps the stamp: nothing downstream sees a change
 
   sample:
-    cmd: python pipeline/sample.py --params params.yaml --out data/scenarios
+    cmd: PYTHONPATH=src python pipeline/sample.py --params params.yaml --out data/scenarios
     deps:
       - data/params.valid
       - pipeline/sample.py
@@ -37,7 +37,7 @@ stages:
       - data/scenarios/test.parquet
 
   label:          # resumable: complete shards survive a kill and a rerun (`persist`)
-    cmd: python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels --timing reports/metrics/label_timing.json
+    cmd: PYTHONPATH=src python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels --timing reports/metrics/label_timing.json
     deps:
       - data/params.valid
       - pipeline/label.py
@@ -61,7 +61,7 @@ stages:
   mine:           # collision mining rounds, off unless mine.enabled: `dvc repro mine@agnn`
     foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
     do:
-      cmd: python pipeline/mine.py --arch ${item} --params params.yaml --labels data/labels --out data/mined/${item}
+      cmd: PYTHONPATH=src python pipeline/mine.py --arch ${item} --params params.yaml --labels data/labels --out data/mined/${item}
       deps:
         - data/params.valid
         - pipeline/mine.py
@@ -93,7 +93,7 @@ stages:
     foreach: ${mine.samples_from}
     do:
       cmd: >-
-        python pipeline/train.py --arch ${key} --params params.yaml --labels data/labels
+        PYTHONPATH=src python pipeline/train.py --arch ${key} --params params.yaml --labels data/labels
         --mined data/mined/${item} --out data/models/${key}
       deps:
         - data/params.valid
@@ -135,7 +135,7 @@ stages:
       agnn_no_unet: {model: data/models/agnn_no_unet}
     do:
       cmd: >-
-        python pipeline/evaluate.py --arch ${key} --params params.yaml
+        PYTHONPATH=src python pipeline/evaluate.py --arch ${key} --params params.yaml
         --scenarios data/scenarios/test.parquet --model ${item.model}
         --out data/eval/${key} --metrics reports/metrics/${key}.json
         --summary reports/summary/${key}.json
@@ -160,7 +160,7 @@ stages:
             cache: false
 
   sample_scale:   # beyond the paper: the scale grid's layouts, 8 to 50 vehicles (scale.fixed, scale.growing)
-    cmd: python pipeline/sample_scale.py --params params.yaml --out data/scenarios/scale.parquet
+    cmd: PYTHONPATH=src python pipeline/sample_scale.py --params params.yaml --out data/scenarios/scale.parquet
     deps:
       - data/params.valid
       - pipeline/sample_scale.py
@@ -187,7 +187,7 @@ stages:
       agnn_no_unet: {model: data/models/agnn_no_unet}
     do:
       cmd: >-
-        python pipeline/scale.py --arch ${key} --params params.yaml
+        PYTHONPATH=src python pipeline/scale.py --arch ${key} --params params.yaml
         --scenarios data/scenarios/scale.parquet --model ${item.model} --metrics reports/metrics/scale/${key}.json
         --filtered reports/metrics/scale/${key}_filtered.json
       deps:
@@ -211,7 +211,7 @@ stages:
             cache: false
 
   runtime:        # per-step wall time of the expert and every model, one run, batch 1
-    cmd: python pipeline/runtime.py --params params.yaml --scenarios data/scenarios/test.parquet --models data/models --out reports/metrics/runtime.json
+    cmd: PYTHONPATH=src python pipeline/runtime.py --params params.yaml --scenarios data/scenarios/test.parquet --models data/models --out reports/metrics/runtime.json
     deps:
       - data/params.valid
       - pipeline/runtime.py
@@ -237,7 +237,7 @@ stages:
           cache: false
 
   report:         # reports/README.md: our tables beside the paper's, and the figures
-    cmd: python pipeline/report.py --params params.yaml --metrics reports/metrics --eval data/eval --models data/models --labels data/labels --out reports
+    cmd: PYTHONPATH=src python pipeline/report.py --params params.yaml --metrics reports/metrics --eval data/eval --models data/models --labels data/labels --out reports
     deps:
       - data/params.valid
       - pipeline/report.py

@@ -4,6 +4,7 @@ to it reruns the stage: the import closure of ``pipeline/{stage}.py``
 declared paths."""
 
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -62,3 +63,21 @@ def test_every_module_a_stage_runs_is_a_dependency_of_it(name):
 def test_validate_depends_on_what_it_runs():
     deps = _stages()["validate"]["deps"]
     assert {"src/multinav/config.py", "src/multinav/cli.py", "src/multinav/__main__.py"} <= set(deps)
+
+
+def test_every_stage_runs_the_package_of_its_own_checkout(tmp_path):
+    """A queued experiment runs in a copy of the repository (``.dvc/tmp/exps``); the editable
+    install points at the main workspace, so without ``PYTHONPATH=src`` the copy's stages would
+    import the workspace's code, whatever its state, instead of the experiment's own commit."""
+    import os
+    import subprocess
+
+    prefixes = {name: stage["cmd"].split("python", 1)[0] for name, stage in _stages().items()}
+    assert set(prefixes.values()) == {"PYTHONPATH=src "}, prefixes
+    copy = tmp_path / "src" / "multinav"
+    copy.mkdir(parents=True)
+    (copy / "__init__.py").write_text("")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    shown = subprocess.run(f"{prefixes['validate']}{sys.executable} -c 'import multinav; print(multinav.__file__)'",
+                           shell=True, cwd=tmp_path, env=env, capture_output=True, text=True, check=True)  # fmt: skip
+    assert Path(shown.stdout.strip()).resolve() == (copy / "__init__.py").resolve()
