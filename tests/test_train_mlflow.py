@@ -225,3 +225,31 @@ def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
     assert sorted(r.data.params["a"] for r in runs) == ["2", "3"]
     assert all(r.info.artifact_uri.removeprefix("file://").startswith(str(tmp_path / "mlruns")) for r in runs)
     assert not list((tmp_path / ".dvc" / "tmp").rglob("mlflow.db"))
+
+
+def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
+    # An exit raised inside a SQLite write left the database locked and the run RUNNING.
+    import signal as signals
+
+    from multinav.training.tracking import in_store, tracked_run_status
+
+    store = {}
+    exec(compile("import os, signal, sys, time\n"
+                 "def write(log):\n    os.kill(os.getpid(), signal.SIGTERM)\n    time.sleep(0.2)\n"
+                 "    log.append('written')\n    return sys._getframe()\n",
+                 "/venv/site-packages/sqlalchemy/orm/fake.py", "exec"), store)  # fmt: skip
+
+    class NoRun:
+        @staticmethod
+        def active_run():
+            return None
+
+    log = []
+    with pytest.raises(SystemExit) as stopped:
+        with tracked_run_status(NoRun):
+            frame = store["write"](log)
+            log.append("after")
+            time.sleep(2)  # the deferred exit lands here
+    assert stopped.value.code == 143 and log == ["written", "after"]
+    assert in_store(frame) and not in_store(sys._getframe())
+    assert signals.getitimer(signals.ITIMER_REAL) == (0.0, 0.0)  # no alarm left behind

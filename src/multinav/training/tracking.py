@@ -78,12 +78,25 @@ def tracked_run_status(mlflow) -> Iterator[None]:
     """End the active MLflow run, if any, when the block ends: ``FINISHED`` if it completed,
     ``KILLED`` if it was interrupted (Ctrl-C, or SIGTERM, which the block turns into
     ``SystemExit(143)`` in the main thread instead of an exit that skips all cleanup), ``FAILED``
-    on any other exception. Without it a killed process leaves its run ``RUNNING`` for good."""
-    def terminate(signum, _frame):
+    on any other exception. Without it a killed process leaves its run ``RUNNING`` for good.
+
+    A SIGTERM that arrives while the store is writing waits until the write is done (checked again
+    every 50 ms by SIGALRM): an exit raised inside a SQLite write leaves its transaction holding
+    the database lock, and the run could not then be ended."""
+    pending: list[int] = []
+
+    def terminate(signum, frame):
+        if in_store(frame):
+            pending[:] = [signum]
+            signal.setitimer(signal.ITIMER_REAL, 0.05)
+            return
         raise SystemExit(128 + signum)
 
+    def again(_signum, frame):
+        terminate(pending[0], frame)
+
     main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, terminate) if main else None
+    previous = (signal.signal(signal.SIGTERM, terminate), signal.signal(signal.SIGALRM, again)) if main else None
     status = "FAILED"
     try:
         yield
@@ -93,9 +106,24 @@ def tracked_run_status(mlflow) -> Iterator[None]:
         raise
     finally:
         if main:
-            signal.signal(signal.SIGTERM, previous)
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGTERM, previous[0])
+            signal.signal(signal.SIGALRM, previous[1])
         if mlflow.active_run():
             mlflow.end_run(status=status)
+
+
+STORE_CODE = ("/sqlalchemy/", "/mlflow/store/", "/sqlite3/")
+"""Where the tracking store's writes run: a SIGTERM waits until no frame is in these packages."""
+
+
+def in_store(frame) -> bool:
+    """Whether ``frame`` or one of its callers runs code of the tracking store (:data:`STORE_CODE`)."""
+    while frame is not None:
+        if any(part in frame.f_code.co_filename.replace("\\", "/") for part in STORE_CODE):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def run_exists(mlflow, run_id: str) -> bool:
