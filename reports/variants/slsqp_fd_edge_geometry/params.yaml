@@ -222,7 +222,7 @@ scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arc
     combinations: [v10_o0, v20_o0, v50_o0, v50_o25]
   radius: 10.0    # a distance gate (m) for every model's graph here; null: each model's own (the released one: dense)
   safety_filter:  # beyond the paper: each controller again with a run-time safety filter (the policy alone is kept)
-    enabled: false
+    enabled: true
     horizon: 5      # steps each vehicle's held control is looked ahead
     margin: 0.0     # m of predicted clearance below which a vehicle's control is replaced
     passes: 5       # rounds of checks, each against the others' controls of the round before
