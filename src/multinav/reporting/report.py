@@ -30,7 +30,7 @@ from multinav.reporting.imitation_fit import (
     validation_losses,
 )
 from multinav.reporting.paper import DISPLAY, REPORT_ORDER, paper_results, scale_anchors
-from multinav.reporting.variants import committed_scale, committed_variants, describe_run, ship_models
+from multinav.reporting.variants import committed_scale, committed_variants, describe_run, scale_metrics, ship_models
 from multinav.world.geometry import Footprint
 
 
@@ -114,10 +114,8 @@ def _gate_note(scale: dict) -> str:
     any had one."""
     gates = {}
     for controller, arenas in scale.items():
-        if not arenas:
-            continue  # a controller the grid skipped
-        found = {row.get("radius") for rows in arenas.values() for row in rows.values()}
-        gates[controller] = ", ".join(f"{g:g}" for g in sorted(found - {None})) + (" m" if found - {None} else "")
+        gated = sorted({row.get("radius") for rows in arenas.values() for row in rows.values()} - {None})
+        gates[controller] = ", ".join(f"{g:g}" for g in gated) + " m" if gated else ""
     if not any(gates.values()):
         return ""
     if all(gates.values()) and len(set(gates.values())) == 1:
@@ -272,9 +270,8 @@ def build_report(
             "0.900, 0.826, 0.716 on 500 scenarios each.\n",
             tables.fidelity_table(metrics["original"]),
         ]
-    scale = {p.stem: json.loads(p.read_text()) for p in sorted((metrics_dir / "scale").glob("*.json"))}
-    scale |= committed_scale(variants_dir)
-    if any(scale.values()):
+    scale = scale_metrics(metrics_dir / "scale") | committed_scale(variants_dir)
+    if scale:
         anchors = scale_anchors()
         sections += [
             "\n## Beyond the paper: 8 to 50 vehicles\n",
