@@ -137,3 +137,24 @@ def test_multinav_evaluate_names_a_bad_request_in_one_line(tmp_path):
         out = subprocess.run([*base, *args], capture_output=True, text=True, cwd=tmp_path)
         assert out.returncode == 2 and words in out.stderr and "Traceback" not in out.stderr, out.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml", "test.parquet"]
+
+
+def test_the_step_efficiency_key_decides_the_one_at_a_time_rerun():
+    # evaluate.step_efficiency -> evaluate_controller: on, every episode in which all vehicles succeed is
+    # rerun one vehicle at a time and the ratio is reported; off, no rerun and no ratio
+    from multinav.config import EvaluateParams
+    from multinav.evaluation.controllers import evaluate_controller
+
+    combos = [Combination(vehicles=2, obstacles=0, scenarios=4)]
+    rows = list(draw_split("test", combos, 0, LayoutParams()))
+    runs = {}
+    for flag in (True, False):
+        cfg = EvaluateParams(max_steps=200, batch_size=4, n_jobs=1, step_efficiency=flag)
+        (runs[flag],) = evaluate_controller("original", None, cfg, WorldParams(), rows)
+    on, off = runs[True], runs[False]
+    reran = on.episodes["independent_steps"].is_valid().to_numpy(zero_copy_only=False)
+    assert reran.any() and on.summary["step_efficiency"] is not None
+    assert not off.episodes["independent_steps"].is_valid().to_numpy(zero_copy_only=False).any()
+    assert off.summary["step_efficiency"] is None
+    # the joint run itself is the same either way
+    assert off.summary["success_to_goal"] == on.summary["success_to_goal"]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from test_models_layers import randomise
+from torch import nn
 
 from multinav.config import ModelParams, load_params
 from multinav.models.graph import build_graph
@@ -159,6 +160,18 @@ def test_model_params_variants(params):
         with torch.no_grad():
             assert model(g.x, g.edge_index).shape == (g.num_nodes, 2)
         assert len(model.blocks) == params.blocks
+
+
+@pytest.mark.parametrize("arch", TRAINABLE)
+def test_the_norm_key_picks_the_normalisation_of_every_layer(arch):
+    counts = {}
+    for norm in ("batch", "layer", "none"):
+        modules = list(build_model(arch, ModelParams(norm=norm)).modules())
+        counts[norm] = tuple(sum(isinstance(m, kind) for m in modules) for kind in (nn.BatchNorm1d, nn.LayerNorm))
+    assert counts["batch"][0] > 0 and counts["batch"][1] == 0
+    # the same layers, less the output layer (LayerNorm over the two controls would fix them at +-1)
+    assert counts["layer"] == (0, counts["batch"][0] - 1)
+    assert counts["none"] == (0, 0)
 
 
 def test_layer_norm_does_not_normalise_the_two_output_values():

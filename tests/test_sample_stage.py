@@ -122,3 +122,46 @@ def test_dvc_repro_sample_on_a_fresh_clone(repo_root, tmp_path):
     again = subprocess.run([dvc, "repro", "sample"], cwd=clone, env=env, capture_output=True, text=True)
     assert again.returncode == 0 and "didn't change, skipping" in again.stdout, again.stdout
     assert "Running stage" not in again.stdout
+
+
+def _stage_layouts(repo_root, tmp_path, name, **sample):
+    """The training scenes the sample stage writes for two-vehicle rows under ``sample`` overrides."""
+    raw = default_params_raw(tmp_path)
+    raw["sample"]["train"] = [{"vehicles": 2, "obstacles": 0, "scenarios": 60}]
+    raw["sample"]["test"] = [{"vehicles": n, "obstacles": 2, "scenarios": 1} for n in (3, 6)]  # the report's rows
+    for key, value in sample.items():
+        if key == "layout":
+            raw["sample"]["layout"].update(value)
+        else:
+            raw["sample"][key] = value
+    (tmp_path / f"{name}.yaml").write_text(yaml.safe_dump(raw))
+    result = _run_stage(repo_root, tmp_path / f"{name}.yaml", tmp_path / name)
+    assert result.returncode == 0, result.stderr
+    return [s for _, _, s in read_scenarios(tmp_path / name / "train.parquet")]
+
+
+def test_the_stage_reads_the_sampler_mode_the_scene_shift_and_the_target_reach(repo_root, tmp_path):
+    def along(scene):  # how far each target lies past the starts' centre, toward its far side
+        centre = scene.starts[:, :2].mean(0)
+        toward = centre - scene.starts[:, :2]
+        return np.sum((scene.targets[:, :2] - centre) * toward, 1) / np.linalg.norm(toward, axis=1)
+
+    plain = _stage_layouts(repo_root, tmp_path, "plain")
+    unshifted = _stage_layouts(repo_root, tmp_path, "unshifted", layout={"scene_shift": 0.0})
+    short = _stage_layouts(repo_root, tmp_path, "short", layout={"target_reach": 8.0})
+    independent = _stage_layouts(repo_root, tmp_path, "independent", collision_mode=False)
+    # collision_mode: every target past the centre (routes cross) against uniform independent targets
+    assert all((along(s) >= -1e-9).all() for s in plain)
+    assert np.mean([(along(s) < 0).any() for s in independent]) > 0.3
+    w = LayoutParams().normal_half_width
+    assert all(np.abs(s.starts[:, :2]).max() <= w for s in independent)
+    # scene_shift: the same draws, moved as one by a vector of at most 10 m per axis
+    for a, b in zip(plain, unshifted):
+        offset = a.starts[:, :2] - b.starts[:, :2]
+        np.testing.assert_allclose(offset, offset[:1].repeat(2, 0), atol=1e-9)
+        np.testing.assert_allclose(a.targets[:, :2] - b.targets[:, :2], offset, atol=1e-9)
+        assert np.abs(offset).max() <= 10.0
+    assert np.abs(np.array([(a.starts - b.starts)[0, :2] for a, b in zip(plain, unshifted)])).max() > 5.0
+    # target_reach: the distances past the centre stay within the reach (20 m by default)
+    reach_short, reach_plain = (np.concatenate([along(s) for s in scenes]) for scenes in (short, plain))
+    assert reach_short.max() <= 8.0 and reach_plain.max() > 15.0

@@ -236,3 +236,22 @@ def test_the_distillation_teacher_makes_the_released_checkpoints_controls_the_ta
     np.testing.assert_array_equal(distilled.states, data.states)
     with pytest.raises(ValueError, match="unknown teacher"):
         with_teacher(data, "oracle", (1.0, 0.8))
+
+
+@pytest.mark.parametrize("early_stop", [2, 4])
+def test_training_stops_after_early_stop_epochs_without_a_better_validation_loss(early_stop, tmp_path):
+    # a step size far below float32's resolution leaves every weight as it was (and there is no
+    # BatchNorm to move), so the validation loss of epoch 1 is never beaten and the run ends after
+    # 1 + early_stop epochs, well before max_epochs
+    data = synthetic_set(seed=2)
+    train, val = data.split(0.25, seed=0)
+    params = ModelParams(hidden=16, norm="none")
+    torch.manual_seed(0)
+    model = build_model("agnn", params)
+    before = [p.detach().clone() for p in model.parameters()]
+    config = cfg(max_epochs=20, lr=1e-30, min_lr=0.0, weight_decay=0.0, early_stop=early_stop)
+    state = train_model(model, train, val, config, tmp_path, arch="agnn", model_params=params, data_hash="x",
+                        log=lambda _: None)  # fmt: skip
+    assert all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
+    assert len(set(state.history["val_loss"])) == 1
+    assert state.finished and state.epoch == 1 + early_stop and state.best_epoch == 1

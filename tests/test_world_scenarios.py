@@ -10,6 +10,7 @@ from multinav.world.scenarios import (
     batch_widening,
     min_pairwise_distance,
     original_batch_obstacles,
+    pairwise_distances,
     sample_collision_vehicles,
     sample_obstacles,
     sample_scenario,
@@ -110,6 +111,21 @@ def test_repair_step_leaves_paper_scale_layouts_unchanged():
         b = sample_scenario(np.random.default_rng(seed), 6, 2, pure, placement="test")
         np.testing.assert_array_equal(a.starts, b.starts)
         np.testing.assert_array_equal(a.targets, b.targets)
+
+
+def test_the_repair_step_keeps_crowded_layouts_in_their_square():
+    # 12 vehicles 5 m apart in a 30 m square: whole-layout rejection takes hundreds of rounds, and
+    # the square widens by 1 m every 34, so its layouts spill past the square; redrawing only the
+    # vehicles that violate the separation from round 1 on succeeds before any widening
+    w = LAYOUT.start_half_width
+    spread = {}
+    for repair_after in (1, None):
+        layout = LayoutParams(scene_shift=0.0, repair_after=repair_after)
+        scenes = [sample_scenario(np.random.default_rng(seed), 12, 0, layout) for seed in range(10)]
+        for s in scenes:
+            assert pairwise_distances(s.starts[:, :2])[np.triu_indices(12, 1)].min() >= layout.min_separation
+        spread[repair_after] = max(np.abs(s.starts[:, :2]).max() for s in scenes)
+    assert spread[1] <= w < w + 3.0 < spread[None]
 
 
 # ------------------------------------------- test obstacles: the original's shared widening counter
