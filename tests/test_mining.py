@@ -162,6 +162,15 @@ def test_label_starts_run_the_noise_free_expert_from_the_new_start(params):
     np.testing.assert_allclose(traj.controls[0], first.controls, atol=1e-9)
     model = BicycleModel.from_params(params.world)
     np.testing.assert_allclose(traj.states[1], model.step(start.starts, traj.controls[0][0]), atol=1e-12)
+    # on two worker processes: the same trajectories, in the order of the starts
+    other = Scenario(starts=np.array([[-3.0, 5.0, -1.0, 0.5]]), targets=np.array([[-15.0, 0.0, 2.0]]),
+                     obstacles=np.zeros((0, 3)))  # fmt: skip
+    starts = [("s@7", start), ("t@2", other), ("s@9", start)]
+    one, two = (label_starts(params, starts, steps=3, n_jobs=n) for n in (1, 2))
+    assert [t.scenario_id for t in two] == ["s@7", "t@2", "s@9"]
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a.states, b.states)
+        np.testing.assert_array_equal(a.controls, b.controls)
 
 
 def test_extra_samples_join_the_training_split_only(params, tmp_path, monkeypatch):
@@ -203,13 +212,17 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
+    import multinav.expert.labeling as labeling
     from multinav.config import STAGE_PARAMS, StageParams
 
+    workers, engine = [], labeling.run_joblib
+    monkeypatch.setattr(labeling, "run_joblib", lambda fn, jobs, n: workers.append(n) or engine(fn, jobs, n))
     declared = tuple(key.format(arch="mlp") for key in STAGE_PARAMS["mine"])
-    params = StageParams(_mining_params(tmp_path), "mine", declared)  # reads only what mine@mlp declares
+    params = StageParams(_mining_params(tmp_path, n_jobs=2), "mine", declared)  # only what mine@mlp declares
     data, out = synthetic_set(), tmp_path / "mined"
     summary = mine_rounds("mlp", params, data, "labels", out, log=lambda _: None)
     assert [r["round"] for r in summary["rounds"]] == [1, 2]
+    assert workers == [2, 2]  # mine.n_jobs: the expert's worker processes in each round
     assert (out / "r0/model/best.pt").is_file() and (out / "r1/model/best.pt").is_file()
     assert not (out / "r2/model").exists()  # the last round's model is train@mlp's to train
     for entry in summary["rounds"]:
@@ -227,8 +240,8 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     np.testing.assert_array_equal(distilled.controls[extra.vehicle_mask], released)
     assert np.abs(released - extra.controls[extra.vehicle_mask]).mean() > 0.05  # not the expert's
 
-    said = []
-    assert mine_rounds("mlp", params, data, "labels", out, log=said.append) == summary
+    said = []  # again, on one worker: the worker count is not a setting of the rounds
+    assert mine_rounds("mlp", _mining_params(tmp_path), data, "labels", out, log=said.append) == summary
     assert not any(line.startswith("mlp epoch") or "contact in" in line for line in said), said  # no work redone
     assert {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*") if p.is_file()} == files
 
