@@ -75,14 +75,21 @@ stages:
         - data/labels
       params:
         - mine
-        - sample
+        - sample.seed       # the mined scenes (not the test set: a new one keeps the rounds)
+        - sample.collision_mode
+        - sample.layout
+        - sample.train
         - world
         - expert
         - label
         - train
         - model
         - architectures.${item}
-        - evaluate
+        - evaluate.max_steps      # the mined episodes (not the workers or step efficiency)
+        - evaluate.stop_window
+        - evaluate.stop_tolerance
+        - evaluate.batch_size     # how they are stepped: a rerun resumes, nothing is redone
+        - evaluate.chunk_scenes
         - scale.fixed       # mine.arena's geometry
         - scale.growing
       outs:

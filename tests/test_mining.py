@@ -315,6 +315,15 @@ def test_the_rounds_restart_for_other_code_or_arena_geometry_and_the_stamp_round
     assert json.loads(json.dumps(settings)) == settings  # as settings.json reads back: no restart
     half = settings["scenes"]["10 vehicles"]["layout"]["start_half_width"]
     assert half == pytest.approx(params.scale.growing.half_width(10))  # the rule's output, not its inputs
+    # the test set, the evaluation's workers and its step efficiency are not the mined episodes'
+    raw = default_params_raw(tmp_path)
+    other = params.model_copy(update={
+        "evaluate": params.evaluate.model_copy(update={"n_jobs": 1, "step_efficiency": False, "batch_size": 7,
+                                                       "scenarios_per_combination": 3}),
+        "sample": params.sample.model_copy(update={"test": parse_params(raw).sample.test[:1]})})  # fmt: skip
+    assert mining_settings(other, "agnn") == settings
+    longer = params.model_copy(update={"evaluate": params.evaluate.model_copy(update={"max_steps": 61})})
+    assert mining_settings(longer, "agnn") != settings
     monkeypatch.setattr("multinav.provenance.code_fingerprint", lambda entries: "edited code")
     assert mining_settings(params, "agnn") == {**settings, "code": "edited code"}
 

@@ -145,6 +145,9 @@ def label_starts(
 
 
 MINE_EXPERIMENT = "multinav-mine"
+EPISODE_KEYS = ("max_steps", "stop_window", "stop_tolerance")
+"""The ``evaluate`` keys that shape a mined episode (``batch_size`` and ``chunk_scenes`` change
+only how the scenes are stepped; the test set, the workers and step efficiency not at all)."""
 
 
 def mining_settings(params: Params, arch: str) -> dict:
@@ -155,8 +158,12 @@ def mining_settings(params: Params, arch: str) -> dict:
     from multinav.training.run import TRAINING_MODULES
 
     mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "samples_from", "n_jobs"})
-    blocks = {name: getattr(params, name).model_dump(mode="json")
-              for name in ("sample", "world", "expert", "train", "evaluate")}  # fmt: skip
+    blocks = {name: getattr(params, name).model_dump(mode="json") for name in ("world", "expert", "train")}
+    sample, evaluate = params.sample, params.evaluate
+    blocks["sample"] = {"seed": sample.seed, "collision_mode": sample.collision_mode,
+                        "layout": sample.layout.model_dump(mode="json"),
+                        "train": [c.model_dump(mode="json") for c in sample.train]}  # fmt: skip
+    blocks["evaluate"] = {key: getattr(evaluate, key) for key in EPISODE_KEYS}
     counts = {combination_counts(key)[0] for key in mined_combinations(params)}
     blocks["scenes"] = {f"{n} vehicles": {"layout": params.mine_layout(n).model_dump(mode="json"),
                                           "max_steps": mining_max_steps(params, n)}
