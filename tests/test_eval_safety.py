@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from multinav.evaluation.safety import SafetyFilter
+from multinav.evaluation.safety import SafetyFilter, pulled_targets
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
@@ -114,3 +114,65 @@ def test_the_horizon_and_passes_are_one_at_least():
     for bad in ({"horizon": 0}, {"passes": 0}):
         with pytest.raises(ValueError, match="at least 1"):
             SafetyFilter(Fixed(np.zeros((1, 1, 2))), MODEL, FOOTPRINT, **bad)
+
+
+class Recording(Fixed):
+    """``Fixed`` that keeps the batch it was called with."""
+
+    def __call__(self, batch):
+        self.seen = batch
+        return super().__call__(batch)
+
+
+def test_the_goal_horizon_pulls_far_targets_onto_the_line_to_them():
+    near_far = _scene([[0.0, 0.0, 0.3, 2.0], [10.0, 0.0, 0.0, 0.0]])
+    near_far.targets[:] = [[6.0, 8.0, 1.0], [10.0, -50.0, 2.0]]  # 10 m and 50 m away
+    lone = _scene([[0.0, 0.0, 0.0, 0.0]])
+    lone.targets[:] = [[0.0, 40.0, -1.0]]
+    batch = SceneBatch.from_scenarios([near_far, lone])  # scene 1 has a padded vehicle slot
+    seen = pulled_targets(batch, 30.0)
+    np.testing.assert_array_equal(seen.targets[0, 0], [6.0, 8.0, 1.0])  # within reach: as it is
+    np.testing.assert_allclose(seen.targets[0, 1], [10.0, -30.0, -np.pi / 2])  # 30 m toward it, heading along
+    np.testing.assert_allclose(seen.targets[1, 0], [0.0, 30.0, np.pi / 2])
+    np.testing.assert_array_equal(seen.targets[1, 1], batch.targets[1, 1])  # the padded slot
+    assert np.array_equal(seen.states, batch.states) and pulled_targets(batch, 60.0) is batch
+    policy = Recording(np.zeros((2, 2, 2)))
+    SafetyFilter(policy, MODEL, FOOTPRINT, goal_horizon=30.0)(batch)
+    np.testing.assert_array_equal(policy.seen.targets, seen.targets)  # what the policy behind it sees
+
+
+def test_the_speed_cap_keeps_every_next_speed_within_it():
+    rng = np.random.default_rng(3)
+    starts = np.column_stack([rng.uniform(-40, 40, (12, 2)), rng.uniform(-3, 3, 12), rng.uniform(-12, 12, 12)])
+    batch = SceneBatch.from_scenarios([_scene(starts)])
+    proposal = MODEL.clip_control(rng.uniform(-1, 1, (1, 12, 2)))
+    capped = SafetyFilter(Fixed(proposal), MODEL, FOOTPRINT, max_speed=6.0)
+    out = capped(batch)
+    nxt = MODEL.step(batch.states[0], out[0])[:, 3]
+    below = np.abs(MODEL.velocity_decay * starts[:, 3]) <= 6.0 + MODEL.pedal_max * MODEL.pedal_gain * MODEL.dt
+    assert (np.abs(nxt[below]) <= 6.0 + 1e-9).all() and below.sum() >= 6
+    np.testing.assert_array_equal(out[0, ~below, 0], -np.sign(starts[~below, 3]) * MODEL.pedal_max)  # full brake
+    free = np.abs(MODEL.step(batch.states[0], proposal[0])[:, 3]) <= 6.0
+    np.testing.assert_array_equal(out[0, free], proposal[0, free])  # within the cap: untouched
+    np.testing.assert_array_equal(out[..., 1], proposal[..., 1])  # steering is not the cap's
+    assert not np.array_equal(out, proposal)
+    with pytest.raises(ValueError, match="max_speed must be > 0"):
+        SafetyFilter(Fixed(proposal), MODEL, FOOTPRINT, max_speed=0.0)
+
+
+def test_the_filter_keys_reach_the_closed_loop():
+    # scale.safety_filter.max_speed and goal_horizon through evaluate_controller, the stages' path
+    from multinav.config import Combination, EvaluateParams, LayoutParams, SafetyFilterParams, WorldParams
+    from multinav.data.scenarios import draw_split
+    from multinav.evaluation.controllers import evaluate_controller
+
+    rows = list(draw_split("test", [Combination(vehicles=3, obstacles=0, scenarios=4)], 0, LayoutParams()))
+    cfg = EvaluateParams(max_steps=60, batch_size=4, n_jobs=1, step_efficiency=False)
+    peak = {}
+    for name, extra in (("plain", {}), ("capped", {"max_speed": 2.0}), ("near", {"goal_horizon": 5.0})):
+        safety = SafetyFilterParams(enabled=True, **extra)
+        (result,) = evaluate_controller("original", None, cfg, WorldParams(), rows, safety=safety)
+        states = np.concatenate([np.asarray(s).reshape(-1, 4) for s in result.episodes["states"].to_pylist()])
+        peak[name] = np.abs(states[:, 3]).max()
+    assert peak["capped"] <= 2.0 + 1e-9 < peak["plain"]
+    assert peak["near"] != peak["plain"]

@@ -586,6 +586,11 @@ class SafetyFilterParams(Block):
     """Predicted clearance (m, between circles around the footprints) below which a control is replaced."""
     passes: PositiveInt = 5
     """Rounds of checks, each against the others' controls of the round before (fewer if none changes)."""
+    max_speed: PositiveFloat | None = None
+    """A speed cap (m/s): each pedal is clipped so that the next speed stays within it (None: none)."""
+    goal_horizon: PositiveFloat | None = None
+    """The policy behind the filter sees each target at most this far ahead (m), on the straight
+    line to it (None: the targets as they are)."""
 
 
 class ScaleParams(Block):

@@ -226,3 +226,5 @@ scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arc
     horizon: 5      # steps each vehicle's held control is looked ahead
     margin: 0.0     # m of predicted clearance below which a vehicle's control is replaced
     passes: 5       # rounds of checks, each against the others' controls of the round before
+    max_speed: null # m/s: each pedal clipped so the next speed stays within it (null: no cap)
+    goal_horizon: null  # m: the policy behind the filter sees each target at most this far ahead

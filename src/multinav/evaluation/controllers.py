@@ -115,7 +115,8 @@ def evaluate_controller(
     model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
     if safety is not None:
         policy = SafetyFilter(policy, model, footprint, horizon=safety.horizon, margin=safety.margin,
-                              passes=safety.passes)  # fmt: skip
+                              passes=safety.passes, max_speed=safety.max_speed,
+                              goal_horizon=safety.goal_horizon)  # fmt: skip
     alone = independent if evaluate.step_efficiency else None
     return evaluate_policy(policy, rows, evaluate, model, footprint, alone, progress)
 

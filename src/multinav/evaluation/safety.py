@@ -20,9 +20,20 @@ before (one batched computation a round), until no control changes.
 Circles contain the rectangles, so a positive clearance is a sufficient (not a necessary) test of
 no contact at the predicted states; the filter changes nothing when every vehicle's proposal keeps
 its margin over the horizon.
+
+Two run-time aids, each off unless set, act on the same call:
+
+- ``max_speed`` c: the pedal of the proposal and of the chosen control is clipped so that the
+  next speed beta v + gamma a dt stays within [-c, c] (:meth:`SafetyFilter.capped`): in crowds
+  an imitation policy can accelerate beyond every speed of its training labels and not recover;
+- ``goal_horizon`` R: the policy sees each target at most R m ahead, at the point R m along the
+  straight line to it, heading along that line (:func:`pulled_targets`): targets farther than
+  any of the training scenes' are brought into their range.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -32,16 +43,36 @@ from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 
 
+def pulled_targets(batch: SceneBatch, reach: float) -> SceneBatch:
+    """``batch`` with every target farther than ``reach`` from its vehicle replaced by the point
+    ``reach`` along the straight line to it, heading along that line; nearer targets as they are."""
+    offset = batch.targets[..., :2] - batch.states[..., :2]
+    gap = np.linalg.norm(offset, axis=-1)
+    far = (gap > reach) & batch.vehicle_mask
+    if not far.any():
+        return batch
+    unit = offset / np.maximum(gap, 1e-12)[..., None]
+    targets = batch.targets.copy()
+    targets[..., :2] = np.where(far[..., None], batch.states[..., :2] + reach * unit, targets[..., :2])
+    targets[..., 2] = np.where(far, np.arctan2(unit[..., 1], unit[..., 0]), targets[..., 2])
+    return replace(batch, targets=targets)
+
+
 class SafetyFilter:
     """``policy`` with its controls replaced where the held-control prediction loses ``margin``
     (module docstring), over at most ``passes`` rounds. Callable like any policy; carries nothing
     from one call to the next (``rounds`` only reports how many rounds the last call ran)."""
 
     def __init__(self, policy: Policy, model: BicycleModel, footprint: Footprint, horizon: int = 5,
-                 margin: float = 0.0, passes: int = 1):  # fmt: skip
+                 margin: float = 0.0, passes: int = 1, max_speed: float | None = None,
+                 goal_horizon: float | None = None):  # fmt: skip
         if horizon < 1 or passes < 1:
             raise ValueError(f"the safety filter needs a horizon and passes of at least 1, got {horizon}, {passes}")
+        for name, value in (("max_speed", max_speed), ("goal_horizon", goal_horizon)):
+            if value is not None and not value > 0:
+                raise ValueError(f"the safety filter's {name} must be > 0 or None, got {value}")
         self.policy, self.model, self.horizon, self.margin, self.passes = policy, model, horizon, margin, passes
+        self.max_speed, self.goal_horizon = max_speed, goal_horizon
         self.radius = float(np.hypot(footprint.length / 2, footprint.width / 2))
         s = model.steer_max
         self._steers = np.array([np.nan, -s, -s / 2, 0.0, s / 2, s])  # nan: the proposal's
@@ -92,15 +123,28 @@ class SafetyFilter:
         g[rows, vehicles] = self._gaps(batch, others, rows, vehicles, cands[rows, vehicles])
         return cands, g
 
+    def capped(self, batch: SceneBatch, controls: np.ndarray) -> np.ndarray:
+        """``controls`` with each pedal clipped so that the next speed lies within +-``max_speed``
+        (within the pedal bounds: above the cap, full braking); unchanged without a cap."""
+        if self.max_speed is None:
+            return controls
+        m, v = self.model, batch.states[..., 3]
+        coast, per_pedal = m.velocity_decay * v, m.pedal_gain * m.dt
+        pedal = np.clip(controls[..., 0], (-self.max_speed - coast) / per_pedal, (self.max_speed - coast) / per_pedal)
+        out = controls.copy()
+        out[..., 0] = np.clip(pedal, -m.pedal_max, m.pedal_max)
+        return out
+
     def __call__(self, batch: SceneBatch) -> np.ndarray:
-        proposal = self.model.clip_control(np.asarray(self.policy(batch), dtype=float))
+        seen = batch if self.goal_horizon is None else pulled_targets(batch, self.goal_horizon)
+        proposal = self.capped(batch, self.model.clip_control(np.asarray(self.policy(seen), dtype=float)))
         out, self.rounds = proposal, 0  # rounds: how many the last call ran
         while self.rounds < self.passes:
             self.rounds += 1
             out, changed = self._filter_pass(batch, proposal, out)
             if not changed:
                 break
-        return out
+        return self.capped(batch, out)
 
     def _filter_pass(self, batch: SceneBatch, proposal: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, bool]:
         """One pass: each vehicle checked against the others' ``current`` controls held; the new
