@@ -154,6 +154,10 @@ def test_the_report_table_puts_anchors_beside_each_controller():
     assert "| fixed | 20 | 0 | 50 m, 300 | 0.500 / 0.100 / 2.00e-03 | 0.500 / 0.100 / 2.00e-03 | 0.16 | – |" in lines
     assert "| fixed | 8 | 0 | – | – | – | 0.82 | – |" in lines
     assert lines[-1] == "| growing | 50 | 25 | – | – | – | – | 0.48 |"
+    from multinav.reporting.tables import _controller
+
+    assert _controller("edge/agnn_filtered_aids") == "A-GNN (`edge`) + safety filter (aids)"
+    assert _controller("original") == "released checkpoint"
 
 
 def test_scale_radius_gates_the_released_models_graph(tmp_path):

@@ -283,7 +283,9 @@ def build_report(
             f"vehicle succeeds / collisions per metre. A column '+ safety filter' is the same controller "
             "behind the run-time safety filter (`scale.safety_filter`: each vehicle's control held "
             "and looked ahead, replaced where it would lose clearance); the controller alone keeps its "
-            "own column. A column naming a variant is that committed variant's model "
+            "own column; '(aids)' adds the filter's speed cap and goal horizon (`max_speed`, "
+            "`goal_horizon`, as the variant's `params_aids.yaml` sets them). A column naming a "
+            "variant is that committed variant's model "
             f"(`reports/variants/NAME/metrics/scale/`).{_gate_note(scale)} Published columns: {anchors['source']}.\n",
             tables.scale_table(scale, anchors),
         ]

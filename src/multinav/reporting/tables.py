@@ -157,12 +157,15 @@ def runtime_table(runtime: Mapping[str, Mapping[str, float | None]], models: Seq
 
 
 def _controller(name: str) -> str:
-    """A controller's display name; ``{arch}_filtered`` is that controller behind the safety filter,
-    ``{variant}/{arch}`` the controller of a committed variant."""
+    """A controller's display name; ``{arch}_filtered`` is that controller behind the safety filter
+    (``{arch}_filtered_{tag}``: with other filter settings, named by the tag), ``{variant}/{arch}``
+    the controller of a committed variant."""
     variant, _, name = name.rpartition("/")
-    base = name.removesuffix("_filtered")
+    base, filtered, tag = name.partition("_filtered")
     shown = DISPLAY.get(base, base) + (f" (`{variant}`)" if variant else "")
-    return shown + (" + safety filter" if base != name else "")
+    if not filtered:
+        return shown
+    return shown + " + safety filter" + (f" ({tag.removeprefix('_').replace('_', ' ')})" if tag else "")
 
 
 def scale_table(ours: Mapping[str, Mapping[str, Mapping[str, Mapping]]], anchors: Mapping[str, Mapping]) -> str:
