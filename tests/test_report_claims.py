@@ -330,3 +330,39 @@ def test_band_means_count_and_average_each_band_leaving_out_inf():
     assert (bands[0]["pedal"], bands[0]["steer"]) == ((0 + 4) / 2, (1 + 5) / 2)
     assert bands[2]["steer"] is None
     assert bands[3]["steer"] == (11 + 13) / 2  # 9 m and 20 m
+
+
+def test_the_figure_selectors_pick_the_scenarios_the_report_draws(tmp_path):
+    # report.figure_combination / figure_index choose the trajectory figure's and the GIF's episode,
+    # attention_combination / attention_index the attention figure's
+    import json
+
+    from multinav.config import Combination, EvaluateParams, LayoutParams, parse_params
+    from multinav.data.scenarios import draw_split
+    from multinav.evaluation.controllers import evaluate_controller
+    from multinav.evaluation.episodes import write_episodes
+    from multinav.reporting.report import build_report
+
+    rows = list(draw_split("test", [Combination(vehicles=v, obstacles=1, scenarios=3) for v in (2, 3)], 0,
+                           LayoutParams()))  # fmt: skip
+    eval_dir, metrics, empty = tmp_path / "eval", tmp_path / "metrics", tmp_path / "empty"
+    metrics.mkdir(), empty.mkdir()
+    cfg = EvaluateParams(max_steps=20, batch_size=3, n_jobs=1, step_efficiency=False)
+    summaries = {}
+    for result in evaluate_controller("original", None, cfg, parse_params(default_params_raw(tmp_path)).world, rows):
+        write_episodes(result.episodes, eval_dir / "original" / f"{result.key}.parquet")
+        summaries[result.key] = result.summary
+    (metrics / "original.json").write_text(json.dumps(summaries))
+    drawn = {}
+    for figure, attention in ((("v2_o1", 0), ("v3_o1", 2)), (("v3_o1", 1), ("v2_o1", 1))):
+        raw = default_params_raw(tmp_path)
+        raw["report"].update(figure_combination=figure[0], figure_index=figure[1],
+                             attention_combination=attention[0], attention_index=attention[1])  # fmt: skip
+        params = parse_params(raw)
+        text = build_report(params, metrics, eval_dir, empty, empty, tmp_path / "out", variants_dir=empty).read_text()
+        trajectories = next(line for line in text.splitlines() if line.startswith("Every model on test scenario"))
+        heatmaps = next(line for line in text.splitlines() if line.startswith("Attention logits"))
+        drawn[figure, attention] = trajectories, heatmaps
+        assert f"`test-{figure[0]}-{figure[1]:06d}`" in trajectories
+        assert f"`test-{attention[0]}-{attention[1]:06d}`" in heatmaps
+    assert len({t for t, _ in drawn.values()}) == len({h for _, h in drawn.values()}) == 2
