@@ -27,8 +27,8 @@ Two run-time aids, each off unless set, act on the same call:
   next speed beta v + gamma a dt stays within [-c, c] (:meth:`SafetyFilter.capped`): in crowds
   an imitation policy can accelerate beyond every speed of its training labels and not recover;
 - ``goal_horizon`` R: the policy sees each target at most R m ahead, at the point R m along the
-  straight line to it, heading along that line (:func:`pulled_targets`): targets farther than
-  any of the training scenes' are brought into their range.
+  straight line to it, heading along that line (:func:`pulled_targets`): targets beyond the
+  training scenes' range are brought into it.
 """
 
 from __future__ import annotations
