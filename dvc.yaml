@@ -291,3 +291,4 @@ metrics:   # committed variants (multinav variant), beside the main run in `dvc 
   - reports/variants/ipopt_paper_models_e10/summary
   - reports/variants/slsqp_fd_distilled/summary
   - reports/variants/slsqp_fd_edge_geometry/summary
+  - reports/variants/slsqp_fd_edge_geometry_crowd/summary
