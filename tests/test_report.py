@@ -135,6 +135,12 @@ def test_runs_table_sets_each_runs_means_beside_the_papers(tmp_path):
     distilled = {"expert": {"solver": "slsqp_fd"}, "train": {"max_epochs": 25, "teacher": "original"}}
     assert describe_run(distilled) == ("labels by `slsqp_fd`, trained on the released checkpoint's controls at "
                                        "those states, at most 25 epochs, every model as published")
+    mined = {"expert": {"solver": "slsqp_fd"}, "train": {"max_epochs": 25},
+             "mine": {"enabled": True, "rounds": 1, "combinations": ["v10_o0", "v20_o0"], "arena": "growing",
+                      "architectures": ["agnn"]}}  # fmt: skip
+    assert describe_run(mined) == ("labels by `slsqp_fd`, plus 1 collision-mining round on v10_o0, v20_o0 in the "
+                                   "growing arena for agnn, at most 25 epochs, every model as published")
+    assert describe_run({**mined, "mine": {**mined["mine"], "enabled": False}}).startswith("labels by `slsqp_fd`, at")
     text = tables.runs_table({"this run": {"gain": rows}, "geometry": found["geometry"][1]}, ["agnn", "gain"])
     head, _, agnn, gain = text.splitlines()
     assert head == "| model | this run | geometry | paper |"

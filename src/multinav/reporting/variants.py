@@ -161,8 +161,8 @@ def committed_variants(variants_dir: Path = VARIANTS) -> dict[str, tuple[dict, d
 
 def describe_run(params: dict) -> str:
     """What a run's params chose, in one line: the expert that labelled, the targets when they are
-    not its labels (``train.teacher``), the epochs, and every per-architecture option
-    (``architectures``), grouped by option."""
+    not its labels (``train.teacher``), its collision-mining rounds (``mine``), the epochs, and
+    every per-architecture option (``architectures``), grouped by option."""
     options: dict[str, list[str]] = {}
     for arch, overrides in (params.get("architectures") or {}).items():
         for key, value in (overrides or {}).items():
@@ -172,5 +172,12 @@ def describe_run(params: dict) -> str:
     teacher = params["train"].get("teacher", "expert")
     who = {"original": "the released checkpoint's"}.get(teacher, f"the `{teacher}` teacher's")
     targets = "" if teacher == "expert" else f"trained on {who} controls at those states, "
+    mine = params.get("mine") or {}
+    if mine.get("enabled"):
+        rounds, where = mine.get("rounds", 1), mine.get("combinations") or "the training combinations"
+        arena = f" in the {mine['arena']} arena" if mine.get("arena") else ""
+        targets += (f"plus {rounds} collision-mining round{'s' if rounds != 1 else ''} on "
+                    f"{', '.join(where) if isinstance(where, list) else where}{arena} for "
+                    f"{', '.join(mine.get('architectures') or [])}, ")  # fmt: skip
     return (f"labels by `{params['expert']['solver']}`, {targets}at most {params['train']['max_epochs']} epochs, "
             + (chosen or "every model as published"))  # fmt: skip
