@@ -103,12 +103,16 @@ def test_the_committed_shipped_models_are_the_committed_runs():
 
 def test_the_committed_variants_shipped_models_are_their_runs():
     # A variant that ships weights (reports/variants/{name}/models/{arch}.pt) ships them for every
-    # trained architecture it has metrics for, each with the variant's label hash and params.
+    # trained architecture it has metrics for, each with the variant's label hash and params; a
+    # variant trained on mined samples too carries the hash of labels and samples together
+    from multinav.training.mined import combined_hash
+
     for folder in sorted((REPO / "reports" / "variants").glob("*/models")):
         variant = folder.parent
         shipped = sorted(folder.glob("*.pt"))
         assert shipped, variant.name
-        labels = json.loads((variant / "imitation.json").read_text())["labels_sha256"]
+        imitation = json.loads((variant / "imitation.json").read_text())
+        labels = combined_hash(imitation["labels_sha256"], imitation.get("mined_sha256", ""))
         _assert_ships_the_run(shipped, variant / "metrics", load_params(variant / "params.yaml"), labels)
 
 
