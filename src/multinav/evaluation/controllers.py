@@ -114,9 +114,7 @@ def evaluate_controller(
     policy, independent = load_controller(name, checkpoint, world, device, radius=radius)
     model, footprint = BicycleModel.from_params(world), Footprint.from_params(world)
     if safety is not None:
-        policy = SafetyFilter(policy, model, footprint, horizon=safety.horizon, margin=safety.margin,
-                              passes=safety.passes, max_speed=safety.max_speed,
-                              goal_horizon=safety.goal_horizon)  # fmt: skip
+        policy = SafetyFilter(policy, model, footprint, **safety.model_dump(exclude={"enabled"}))
     alone = independent if evaluate.step_efficiency else None
     return evaluate_policy(policy, rows, evaluate, model, footprint, alone, progress)
 

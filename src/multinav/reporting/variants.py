@@ -174,10 +174,10 @@ def describe_run(params: dict) -> str:
     targets = "" if teacher == "expert" else f"trained on {who} controls at those states, "
     mine = params.get("mine") or {}
     if mine.get("enabled"):
-        rounds, where = mine.get("rounds", 1), mine.get("combinations") or "the training combinations"
+        rounds = mine.get("rounds", 1)
+        where = ", ".join(mine.get("combinations") or []) or "the training combinations"
         arena = f" in the {mine['arena']} arena" if mine.get("arena") else ""
-        targets += (f"plus {rounds} collision-mining round{'s' if rounds != 1 else ''} on "
-                    f"{', '.join(where) if isinstance(where, list) else where}{arena} for "
+        targets += (f"plus {rounds} collision-mining round{'s' if rounds != 1 else ''} on {where}{arena} for "
                     f"{', '.join(mine.get('architectures') or [])}, ")  # fmt: skip
     return (f"labels by `{params['expert']['solver']}`, {targets}at most {params['train']['max_epochs']} epochs, "
             + (chosen or "every model as published"))  # fmt: skip
