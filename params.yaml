@@ -75,6 +75,7 @@ sample:
 expert:
   horizon: 20
   solver: slsqp_fd
+  policy: original    # solver policy: no MPC; this controller's own controls label its run (original | a checkpoint)
   smoothness_form: linear
   pair_counting: ordered
   control_lower: null   # the control box; null: the world's [-pedal_max, -steer_max] .. [pedal_max, steer_max]
@@ -106,6 +107,7 @@ label:
   n_jobs: -1
   backend: joblib
   trajectories_per_shard: 32
+  keep_every: 1             # keep every k-th state of a run as a sample (1: all, the original)
   max_failure_share: 0.05   # a shard with more failed solves stops the stage, unwritten
   scheduler_address: null   # the Dask scheduler, for backend dask
   stop_window: 10           # a run stops once every vehicle moved < stop_tolerance m over this many states
@@ -137,6 +139,7 @@ train:            # imitation training, one run per architecture (train@{arch})
   proximity_radius: 10.0
   augment: false      # deviation, off: random rigid motion of every training scene
   teacher: expert     # expert (the labels) | original (the distillation test: the released checkpoint's controls)
+  init: null          # fine-tuning: start from these weights (original | a checkpoint of the same model); null: from scratch
 
 architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own
                   # {} everywhere: the paper's models as published; the edge-geometry variant (a deviation)

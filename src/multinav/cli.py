@@ -212,7 +212,8 @@ def _scenario(path: Path, scenario_id: str):
 
 def _controller(spec: str) -> tuple[str, object]:
     """(controller name, checkpoint) of ``original``, ``pursuit`` or a checkpoint file or folder."""
-    from multinav.evaluation.controllers import PURSUIT, checkpoint_file
+    from multinav.evaluation.controllers import PURSUIT
+    from multinav.models.checkpoint import checkpoint_file
     from multinav.models.checkpoint import load_checkpoint
 
     if spec in ("original", PURSUIT):

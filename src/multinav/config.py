@@ -195,7 +195,7 @@ class SampleParams(Block):
 
 
 # ---------------------------------------------------------------------------------------- expert
-Solver = Literal["slsqp_fd", "slsqp", "legacy", "ipopt", "best"]
+Solver = Literal["slsqp_fd", "slsqp", "legacy", "ipopt", "best", "policy"]
 
 
 class CostWeights(Block):
@@ -247,6 +247,9 @@ class ExpertParams(Block):
 
     horizon: PositiveInt = 20
     solver: Solver = "slsqp_fd"
+    policy: str = "original"
+    """Solver ``policy``: the controller whose own controls label the visited states (no MPC):
+    ``original`` (the released checkpoint) or a checkpoint file or training folder."""
     scope: Literal["scene", "local"] = "scene"
     """``scene``: one problem over every vehicle's plan (the original). ``local`` (a deviation,
     for crowds): each vehicle's own problem against its neighbours' fixed plans, solved by
@@ -280,6 +283,8 @@ class ExpertParams(Block):
         if self.scope == "local" and self.solver != "slsqp":
             raise ValueError(f"scope local solves each vehicle's problem with slsqp (the analytic "
                              f"gradient with fixed neighbours); set solver: slsqp, not {self.solver!r}")
+        if not self.policy.strip():
+            raise ValueError("policy must name a controller: original or a checkpoint path")
         return self
 
 
@@ -311,6 +316,9 @@ class LabelParams(Block):
     scheduler_address: str | None = None
     """Dask scheduler address, required when ``backend`` is ``dask``."""
     trajectories_per_shard: PositiveInt = 64
+    keep_every: PositiveInt = 1
+    """Keep every k-th visited state of each run as a sample (steps 0, k, 2k, ...); the run itself
+    is the same. 1: every state (the original)."""
     max_failure_share: float = Field(0.05, ge=0.0, le=1.0)
     """A shard whose share of failed solves (status failed or error) exceeds this stops the
     stage with an error before the shard is written; complete shards stay."""
@@ -361,6 +369,11 @@ class TrainParams(Block):
     """Whose controls are the targets: the MPC expert's labels (the paper), or ``original``, the
     released checkpoint's controls on the same states (the distillation test: a deviation that
     separates the training recipe from the labels)."""
+    init: str | None = None
+    """Fine-tuning (the original's ``pretrained model``): start from these weights instead of a
+    fresh initialisation: ``original`` (the released checkpoint, for the paper's A-GNN) or a
+    checkpoint file or training folder of the same architecture and model settings. ``null``:
+    from scratch."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
 

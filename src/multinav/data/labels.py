@@ -19,7 +19,7 @@ Shard schema (``LABEL_SCHEMA``), rows ordered by trajectory, then step:
 column       type                            meaning
 ===========  ==============================  ===============================================
 scenario_id  string                          the training scenario (data/scenarios/train.parquet)
-step         int32                           t = 0..T'-1 within the trajectory
+step         int32                           t = 0..T'-1 within the trajectory (every k-th: ``label.keep_every``)
 n_vehicles   int32                           N
 n_obstacles  int32                           M
 states       list<list<float64>[4]>          N rows [x, y, psi, v]: the state the expert saw
@@ -147,7 +147,8 @@ def trajectories_to_table(trajectories: list[ExpertTrajectory]) -> pa.Table:
         s = traj.n_samples
         n, m = traj.states.shape[1], traj.obstacles.shape[0]
         cols["scenario_id"] += [traj.scenario_id] * s
-        cols["step"] += list(range(s))
+        steps = range(0, s * traj.stride, traj.stride)  # label.keep_every: the steps kept
+        cols["step"] += list(steps)
         cols["n_vehicles"] += [n] * s
         cols["n_obstacles"] += [m] * s
         cols["states"] += traj.states.tolist()
@@ -158,7 +159,7 @@ def trajectories_to_table(trajectories: list[ExpertTrajectory]) -> pa.Table:
         cols["iterations"] += traj.iterations.tolist()
         cols["cost"] += traj.cost.tolist()
         errors = dict(_split_message(msg) for msg in traj.messages)
-        cols["message"] += [errors.get(t, "") for t in range(s)]
+        cols["message"] += [errors.get(t, "") for t in steps]
     return pa.table(cols, schema=LABEL_SCHEMA)
 
 

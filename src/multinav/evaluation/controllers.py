@@ -25,21 +25,6 @@ def controller_names() -> tuple[str, ...]:
     return (*ARCHITECTURES, PURSUIT)
 
 
-def checkpoint_file(path: str | Path) -> Path:
-    """A checkpoint path; for a folder, its ``best.pt`` (a training run's) or its only ``*.pt``/``*.pth``."""
-    path = Path(path)
-    if path.is_dir():
-        if (path / "best.pt").is_file():
-            return path / "best.pt"
-        found = sorted(path.glob("*.pt")) + sorted(path.glob("*.pth"))
-        if len(found) != 1:
-            raise ValueError(f"{path}: expected one checkpoint (*.pt, *.pth), found {len(found)}")
-        return found[0]
-    if not path.is_file():
-        raise ValueError(f"{path}: no such checkpoint")
-    return path
-
-
 def load_controller(
     name: str, checkpoint: str | Path | None, world: WorldParams, device: str = "cpu", radius: float | None = None
 ) -> tuple[Policy, Policy]:
@@ -64,7 +49,7 @@ def load_controller(
     else:
         if checkpoint is None:
             raise ValueError(f"controller {name!r} needs a checkpoint")
-        from multinav.models.checkpoint import load_checkpoint
+        from multinav.models.checkpoint import checkpoint_file, load_checkpoint
 
         model, meta = load_checkpoint(checkpoint_file(checkpoint))
         if meta["architecture"] != name:
@@ -77,7 +62,7 @@ def load_controller(
 def provenance(name: str, checkpoint: str | Path | None) -> dict[str, str]:
     """What an evaluation of ``name`` ran: the sha256 of its weights file and the content hash of
     the labels they were trained on (``none`` where there is no such thing)."""
-    from multinav.models.checkpoint import load_checkpoint, original_path, sha256
+    from multinav.models.checkpoint import checkpoint_file, load_checkpoint, original_path, sha256
 
     if name == PURSUIT:
         return {"checkpoint_sha256": "none", "labels_sha256": "none"}

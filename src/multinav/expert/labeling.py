@@ -43,18 +43,27 @@ def label_settings(params: Params) -> dict:
     option leaves every shard complete; and the code that labels (docstrings aside)."""
     label = params.label.model_dump(
         mode="json", exclude={"n_jobs", "backend", "scheduler_address", "trajectories_per_shard"}
+        | ({"keep_every"} if params.label.keep_every == 1 else set())  # every state: as before the key
     )
     solver = params.expert.solver
     unread = ({"ipopt"} if solver not in IPOPT_SOLVERS else set()) | (
         {"tol", "maxiter"} if solver not in SLSQP_SOLVERS else set()
-    ) | ({"scope", "local"} if params.expert.scope == "scene" else set())
-    return {
+    ) | ({"scope", "local"} if params.expert.scope == "scene" else set()) | (
+        {"policy"} if solver != "policy" else set()
+    )
+    settings = {
         "world": params.world.model_dump(mode="json"),
         "expert": params.expert.model_dump(mode="json", exclude=unread),  # the chosen solver's keys
         "label": label,
         "shard_size": params.label.trajectories_per_shard,
         "code": code_fingerprint(label_modules(params.expert)),
     }
+    if solver == "policy":  # the controller's weights, not the path they are read from
+        from multinav.expert.controller import policy_file
+        from multinav.models.checkpoint import sha256
+
+        settings["expert"]["policy"] = sha256(policy_file(params.expert.policy))
+    return settings
 
 
 def label_modules(expert: ExpertParams) -> tuple[str, ...]:
@@ -65,6 +74,10 @@ def label_modules(expert: ExpertParams) -> tuple[str, ...]:
 def check_label_params(params: Params) -> None:
     """Fail before any work on settings the schema cannot see (the solver's availability)."""
     control_box(params.expert, params.world)  # raises on an empty or unsafe box
+    if params.expert.solver == "policy":
+        from multinav.expert.controller import policy_file
+
+        policy_file(params.expert.policy)  # raises naming expert.policy
     if params.expert.solver in ("ipopt", "best"):
         try:
             import casadi  # noqa: F401
@@ -81,7 +94,8 @@ def label_one(params: Params, scenario_id: str, seed: int, scenario: Scenario) -
     with threadpool_limits(limits=1):
         solver = _cached_solver(params)
         rng = trajectory_rng(params.label.seed, seed)
-        return rollout_expert(scenario, solver, params.expert.horizon, params.label, rng, scenario_id)
+        run = rollout_expert(scenario, solver, params.expert.horizon, params.label, rng, scenario_id)
+        return run.every(params.label.keep_every)
 
 
 _SOLVERS: dict[str, object] = {}

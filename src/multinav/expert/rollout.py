@@ -19,6 +19,7 @@ succeeds when every vehicle ends within ``position_tolerance`` of its target pos
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -63,10 +64,22 @@ class ExpertTrajectory:
     success: bool
     stopped_early: bool
     messages: list[str] = field(default_factory=list)
+    stride: int = 1
+    """Samples are the states of steps 0, stride, 2 stride, ... (:meth:`every`)."""
 
     @property
     def n_samples(self) -> int:
         return self.states.shape[0]
+
+    def every(self, k: int) -> ExpertTrajectory:
+        """The same run with only the samples of steps 0, k, 2k, ... (``label.keep_every``)."""
+        if k == 1:
+            return self
+        keep = slice(None, None, k)
+        return dataclasses.replace(
+            self, states=self.states[keep], controls=self.controls[keep], status=self.status[keep],
+            iterations=self.iterations[keep], cost=self.cost[keep], seconds=self.seconds[keep],
+            stride=self.stride * k)
 
 
 def reached_goal(states: np.ndarray, targets: np.ndarray, label: LabelParams) -> bool:

@@ -23,6 +23,8 @@ slsqp    the same SLSQP with the analytic (adjoint) gradient: faster again, but 
 ipopt    CasADi + IPOPT, multiple shooting, exact Hessian, kinks removed by an exact epigraph
          reformulation (:mod:`multinav.expert.ipopt`), warm-started.
 best     ``slsqp`` and ``ipopt`` from the same warm start; keeps the lower J.
+policy   no MPC: a trained controller's own control (``expert.policy``, the released
+         checkpoint first) as a one-step plan (:mod:`multinav.expert.controller`).
 ======== ================================================================================
 
 Status vocabulary (stored with every label): ``converged``, ``acceptable`` (IPOPT's acceptable
@@ -51,7 +53,7 @@ from multinav.expert.problem import (  # noqa: F401 (re-exported: the solvers' i
     shift_and_hold,
 )
 
-SOLVERS = ("slsqp_fd", "slsqp", "legacy", "ipopt", "best")
+SOLVERS = ("slsqp_fd", "slsqp", "legacy", "ipopt", "best", "policy")
 FD_STEP = float(np.sqrt(np.finfo(float).eps))
 """SciPy SLSQP's absolute finite-difference step (its ``eps`` option's default)."""
 
@@ -164,6 +166,8 @@ def make_solver(name: str, spec: CostSpec, lower, upper, tol: float = 1e-5,
     ``tol`` and ``maxiter`` are SLSQP's, ``ipopt`` IPOPT's stopping rule."""
     if name not in SOLVERS:
         raise ValueError(f"unknown expert solver {name!r}; choose one of {', '.join(SOLVERS)}")
+    if name == "policy":
+        raise ValueError("solver 'policy' labels with a controller: build it by solver_from_params (expert.policy)")
     gradients = {solver: gradient for gradient, solver in SlsqpSolver.NAMES.items()}
     if name in gradients:
         return SlsqpSolver(spec, lower, upper, tol, maxiter, gradient=gradients[name])
@@ -181,6 +185,10 @@ def solver_modules(expert: ExpertParams) -> tuple[str, ...]:
     (:mod:`multinav.provenance`)."""
     if expert.scope == "local":
         return ("multinav.expert.local",)
+    if expert.solver == "policy":
+        from multinav.expert.controller import policy_modules
+
+        return policy_modules(expert.policy)
     return ("multinav.expert.ipopt",) if expert.solver in ("ipopt", "best") else ()
 
 
@@ -188,6 +196,10 @@ def solver_from_params(expert: ExpertParams, world: WorldParams, name: str | Non
     """The configured solver (or ``name``), with the world's physics and the expert's cost;
     with ``expert.scope: local`` (and no ``name``) the local expert around ``slsqp``."""
     lower, upper = control_box(expert, world)
+    if (name or expert.solver) == "policy":
+        from multinav.expert.controller import PolicySolver
+
+        return PolicySolver(CostSpec.from_params(expert, world), lower, upper, expert.policy)
     if expert.scope == "local" and name is None:
         from multinav.expert.local import LocalSolver
 

@@ -60,6 +60,21 @@ def original_path() -> Path:
     return Path(str(files("multinav.models").joinpath("weights", ORIGINAL_FILE)))
 
 
+def checkpoint_file(path: str | Path) -> Path:
+    """A checkpoint path; for a folder, its ``best.pt`` (a training run's) or its only ``*.pt``/``*.pth``."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "best.pt").is_file():
+            return path / "best.pt"
+        found = sorted(path.glob("*.pt")) + sorted(path.glob("*.pth"))
+        if len(found) != 1:
+            raise ValueError(f"{path}: expected one checkpoint (*.pt, *.pth), found {len(found)}")
+        return found[0]
+    if not path.is_file():
+        raise ValueError(f"{path}: no such checkpoint")
+    return path
+
+
 def sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 

@@ -124,11 +124,13 @@ def train_model(
     model_params: ModelParams,
     data_hash: str,
     code: str = "",
+    init: str = "",
     on_epoch: EpochHook | None = None,
     on_start: EpochHook | None = None,
     log: Callable[[str], None] = print,
 ) -> TrainState:
-    """Train ``model`` (freshly initialised under ``cfg.seed``) and write best.pt and last.pt.
+    """Train ``model`` (freshly initialised under ``cfg.seed``, or holding the starting weights of
+    a fine-tuning whose sha256 is ``init``) and write best.pt and last.pt.
 
     If ``out_dir/last.pt`` belongs to the same architecture, model params, train config, data and
     ``code`` (the training code's fingerprint, :func:`multinav.training.run.training_code`),
@@ -145,6 +147,8 @@ def train_model(
     )
     state = TrainState()
     identity = {"train_config": cfg.model_dump(mode="json"), "data_hash": data_hash, "code": code}
+    if init:  # the starting weights of a fine-tuning (their sha256): a resume needs the same
+        identity["init_sha256"] = init
 
     last = out_dir / "last.pt"
     if last.exists():

@@ -75,6 +75,36 @@ def schedule_at_share(cfg: TrainParams) -> TrainParams:
     )
 
 
+def start_from(model: torch.nn.Module, source: str, arch: str, bounds: tuple[float, float]) -> dict[str, str]:
+    """Load the weights ``train.init`` names into ``model`` (fine-tuning); returns what MLflow and
+    the checkpoints record of them (the source and its sha256). Raises naming the key if the
+    weights are missing, corrupt or of another model."""
+    from multinav.models.checkpoint import (
+        CheckpointError,
+        checkpoint_file,
+        load_checkpoint,
+        load_original,
+        original_path,
+        sha256,
+    )
+
+    try:
+        if source == "original":
+            path, weights = original_path(), load_original(bounds=bounds)
+        else:
+            path = checkpoint_file(source)
+            weights, meta = load_checkpoint(path)
+            if meta["architecture"] != arch:
+                raise CheckpointError(f"{path} holds a {meta['architecture']!r} model, not {arch!r}")
+        model.load_state_dict(weights.state_dict())
+    except (CheckpointError, ValueError) as err:
+        raise SystemExit(f"train.init: {err}") from None
+    except RuntimeError as err:  # load_state_dict: other layers or shapes
+        raise SystemExit(f"train.init: {source} does not fit {arch} with these model settings: "
+                         f"{str(err).splitlines()[0]}") from None
+    return {"init": str(source), "init_sha256": sha256(path)}
+
+
 def files_hash(paths: list[Path]) -> str:
     """sha256 over the names and bytes of ``paths`` in sorted order."""
     digest = hashlib.sha256()
@@ -124,6 +154,9 @@ def run_training(
     torch.manual_seed(cfg.seed)
     bounds = (params.world.pedal_max, params.world.steer_max)
     model = build_model(arch, model_cfg, bounds=bounds)
+    init = start_from(model, cfg.init, arch, bounds) if cfg.init else {}
+    if init:
+        log(f"{arch}: starting from the weights of {cfg.init} (sha256 {init['init_sha256'][:12]})")
 
     tracking.open_experiment(mlflow, experiment)
 
@@ -158,6 +191,7 @@ def run_training(
                 "labels_sha256": data_hash,
                 "labels_dvc_md5": tracking.dvc_out_hash(labels_path),
                 "parameters": str(model.num_parameters()),
+                **init,
             }
         )
 
@@ -183,6 +217,7 @@ def run_training(
             model_params=model_cfg,
             data_hash=data_hash,
             code=training_code(arch),
+            init=init.get("init_sha256", ""),
             on_start=on_start,
             on_epoch=on_epoch,
             log=log,
