@@ -2,6 +2,8 @@
 outputs against a plain-loop re-implementation written here from the raw state_dict."""
 
 import hashlib
+import subprocess
+import sys
 import math
 
 import numpy as np
@@ -175,3 +177,18 @@ def test_random_bytes_in_a_checkpoint_give_one_line_naming_the_file_and_the_reme
     message = str(caught.value)
     assert "\n" not in message and message.startswith(f"{path}: not a readable weights-only checkpoint")
     assert "delete it and rerun" in message and "file an issue" not in message
+
+
+def test_the_same_model_gives_the_same_bytes_under_any_name_and_in_any_process(tmp_path):
+    params = ModelParams(hidden=16, latent=8)
+    torch.manual_seed(0)
+    model = build_model("agnn", params, bounds=(1.0, 0.8))
+    save_checkpoint(tmp_path / "a" / "best.pt", model, architecture="agnn", params=params, extra={"epoch": 1})
+    save_checkpoint(tmp_path / "b" / "last.pt", model, architecture="agnn", params=params, extra={"epoch": 1})
+    script = ("import sys, torch; from multinav.config import ModelParams; from multinav.models.checkpoint import "
+              "load_checkpoint, save_checkpoint; m, meta = load_checkpoint(sys.argv[1]); "
+              "save_checkpoint(sys.argv[2], m, architecture='agnn', params=meta['model_params'], extra=meta['extra'])")
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "a" / "best.pt"), str(tmp_path / "c.pt")], check=True)
+    first = (tmp_path / "a" / "best.pt").read_bytes()
+    assert (tmp_path / "b" / "last.pt").read_bytes() == first  # the file name leaves no trace
+    assert (tmp_path / "c.pt").read_bytes() == first  # nor the process (its id names the temporary file)

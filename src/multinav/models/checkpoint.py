@@ -75,6 +75,14 @@ def checkpoint_file(path: str | Path) -> Path:
     return path
 
 
+def save_bytes(payload: Any, path: Path) -> None:
+    """``torch.save`` through a file object: the archive's record names are then fixed
+    (``archive/...``), where a path would lend them its file name, and the temporary name of an
+    atomic write holds the process id. The same payload gives the same bytes in any process."""
+    with Path(path).open("wb") as f:
+        torch.save(payload, f)
+
+
 def sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
@@ -169,7 +177,7 @@ def save_checkpoint(
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "extra": extra or {},
     }
-    atomic_write(path, lambda tmp: torch.save(payload, tmp))  # never a half-written checkpoint
+    atomic_write(path, lambda tmp: save_bytes(payload, tmp))  # never a half-written checkpoint
 
 
 def _read_own(path: Path) -> dict[str, Any]:
@@ -192,7 +200,7 @@ def ship_checkpoint(source: str | Path, target: str | Path) -> None:
     raw = _read_own(Path(source))
     extra = raw.get("extra") or {}
     slim = {**raw, "extra": {key: extra[key] for key in SHIPPED_EXTRA if key in extra}}
-    atomic_write(target, lambda tmp: torch.save(slim, tmp))
+    atomic_write(target, lambda tmp: save_bytes(slim, tmp))
 
 
 def load_checkpoint(path: str | Path) -> tuple[GraphController, dict[str, Any]]:
