@@ -196,7 +196,9 @@ import mlflow, yaml
 from multinav.training import tracking
 tracking.open_experiment(mlflow, "probe")
 a = yaml.safe_load(open("params.yaml"))["a"]
-with mlflow.start_run(run_name=f"a={a}"):
+where = tracking.experiment_tags()
+with mlflow.start_run(run_name=tracking.run_name("probe", where)):
+    mlflow.set_tags(where)
     mlflow.log_param("a", a)
 open("out.txt", "w").write(str(a))
 """
@@ -213,7 +215,7 @@ def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
     sh("git", "add", "-A")
     sh("git", "commit", "-qm", "probe")
     sh(dvc, "exp", "run", "--temp", "-S", "a=2")
-    sh(dvc, "exp", "run", "--queue", "-S", "a=3")
+    sh(dvc, "exp", "run", "--queue", "-n", "three", "-S", "a=3")
     sh(dvc, "queue", "start")
     for _ in range(240):
         if "Success" in sh(dvc, "queue", "status") or "Failed" in sh(dvc, "queue", "status"):
@@ -225,6 +227,11 @@ def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
     assert sorted(r.data.params["a"] for r in runs) == ["2", "3"]
     assert all(r.info.artifact_uri.removeprefix("file://").startswith(str(tmp_path / "mlruns")) for r in runs)
     assert not list((tmp_path / ".dvc" / "tmp").rglob("mlflow.db"))
+    # each run names its experiment and the commit it started from, and is found by that name
+    head = sh("git", "rev-parse", "HEAD").strip()
+    (queued,) = client.search_runs([runs[0].info.experiment_id], "tags.dvc_experiment = 'three'")
+    assert queued.data.params["a"] == "3" and queued.info.run_name == "probe @ three"
+    assert all(r.data.tags["dvc_baseline"] == r.data.tags["git_commit"] == head for r in runs)
 
 
 def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():

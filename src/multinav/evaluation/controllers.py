@@ -119,13 +119,13 @@ def log_evaluation(run_name: str, name: str, checkpoint, logged: dict, metrics: 
     ``logged`` params, ``metrics`` (flat names) and the metrics file ``artifact``."""
     import mlflow
 
-    from multinav.training.tracking import git_commit, log_params, open_experiment
+    from multinav.training import tracking
 
-    open_experiment(mlflow, "evaluate")
-    with mlflow.start_run(run_name=run_name):
-        mlflow.set_tags({"stage": run_name.split("-")[0], "arch": name, "git_commit": git_commit(),
-                         **provenance(name, checkpoint)})  # fmt: skip
-        log_params(mlflow, {**logged, "arch": name})
+    tracking.open_experiment(mlflow, "evaluate")
+    where = tracking.experiment_tags()
+    with mlflow.start_run(run_name=tracking.run_name(run_name, where)):
+        mlflow.set_tags({"stage": run_name.split("-")[0], "arch": name, **where, **provenance(name, checkpoint)})
+        tracking.log_params(mlflow, {**logged, "arch": name})
         mlflow.log_metrics(metrics)
         mlflow.log_artifact(str(artifact))
 

@@ -167,7 +167,8 @@ def run_training(
         if state.mlflow_run_id and tracking.run_exists(mlflow, state.mlflow_run_id):
             mlflow.start_run(run_id=state.mlflow_run_id)
             return
-        run = mlflow.start_run(run_name=arch)
+        where = tracking.experiment_tags()
+        run = mlflow.start_run(run_name=tracking.run_name(arch, where))
         state.mlflow_run_id = run.info.run_id
         tracking.log_params(
             mlflow,
@@ -187,7 +188,7 @@ def run_training(
         mlflow.set_tags(
             {
                 "arch": arch,
-                "git_commit": tracking.git_commit(),
+                **where,
                 "labels_sha256": data_hash,
                 "labels_dvc_md5": tracking.dvc_out_hash(labels_path),
                 "parameters": str(model.num_parameters()),

@@ -195,6 +195,24 @@ def git_commit(cwd: str | Path = ".") -> str:
         return "unknown"
 
 
+def experiment_tags(cwd: str | Path = ".") -> dict[str, str]:
+    """What ties a run to the DVC experiment that made it: ``dvc_experiment`` (the name ``dvc exp
+    run`` gives it, or ``workspace`` for a plain ``dvc repro``), ``dvc_baseline`` (the commit the
+    experiment starts from; the checkout's commit otherwise) and ``git_commit`` (that commit, with
+    ``-dirty`` only outside an experiment: inside one, the changes are the experiment's params)."""
+    baseline = os.environ.get("DVC_EXP_BASELINE_REV")
+    commit = baseline or git_commit(cwd)
+    return {"dvc_experiment": os.environ.get("DVC_EXP_NAME") or ("unnamed" if baseline else "workspace"),
+            "dvc_baseline": commit.removesuffix("-dirty"), "git_commit": commit}  # fmt: skip
+
+
+def run_name(base: str, tags: dict[str, str]) -> str:
+    """``{base} @ {experiment}``, or ``{base} @ {commit}`` in the workspace: runs of one architecture
+    in different experiments have different names."""
+    where = tags["dvc_experiment"] if tags["dvc_experiment"] != "workspace" else tags["git_commit"][:12]
+    return f"{base} @ {where}"
+
+
 def dvc_out_hash(path: str, lock: str | Path = "dvc.lock") -> str:
     """The md5 DVC recorded for output ``path`` in ``dvc.lock``, or ``unknown``."""
     try:
