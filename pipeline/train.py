@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
+from multinav.models.checkpoint import CheckpointError
 from multinav.training.run import run_training, training_inputs
 
 
@@ -26,7 +27,10 @@ def main() -> None:
 
     params = load_stage_params(args.params, "train", arch=args.arch)
     data, data_hash, extra = training_inputs(params, args.arch, args.labels, args.mined)
-    run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels), extra=extra)
+    try:
+        run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels), extra=extra)
+    except CheckpointError as err:  # one line that names the file and the remedy
+        parser.exit(1, f"train@{args.arch}: {err}\n")
 
 
 if __name__ == "__main__":

@@ -176,7 +176,7 @@ def test_random_bytes_in_a_checkpoint_give_one_line_naming_the_file_and_the_reme
         load_checkpoint(path)
     message = str(caught.value)
     assert "\n" not in message and message.startswith(f"{path}: not a readable weights-only checkpoint")
-    assert "delete it and rerun" in message and "file an issue" not in message
+    assert f"delete it (rm {path}) and rerun" in message and "file an issue" not in message
 
 
 def test_the_same_model_gives_the_same_bytes_under_any_name_and_in_any_process(tmp_path):

@@ -110,8 +110,8 @@ def _read(path: Path) -> Any:
         first = (str(err).strip().splitlines() or [type(err).__name__])[0][:120]
         raise CheckpointError(
             f"{path}: not a readable weights-only checkpoint ({first}); the file is corrupt or not a "
-            "checkpoint: delete it and rerun the stage that writes it (e.g. `dvc repro -f train@ARCH` "
-            "for data/models/ARCH)") from None
+            f"checkpoint: delete it (rm {path}) and rerun the stage that writes it (for "
+            "data/models/ARCH: `dvc repro train@ARCH`, which starts that training afresh)") from None
 
 
 def _load_into(model: torch.nn.Module, state: dict[str, torch.Tensor], source: str) -> None:

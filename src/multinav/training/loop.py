@@ -150,13 +150,17 @@ def train_model(
     if init:  # the starting weights of a fine-tuning (their sha256): a resume needs the same
         identity["init_sha256"] = init
 
-    last = out_dir / "last.pt"
+    last, best = out_dir / "last.pt", out_dir / "best.pt"
     if last.exists():
         saved, meta = load_training_checkpoint(last, arch=arch)
         extra = meta["extra"]
         stale = [k for k, v in identity.items() if extra.get(k) != v]
         if meta["model_params"] != model_params:
             stale.insert(0, "model params")
+        if best.exists():
+            load_training_checkpoint(best, arch=arch)  # a corrupt best.pt stops here, naming the remedy
+        elif extra["epoch"] > 0 and not stale:
+            stale = ["best.pt missing"]  # the best weights are gone: they cannot be resumed
         if stale:
             log(f"{last}: different {', '.join(stale)}; starting afresh")
         else:
@@ -231,8 +235,8 @@ def train_model(
             state.epochs_since_best += 1
         state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
         if improved:  # best first: a run killed in between redoes this epoch on resume
-            save(out_dir / "best.pt", val_loss)
-            atomic_write(last, lambda tmp: shutil.copyfile(out_dir / "best.pt", tmp))  # same payload
+            save(best, val_loss)
+            atomic_write(last, lambda tmp: shutil.copyfile(best, tmp))  # same payload
         else:
             save(last, val_loss)
         log(

@@ -1,0 +1,44 @@
+"""The remedy a corrupt checkpoint names works when followed literally, through the real ``dvc`` CLI."""
+
+import re
+import shlex
+import subprocess
+
+import yaml
+from dvc_repo import git_dvc_repo
+from test_label_stage import REPO, make_inputs
+
+from multinav.expert.labeling import run_labeling
+from multinav.models.checkpoint import load_checkpoint
+
+
+def test_a_corrupt_best_checkpoint_names_a_remedy_that_works(tmp_path):
+    sh, dvc = git_dvc_repo(tmp_path)
+    params_path, params, scenarios = make_inputs(tmp_path)
+    run_labeling(params, scenarios, tmp_path / "labels", progress=False)
+    raw = yaml.safe_load(params_path.read_text())
+    raw["train"].update(max_epochs=2, batch_size=8)
+    params_path.write_text(yaml.safe_dump(raw))
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump({"stages": {"train": {"foreach": ["mlp"], "do": {
+        "cmd": f"PYTHONPATH={REPO / 'src'} python {REPO / 'pipeline/train.py'} --arch ${{item}} "
+               "--params params.yaml --labels labels --out data/models/${item}",
+        "deps": ["labels"], "params": ["train"], "outs": [{"data/models/${item}": {"persist": True}}]}}}}))  # fmt: skip
+    (tmp_path / ".gitignore").write_text("mlflow.db\nmlruns/\n")
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "tiny training")
+    sh(dvc, "repro", "-q", "train@mlp")
+    best = tmp_path / "data/models/mlp/best.pt"
+    best.write_bytes(b"\x00 not a checkpoint " * 200)
+
+    failed = subprocess.run([dvc, "repro", "train@mlp"], cwd=tmp_path, capture_output=True, text=True)
+    assert failed.returncode != 0
+    (line,) = [ln for ln in failed.stderr.splitlines() if "not a readable weights-only checkpoint" in ln]
+    assert "Traceback" not in failed.stderr
+    remove, rerun = re.search(r"\(rm (\S+)\)", line).group(1), re.search(r"`(dvc repro [^`]+)`", line).group(1)
+    assert remove == str(best.relative_to(tmp_path)) or remove == str(best)
+
+    sh("rm", remove)  # the remedy, as written
+    sh(*shlex.split(rerun.replace("ARCH", "mlp").replace("dvc", dvc, 1)))
+    model, meta = load_checkpoint(best)
+    assert meta["architecture"] == "mlp" and meta["extra"]["epoch"] >= 1
+    assert "Running stage" not in sh(dvc, "repro", "train@mlp")  # and the stage is up to date
