@@ -286,6 +286,19 @@ stages:
       - reports/figures/episode.gif:
           cache: false
 
+plots:     # the trainings' loss curves: `dvc plots diff EXP1 EXP2` shows both experiments' curves
+  - training loss:
+      x: epoch
+      y:
+        data/models/agnn/losses.csv: [train, val]
+        data/models/gain/losses.csv: [train, val]
+        data/models/transformer/losses.csv: [train, val]
+        data/models/edgeconv/losses.csv: [train, val]
+        data/models/mlp/losses.csv: [train, val]
+        data/models/agnn_no_concat/losses.csv: [train, val]
+        data/models/agnn_no_unet/losses.csv: [train, val]
+      y_label: imitation loss
+
 metrics:   # committed variants (multinav variant), beside the main run in `dvc metrics show`
   - reports/variants/ipopt_edge_geometry/summary
   - reports/variants/ipopt_paper_models_e10/summary

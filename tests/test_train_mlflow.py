@@ -50,6 +50,9 @@ def test_run_is_tracked_with_params_metrics_artifacts(params, tmp_path, monkeypa
     assert {"loss_curve.png", "checkpoint"} <= artifacts
     assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoint")] == ["checkpoint/best.pt"]
     assert (tmp_path / "model" / "history.json").exists()
+    rows = (tmp_path / "model" / "losses.csv").read_text().splitlines()  # dvc.yaml's plot of it
+    assert rows[0] == "epoch,train,val,lr" and [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
+    assert [float(r.split(",")[2]) for r in rows[1:]] == pytest.approx([m.value for m in history], rel=1e-5)
 
 
 def test_long_params_become_artifacts():

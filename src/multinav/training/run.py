@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from multinav.config import Params, TrainParams
+from multinav.files import atomic_write
 from multinav.training import tracking
 from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.dataset import ImitationSet
@@ -103,6 +104,14 @@ def start_from(model: torch.nn.Module, source: str, arch: str, bounds: tuple[flo
         raise SystemExit(f"train.init: {source} does not fit {arch} with these model settings: "
                          f"{str(err).splitlines()[0]}") from None
     return {"init": str(source), "init_sha256": sha256(path)}
+
+
+def write_losses(history: dict[str, list[float]], path: Path) -> None:
+    """The loss curves as a DVC plot (dvc.yaml's ``plots``: ``dvc plots diff`` shows two
+    experiments' trainings): a row per epoch, ``epoch,train,val,lr``."""
+    rows = zip(history["train_loss"], history["val_loss"], history["lr"])
+    lines = ["epoch,train,val,lr", *(f"{e},{t:.6g},{v:.6g},{lr:.6g}" for e, (t, v, lr) in enumerate(rows, 1))]
+    atomic_write(path, lambda tmp: tmp.write_text("\n".join(lines) + "\n"))
 
 
 def files_hash(paths: list[Path]) -> str:
@@ -227,6 +236,7 @@ def run_training(
         (out_dir / "history.json").write_text(
             json.dumps({**state.history, "best_epoch": best["best_epoch"], "best_val_loss": best["val_loss"]})
         )
+        write_losses(state.history, out_dir / "losses.csv")
         curve = plot_loss_curve(state.history, f"{arch}: imitation loss", out_dir / "loss_curve.png")
         if mlflow.active_run():
             mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
