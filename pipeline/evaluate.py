@@ -27,7 +27,7 @@ from multinav.evaluation.controllers import (
 from multinav.evaluation.episodes import write_episodes
 from multinav.evaluation.metrics import headline
 from multinav.evaluation.runner import select_scenarios
-from multinav.files import write_json
+from multinav.files import METRIC_DIGITS, write_json
 
 
 def main() -> None:
@@ -60,9 +60,9 @@ def main() -> None:
             write_episodes(res.episodes, args.out / f"{res.key}.parquet")
             summaries[res.key] = res.summary
     seconds = time.perf_counter() - start
-    write_json(args.metrics, summaries)
+    write_json(args.metrics, summaries, METRIC_DIGITS)
     if args.summary:
-        write_json(args.summary, headline(summaries))
+        write_json(args.summary, headline(summaries), METRIC_DIGITS)
     print(f"{args.arch}: {total} episodes in {seconds:.1f} s -> {args.out}, {args.metrics}")
     print("\n".join(summary_lines(summaries)))
     if not args.no_mlflow:

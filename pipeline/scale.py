@@ -19,7 +19,7 @@ from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.controllers import controller_names, flat_metrics, log_evaluation, summary_lines
 from multinav.evaluation.scale import evaluate_scale
-from multinav.files import write_json
+from multinav.files import METRIC_DIGITS, write_json
 
 
 def main() -> None:
@@ -61,7 +61,7 @@ def main() -> None:
         except ValueError as err:
             raise SystemExit(f"scale@{args.arch}: {err}") from None
         seconds = time.perf_counter() - start
-        write_json(out, result)
+        write_json(out, result, METRIC_DIGITS)
         print(f"scale@{args.arch}{' (safety filter)' if filtered else ''}: {scale.scenario_count()} episodes "
               f"in {seconds:.1f} s -> {out}")  # fmt: skip
         metrics[f"{name}/seconds"] = seconds

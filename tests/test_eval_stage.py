@@ -75,9 +75,13 @@ def test_evaluate_stage_script(tmp_path, repo_root):
     assert cli.returncode == 0, cli.stderr
     assert (tmp_path / "cli.json").read_bytes() == (tmp_path / "m" / "pursuit.json").read_bytes()
     assert "v2_o0: success" in cli.stdout and "mean: success" in cli.stdout
+    assert "evaluate pursuit" in cli.stderr and "6/6" in cli.stderr  # a progress bar over the episodes
+    floats = [v for row in metrics.values() for v in row.values() if isinstance(v, float)]
+    assert floats and all(v == float(f"{v:.6g}") for v in floats)  # stored at 6 significant digits
+    assert any(v != float(f"{v:.5g}") for v in floats)  # and not fewer
     summary = json.loads((tmp_path / "s" / "pursuit.json").read_text())
     assert summary["rows"] == 2 and summary["success_3plus"] is None
-    assert summary["success"] == pytest.approx(np.mean([s["success_to_goal"] for s in metrics.values()]))
+    assert summary["success"] == pytest.approx(np.mean([s["success_to_goal"] for s in metrics.values()]), rel=1e-5)
     table = read_episodes(tmp_path / "eval")
     first3 = [r[0] for r in rows if int(r[0].rsplit("-", 1)[1]) < 3]
     assert sorted(table["id"].to_pylist()) == sorted(first3)

@@ -75,8 +75,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
     from multinav.config import ConfigError, load_params
     from multinav.data.scenarios import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller, summary_lines
+    from tqdm import tqdm
+
     from multinav.evaluation.metrics import headline
-    from multinav.files import write_json
+    from multinav.evaluation.runner import select_scenarios
+    from multinav.files import METRIC_DIGITS, write_json
     from multinav.models.checkpoint import CheckpointError
 
     if args.radius is not None and not args.radius > 0:
@@ -97,8 +100,12 @@ def evaluate_command(args: argparse.Namespace) -> int:
         name, checkpoint = _controller(args.controller)
         rows = read_scenarios(args.scenarios)
         safety = params.scale.safety_filter if args.safety_filter else None
-        runs = evaluate_controller(name, checkpoint, evaluate, params.world, rows, safety=safety, radius=args.radius)
-        summaries = {r.key: r.summary for r in runs}
+        total = sum(map(len, select_scenarios(rows, evaluate.combinations, evaluate.scenarios_per_combination)
+                        .values()))  # fmt: skip
+        with tqdm(total=total, desc=f"evaluate {args.controller}", unit="ep", file=sys.stderr) as bar:
+            runs = evaluate_controller(name, checkpoint, evaluate, params.world, rows, safety=safety,
+                                       radius=args.radius, progress=bar.update)  # fmt: skip
+            summaries = {r.key: r.summary for r in runs}
     except (ConfigError, CheckpointError, ValueError, OSError) as err:
         print(f"multinav evaluate: {err}", file=sys.stderr)
         return 2
@@ -108,7 +115,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     print("  mean: " + "  ".join(f"{k} {v:.4g}" for k, v in summary.items() if v is not None))
     for path, content in ((args.metrics, summaries), (args.summary, summary)):
         if path:
-            write_json(path, content)
+            write_json(path, content, METRIC_DIGITS)
     return 0
 
 

@@ -26,7 +26,7 @@ import yaml
 
 from multinav.config import combination_counts
 from multinav.evaluation.metrics import headline
-from multinav.files import atomic_write, write_json
+from multinav.files import METRIC_DIGITS, atomic_write, write_json
 
 VARIANTS = Path("reports/variants")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
@@ -99,10 +99,10 @@ def save_variant(
     if imitation is not None:
         atomic_write(out / "imitation.json", lambda tmp: shutil.copyfile(imitation, tmp))
     for controller, rows in metrics.items():
-        write_json(out / "metrics" / f"{controller}.json", rows)
-        write_json(out / "summary" / f"{controller}.json", headline(rows))
+        write_json(out / "metrics" / f"{controller}.json", rows, METRIC_DIGITS)
+        write_json(out / "summary" / f"{controller}.json", headline(rows), METRIC_DIGITS)
     for controller, arenas in scale.items():
-        write_json(out / "metrics" / "scale" / f"{controller}.json", arenas)
+        write_json(out / "metrics" / "scale" / f"{controller}.json", arenas, METRIC_DIGITS)
     if models is not None:
         ship_models(Path(models), out / "models")
     register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
