@@ -286,6 +286,21 @@ stages:
       - reports/figures/episode.gif:
           cache: false
 
+  study:          # why the A-GNN as published falls short at this scale: the committed variants' points
+    cmd: PYTHONPATH=src python pipeline/study.py --variants reports/variants --summary reports/summary --out reports/study/README.md --figure reports/figures/training_gap.png
+    deps:
+      - pipeline/study.py
+      - src/multinav/reporting/study.py
+      - src/multinav/reporting/variants.py
+      - reports/variants
+      - reports/summary
+    outs:
+      - reports/study/README.md:
+          cache: false
+    plots:
+      - reports/figures/training_gap.png:
+          cache: false
+
 plots:     # the trainings' loss curves: `dvc plots diff EXP1 EXP2` shows both experiments' curves
   - training loss:
       x: epoch

@@ -171,7 +171,8 @@ def variant_command(args: argparse.Namespace) -> int:
 
     try:
         imitation = args.imitation if args.imitation.is_file() else None
-        out = save_variant(args.name, args.params, args.metrics, imitation=imitation, models=args.models)
+        out = save_variant(args.name, args.params, args.metrics, imitation=imitation, models=args.models,
+                           labels=args.labels)
     except (ValueError, OSError) as err:
         print(f"multinav variant: {err}", file=sys.stderr)
         return 2
@@ -319,6 +320,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--imitation", type=Path, default=Path("reports/imitation.json"), help="its validation losses")
     p.add_argument("--models", type=Path, default=None,
                    help="its training folders ({arch}/best.pt, e.g. data/models): weights shipped to the variant")
+    p.add_argument("--labels", type=Path, default=None,
+                   help="its label folder (data/labels): the label set's size goes into training.json")
     p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
     p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
     p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")

@@ -74,14 +74,16 @@ def register(dvc_yaml: Path, entry: str) -> bool:
 
 def save_variant(
     name: str, params_file: Path, metrics_dir: Path, root: Path = Path("."), imitation: Path | None = None,
-    models: Path | None = None,
+    models: Path | None = None, labels: Path | None = None,
 ) -> Path:
     """Copy a run's params and per-combination metrics into ``reports/variants/{name}/``, write
     each controller's summary (:func:`multinav.evaluation.metrics.headline`), copy its
     ``imitation`` file (the report's validation losses) and ship the ``models`` folder's weights
     (``models/{arch}/best.pt``, :func:`ship_models`) when given, keep the scale grid's files of
-    ``metrics_dir/scale/`` that hold results, and list the summary folder in dvc.yaml. A
-    ``ValueError`` names bad input before anything is written."""
+    ``metrics_dir/scale/`` that hold results, and list the summary folder in dvc.yaml. With
+    ``models``, ``training.json`` records what each training cost (:func:`training_budget`, the
+    label set's size from ``labels``' summary). A ``ValueError`` names bad input before anything
+    is written."""
     if not NAME.match(name):
         raise ValueError(f"{name!r}: a variant's name is lower-case letters, digits and underscores")
     if not Path(params_file).is_file():
@@ -94,6 +96,8 @@ def save_variant(
         raise ValueError(f"{imitation}: not the report's imitation.json (no losses)")
     if models is not None and not any(Path(models).glob("*/best.pt")):
         raise ValueError(f"{models}: no trained models ({{arch}}/best.pt)")
+    if labels is not None and not (Path(labels) / "summary.json").is_file():
+        raise ValueError(f"{labels}: no label summary (summary.json)")
     out = root / VARIANTS / name
     atomic_write(out / "params.yaml", lambda tmp: shutil.copyfile(params_file, tmp))
     if imitation is not None:
@@ -105,8 +109,40 @@ def save_variant(
         write_json(out / "metrics" / "scale" / f"{controller}.json", arenas, METRIC_DIGITS)
     if models is not None:
         ship_models(Path(models), out / "models")
+        write_json(out / "training.json", training_budget(Path(models), labels), METRIC_DIGITS)
     register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
     return out
+
+
+def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
+    """What the trainings in ``models_dir`` consumed: the label set (samples and trajectories, i.e.
+    distinct scenes, from ``labels/summary.json``) and per architecture the epochs run, the
+    training samples, the sample passes (epochs x training samples), the best epoch and
+    validation loss, and the wall time and run id of its MLflow run (where the store holds it)."""
+    import mlflow
+
+    from multinav.models.checkpoint import load_checkpoint
+    from multinav.training import tracking
+
+    client = mlflow.MlflowClient(tracking_uri=tracking.tracking_uri())
+    budget: dict = {}
+    if labels is not None:
+        total = json.loads((Path(labels) / "summary.json").read_text())["total"]
+        budget["labels"] = {"samples": total["samples"], "trajectories": total["trajectories"]}
+    for last in sorted(Path(models_dir).glob("*/last.pt")):
+        extra = load_checkpoint(last)[1]["extra"]
+        row = {"epochs": extra["epoch"], "best_epoch": extra["best_epoch"], "best_val_loss": extra["best_val_loss"]}
+        run_id = extra.get("mlflow_run_id", "")
+        try:
+            run = client.get_run(run_id) if run_id else None
+        except mlflow.exceptions.MlflowException:
+            run = None
+        if run is not None:
+            samples = int(run.data.params["data.samples_train"])
+            row.update(samples_train=samples, sample_passes=samples * extra["epoch"], mlflow_run_id=run_id,
+                       seconds=(run.info.end_time - run.info.start_time) / 1e3 if run.info.end_time else None)
+        budget.setdefault("architectures", {})[last.parent.name] = row
+    return budget
 
 
 def ship_models(models_dir: Path, out_dir: Path) -> list[Path]:

@@ -1,0 +1,203 @@
+"""Why the A-GNN as published falls short at this scale: the training-gap study, from committed runs.
+
+Each point is a committed variant (``multinav variant NAME --models data/models --labels
+data/labels``) of the paper's A-GNN as published (no per-architecture option, no mining) whose
+``training.json`` records what its training consumed. A point differs from the committed run in
+what the study varies: the label source (the ``slsqp_fd`` expert, or a trained controller through
+``expert.solver: policy``), the volume (``sample.train``), the distinct scenes at a given volume
+(``label.keep_every``), the targets (``train.teacher``), the starting weights (``train.init``) and
+the schedule. The study writes a table of every point, a figure of closed-loop success against
+samples, distinct scenes and sample passes (the released checkpoint and the committed baselines
+as lines), and the comparisons the points allow, each computed from them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from multinav.reporting.variants import VARIANTS
+
+BASELINES = ("gain", "transformer", "edgeconv", "mlp")
+SEED_SD = 0.017
+"""Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
+a difference below it separates nothing."""
+
+
+@dataclass(frozen=True)
+class Point:
+    name: str
+    labels: str
+    samples: int | None
+    scenes: int | None
+    keep_every: int
+    sample_passes: int | None
+    epochs: int | None
+    seconds: float | None
+    success: float
+    success_3plus: float
+    collisions_per_m: float
+    start: str
+    per_row: int
+    """Test scenarios per combination evaluated."""
+
+
+def label_source(params: dict) -> str:
+    """The labels in words: who drove the runs and whose controls are the targets."""
+    expert = params["expert"]
+    if expert["solver"] == "policy":
+        who = "released checkpoint" if expert.get("policy", "original") == "original" else f"`{expert['policy']}`"
+        source = f"teacher ({who}) rollouts"
+    else:
+        source = f"`{expert['solver']}` expert"
+    if params["train"].get("teacher", "expert") != "expert":
+        source += ", released checkpoint's controls as targets"
+    return source
+
+
+def is_published_agnn(params: dict) -> bool:
+    """The paper's A-GNN as published: no per-architecture option and no mined samples."""
+    return not (params.get("architectures") or {}).get("agnn") and not (params.get("mine") or {}).get("enabled")
+
+
+def study_points(variants_dir: Path = VARIANTS) -> list[Point]:
+    """Every committed variant of the published A-GNN with a training record, by sample passes."""
+    points = []
+    for record in sorted(Path(variants_dir).glob("*/training.json")):
+        folder = record.parent
+        params = yaml.safe_load((folder / "params.yaml").read_text())
+        summary_file = folder / "summary" / "agnn.json"
+        budget = json.loads(record.read_text())
+        if not is_published_agnn(params) or not summary_file.is_file() or "agnn" not in budget.get("architectures", {}):
+            continue
+        summary, run, labels = json.loads(summary_file.read_text()), budget["architectures"]["agnn"], budget.get("labels", {})
+        points.append(Point(
+            name=folder.name, labels=label_source(params), samples=labels.get("samples"),
+            scenes=labels.get("trajectories"), keep_every=params["label"].get("keep_every", 1),
+            sample_passes=run.get("sample_passes"), epochs=run.get("epochs"), seconds=run.get("seconds"),
+            success=summary["success"], success_3plus=summary["success_3plus"],
+            collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
+            per_row=params["evaluate"].get("scenarios_per_combination") or min(c["scenarios"] for c in params["sample"]["test"]),
+        ))  # fmt: skip
+    return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
+
+
+def references(summary_dir: Path) -> dict[str, dict]:
+    """The committed run's summaries of the released checkpoint, its A-GNN and the baselines."""
+    found = {}
+    for name in ("original", "agnn", *BASELINES):
+        path = Path(summary_dir) / f"{name}.json"
+        if path.is_file():
+            found[name] = json.loads(path.read_text())
+    return found
+
+
+def _count(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return f"{value / 1e6:.2f} M" if value >= 1e6 else f"{value:,.0f}"
+
+
+def study_table(points: list[Point], refs: dict[str, dict]) -> str:
+    """Markdown: a line per point, then the committed run's lines for reference."""
+    lines = ["| point | labels | samples | scenes | kept | start | sample passes | epochs | training time | "
+             "test scenes per row | success | success 3+ | collisions per m |",
+             "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for p in points:
+        time = "–" if p.seconds is None else f"{p.seconds / 60:.0f} min"
+        kept = "all" if p.keep_every == 1 else f"1/{p.keep_every}"
+        lines.append(f"| `{p.name}` | {p.labels} | {_count(p.samples)} | {_count(p.scenes)} | {kept} | {p.start} | "
+                     f"{_count(p.sample_passes)} | {p.epochs or '–'} | {time} | {p.per_row} | {p.success:.3f} | "
+                     f"{p.success_3plus:.3f} | {p.collisions_per_m:.2e} |")  # fmt: skip
+    for name, s in refs.items():
+        label = {"original": "released checkpoint", "agnn": "committed A-GNN (expert labels)"}.get(name, name)
+        lines.append(f"| {label} (committed run) | | | | | | | | | | {s['success']:.3f} | {s['success_3plus']:.3f} | "
+                     f"{s['collisions_per_m']:.2e} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def comparisons(points: list[Point], refs: dict[str, dict]) -> list[str]:
+    """Sentences that the points support, each with its numbers: pairs at (about) equal samples
+    that differ in distinct scenes, and where the best point stands between the baselines and the
+    released checkpoint. A difference below :data:`SEED_SD` is called what it is: no separation."""
+    found = []
+    for a in points:
+        for b in points:
+            if (a.labels == b.labels and a.start == b.start and a.samples and b.samples and a.scenes and b.scenes
+                    and abs(a.samples - b.samples) <= 0.1 * a.samples and b.scenes >= 3 * a.scenes):  # fmt: skip
+                delta = b.success - a.success
+                verdict = ("within seed noise: distinct scenes do not separate at this budget"
+                           if abs(delta) < SEED_SD else f"a change of {delta:+.3f}")
+                found.append(f"At about {_count(a.samples)} samples from {a.labels}, {b.scenes / a.scenes:.0f}x the "
+                             f"distinct scenes (`{b.name}` against `{a.name}`) gives mean success {b.success:.3f} "
+                             f"against {a.success:.3f} (3+ rows {b.success_3plus:.3f} against {a.success_3plus:.3f}): "
+                             f"{verdict}.")  # fmt: skip
+    if points and "original" in refs:
+        best = max(points, key=lambda p: p.success)
+        baselines = [refs[b]["success"] for b in BASELINES if b in refs]
+        released = refs["original"]["success"]
+        where = ("on the baselines' level" if baselines and best.success <= max(baselines) + SEED_SD
+                 else "above every baseline")
+        found.append(f"The best point, `{best.name}`, reaches {best.success:.3f}, {where}"
+                     + (f" (the best baseline {max(baselines):.3f})" if baselines else "")
+                     + f"; the released checkpoint drives at {released:.3f}.")  # fmt: skip
+    return found
+
+
+def study_figure(points: list[Point], refs: dict[str, dict], path: Path) -> Path:
+    """Mean success (all rows, filled; 3+ rows, hollow) against samples, distinct scenes and sample
+    passes, log-scaled; the released checkpoint and the committed baselines as horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4), sharey=True)
+    for ax, (field, label) in zip(axes, [("samples", "training samples"), ("scenes", "distinct scenes"),
+                                         ("sample_passes", "sample passes (epochs x samples)")]):  # fmt: skip
+        shown = [p for p in points if getattr(p, field)]
+        for p in shown:
+            x = getattr(p, field)
+            ax.scatter([x], [p.success], color="C0", zorder=3)
+            ax.scatter([x], [p.success_3plus], facecolors="none", edgecolors="C0", zorder=3)
+            ax.annotate(p.name, (x, p.success), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        for name, s in refs.items():
+            style = {"original": ("k", "-", "released"), "agnn": ("C3", ":", "committed A-GNN")}.get(
+                name, ("0.6", "--", name))
+            ax.axhline(s["success"], color=style[0], linestyle=style[1], linewidth=1, label=style[2])
+        if shown:
+            ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("closed-loop mean success (filled: all rows, hollow: 3+)")
+    axes[0].set_ylim(0, 1)
+    axes[-1].legend(fontsize=7, loc="lower right")
+    fig.suptitle("Why the A-GNN as published falls short at this scale")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path) -> str:
+    """The study's markdown at ``out`` and its figure at ``figure``; returns the markdown."""
+    points, refs = study_points(variants_dir), references(summary_dir)
+    text = "\n\n".join([
+        "# Why the A-GNN as published falls short at this scale",
+        "Generated by the `study` stage from the committed variants of the paper's A-GNN as published "
+        "(`reports/variants/*/training.json`) and the committed run's summaries. Success is the mean of "
+        "`success_to_goal` over the test rows evaluated (all rows; 3+: the rows with three or more vehicles).",
+        f"![success against samples, scenes and sample passes]({os.path.relpath(figure, out.parent)})",
+        study_table(points, refs),
+        "## What the points show" if points else "No study point is committed yet.",
+        *[f"- {line}" for line in comparisons(points, refs)],
+    ]) + "\n"  # fmt: skip
+    study_figure(points, refs, figure)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    return text

@@ -1,0 +1,78 @@
+"""The training-gap study: points from committed variants, the comparisons they allow, the figure."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from multinav.reporting.study import comparisons, references, study_points, write_study
+
+REPO_PARAMS = {"expert": {"solver": "policy", "policy": "original"}, "label": {"keep_every": 1},
+               "train": {"teacher": "expert", "init": None}, "architectures": {"agnn": {}},
+               "mine": {"enabled": False}, "evaluate": {"scenarios_per_combination": 200},
+               "sample": {"test": [{"vehicles": 1, "obstacles": 0, "scenarios": 500}]}}  # fmt: skip
+
+
+def variant(root, name, success, samples, scenes, keep=1, arch_options=None, epochs=20):
+    folder = root / name
+    params = json.loads(json.dumps(REPO_PARAMS))
+    params["label"]["keep_every"] = keep
+    if arch_options:
+        params["architectures"]["agnn"] = arch_options
+    (folder / "summary").mkdir(parents=True)
+    (folder / "params.yaml").write_text(yaml.safe_dump(params))
+    (folder / "summary" / "agnn.json").write_text(json.dumps(
+        {"success": success, "success_3plus": success - 0.1, "collisions_per_m": 0.01}))  # fmt: skip
+    (folder / "training.json").write_text(json.dumps({
+        "labels": {"samples": samples, "trajectories": scenes},
+        "architectures": {"agnn": {"epochs": epochs, "sample_passes": epochs * samples * 4 // 5, "seconds": 600.0}}}))
+
+
+def summaries(root):
+    for name, success in {"original": 0.91, "agnn": 0.42, "gain": 0.40, "mlp": 0.42}.items():
+        (root / f"{name}.json").write_text(json.dumps({"success": success, "success_3plus": success - 0.1,
+                                                       "collisions_per_m": 0.02}))  # fmt: skip
+
+
+def test_points_are_the_published_agnn_variants_with_a_training_record(tmp_path):
+    variant(tmp_path, "few_scenes", 0.40, 250_000, 2_000)
+    variant(tmp_path, "many_scenes", 0.60, 252_000, 20_000, keep=10)
+    variant(tmp_path, "geometry", 0.94, 250_000, 2_000, arch_options={"edge_geometry": True})  # a deviation
+    (tmp_path / "no_record" / "summary").mkdir(parents=True)
+    points = study_points(tmp_path)
+    assert [p.name for p in points] == ["few_scenes", "many_scenes"]
+    assert points[1].keep_every == 10 and points[1].per_row == 200 and points[1].labels.startswith("teacher")
+
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    lines = comparisons(points, references(tmp_path / "s"))
+    assert any("10x the distinct scenes" in line and "0.600 against 0.400" in line and "+0.200" in line
+               for line in lines)  # fmt: skip
+    assert any("`many_scenes`, reaches 0.600, above every baseline" in line for line in lines)
+
+
+def test_a_difference_within_seed_noise_separates_nothing(tmp_path):
+    variant(tmp_path, "few_scenes", 0.420, 250_000, 2_000)
+    variant(tmp_path, "many_scenes", 0.425, 250_000, 20_000, keep=10)
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    lines = comparisons(study_points(tmp_path), references(tmp_path / "s"))
+    assert any("within seed noise" in line for line in lines)
+    assert any("on the baselines' level" in line for line in lines)
+
+
+def test_the_stage_writes_the_table_and_the_figure(tmp_path):
+    variant(tmp_path / "v", "few_scenes", 0.40, 250_000, 2_000)
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    text = write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "study" / "README.md",
+                       tmp_path / "r" / "figures" / "gap.png")  # fmt: skip
+    assert "](../figures/gap.png)" in text and (tmp_path / "r" / "figures" / "gap.png").stat().st_size > 10_000
+    assert "| `few_scenes` | teacher (released checkpoint) rollouts | 250,000 | 2,000 | all | scratch |" in text
+    assert "| released checkpoint (committed run) |" in text
+    script = Path(__file__).resolve().parents[1] / "pipeline" / "study.py"
+    bad = subprocess.run([sys.executable, str(script), "--variants", str(tmp_path / "nowhere")],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and "nowhere: no such folder" in bad.stderr
