@@ -166,6 +166,29 @@ stages:
         - reports/summary/${key}.json:
             cache: false
 
+  curve:          # closed-loop success of every training snapshot (train.snapshot_every; none: {})
+    foreach: [agnn]
+    do:
+      cmd: >-
+        PYTHONPATH=src python pipeline/curve.py --arch ${item} --params params.yaml
+        --scenarios data/scenarios/test.parquet --models data/models/${item} --out reports/metrics/curve/${item}.json
+      deps:
+        - data/params.valid
+        - pipeline/curve.py
+        - src/multinav/evaluation
+        - src/multinav/models
+        - src/multinav/world
+        - src/multinav/data/scenarios.py
+        - data/scenarios/test.parquet
+        - data/models/${item}
+      params:
+        - evaluate
+        - world
+      outs:
+        - reports/metrics/curve/${item}.json:
+            cache: false
+            persist: true   # evaluated snapshots are kept: a training that goes on adds its new ones
+
   sample_scale:   # beyond the paper: the scale grid's layouts, 8 to 50 vehicles (scale.fixed, scale.growing)
     cmd: PYTHONPATH=src python pipeline/sample_scale.py --params params.yaml --out data/scenarios/scale.parquet
     deps:

@@ -139,6 +139,7 @@ train:            # imitation training, one run per architecture (train@{arch})
   proximity_radius: 10.0
   augment: false      # deviation, off: random rigid motion of every training scene
   teacher: expert     # expert (the labels) | original (the distillation test: the released checkpoint's controls)
+  snapshot_every: 0   # keep every k-th epoch's weights in snapshots/ (the curve stage evaluates them); 0: none
   init: null          # fine-tuning: start from these weights (original | a checkpoint of the same model); null: from scratch
 
 architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own

@@ -369,6 +369,10 @@ class TrainParams(Block):
     """Whose controls are the targets: the MPC expert's labels (the paper), or ``original``, the
     released checkpoint's controls on the same states (the distillation test: a deviation that
     separates the training recipe from the labels)."""
+    snapshot_every: NonNegInt = 0
+    """Keep the weights of every k-th epoch as ``snapshots/epoch_{e}.pt`` beside best.pt (the
+    ``curve`` stage evaluates them in closed loop: success against the optimiser's budget). 0: none.
+    It changes no weight, so a training resumes across a change of it."""
     init: str | None = None
     """Fine-tuning (the original's ``pretrained model``): start from these weights instead of a
     fresh initialisation: ``original`` (the released checkpoint, for the paper's A-GNN) or a
@@ -814,6 +818,8 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max", "mine.enabled",
               "mine.architectures", "mine.samples_from.{arch}"),
     "evaluate": ("evaluate", "world"),
+    "curve": ("evaluate", "world"),
+    "study": (),
     "runtime": ("runtime", "expert", "world"),
     "sample_scale": ("sample.seed", "sample.layout", "scale"),
     "scale": ("scale", "evaluate", "world"),

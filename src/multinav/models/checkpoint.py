@@ -28,6 +28,8 @@ from multinav.files import atomic_write
 from multinav.models.backbone import GraphController
 
 ORIGINAL_FILE = "original_IterGNN_UAttentionConv.pth"
+SNAPSHOTS = "snapshots"
+"""The folder of a training's ``train.snapshot_every`` weights, inside its output folder."""
 ORIGINAL_SHA256 = "3fa683bfc579c896f41bd3424bc7c9fede52f6540cb8e936575cac9188df6969"
 ORIGINAL_PARAMETERS = 473_846
 FORMAT = "multinav.model/1"

@@ -37,6 +37,7 @@ from multinav.config import ModelParams, TrainParams
 from multinav.files import atomic_write
 from multinav.models.backbone import GraphController
 from multinav.models.graph import graph_from_batch
+from multinav.models.checkpoint import SNAPSHOTS
 from multinav.training.checkpoint import load_training_checkpoint, save_training_checkpoint
 from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
 
@@ -146,7 +147,8 @@ def train_model(
         optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
     )
     state = TrainState()
-    identity = {"train_config": cfg.model_dump(mode="json"), "data_hash": data_hash, "code": code}
+    identity = {"train_config": cfg.model_dump(mode="json", exclude={"snapshot_every"}), "data_hash": data_hash,
+                "code": code}  # fmt: skip
     if init:  # the starting weights of a fine-tuning (their sha256): a resume needs the same
         identity["init_sha256"] = init
 
@@ -234,6 +236,11 @@ def train_model(
         else:
             state.epochs_since_best += 1
         state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
+        if cfg.snapshot_every and state.epoch % cfg.snapshot_every == 0:  # before last.pt: a resume redoes it
+            save_training_checkpoint(  # the weights alone (no optimiser state): `multinav evaluate` reads it
+                out_dir / SNAPSHOTS / f"epoch_{state.epoch:04d}.pt", model, arch, model_params,
+                {"epoch": state.epoch, "train_loss": train_loss, "val_loss": val_loss,
+                 "samples_train": len(train_set), "data_hash": data_hash})  # fmt: skip
         if improved:  # best first: a run killed in between redoes this epoch on resume
             save(best, val_loss)
             atomic_write(last, lambda tmp: shutil.copyfile(best, tmp))  # same payload
