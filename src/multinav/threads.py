@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 
 def pipeline_threads() -> int:
@@ -35,3 +37,24 @@ def hold_threads() -> int:
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(count)
     return count
+
+
+@contextmanager
+def single_thread() -> Iterator[None]:
+    """BLAS, OpenMP and torch's own pool held to one thread inside the block.
+
+    threadpoolctl reaches the BLAS and OpenMP libraries but not torch's intra-op count, which torch
+    fixes at import from ``OMP_NUM_THREADS``: a worker that runs a torch model (the policy expert)
+    would otherwise compute on that many threads beside its siblings, on the same cores."""
+    from threadpoolctl import threadpool_limits
+
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch else None
+    with threadpool_limits(limits=1):
+        if torch:
+            torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            if torch and before:
+                torch.set_num_threads(before)

@@ -15,7 +15,6 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, ExpertParams, Params, worker_count
@@ -33,6 +32,7 @@ from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory
 from multinav.expert.solvers import control_box, solver_from_params, solver_modules
 from multinav.expert.statuses import FAILURE_STATUSES
 from multinav.files import write_json
+from multinav.threads import single_thread
 from multinav.provenance import code_fingerprint
 from multinav.world.scenarios import Scenario
 
@@ -88,11 +88,12 @@ def check_label_params(params: Params) -> None:
 def label_one(params: Params, scenario_id: str, seed: int, scenario: Scenario) -> ExpertTrajectory:
     """One expert trajectory (runs in a worker).
 
-    BLAS is held to one thread: a multi-threaded matrix product sums in another order, and the
-    last bits of a solve would then depend on the worker's thread count.
+    BLAS and torch are held to one thread (:func:`multinav.threads.single_thread`): a
+    multi-threaded sum runs in another order, and the last bits of a solve or of a policy's control
+    would then depend on the worker's thread count; the workers would also crowd each other's cores.
     """
-    with threadpool_limits(limits=1):
-        solver = _cached_solver(params)
+    solver = _cached_solver(params)  # first: it may import torch, which single_thread then holds too
+    with single_thread():
         rng = trajectory_rng(params.label.seed, seed)
         run = rollout_expert(scenario, solver, params.expert.horizon, params.label, rng, scenario_id)
         return run.every(params.label.keep_every)
