@@ -37,13 +37,15 @@ stages:
       - data/scenarios/test.parquet
 
   label:          # resumable: complete shards survive a kill and a rerun (`persist`)
-    cmd: PYTHONPATH=src python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels --timing reports/metrics/label_timing.json
+    cmd: PYTHONPATH=src python pipeline/label.py --params params.yaml --scenarios data/scenarios/train.parquet --out data/labels --timing reports/timing/labels.json
     deps:
       - data/params.valid
       - pipeline/label.py
       - src/multinav/expert
+      - src/multinav/models          # the policy expert (expert.solver policy) runs a controller
       - src/multinav/data/labels.py
       - src/multinav/data/scenarios.py
+      - src/multinav/world/batch.py
       - src/multinav/world/dynamics.py
       - src/multinav/world/scenarios.py
       - src/multinav/world/stopping.py   # when an expert run stops
@@ -53,10 +55,8 @@ stages:
       - expert
       - label
     outs:
-      - data/labels:
+      - data/labels:   # wall times go to reports/timing/labels.json, not an output: equal labels, equal bytes
           persist: true
-      - reports/metrics/label_timing.json:   # wall times: outside data/labels, so equal labels hash equal
-          cache: false
 
   mine:           # collision mining rounds, off unless mine.enabled: `dvc repro mine@agnn`
     foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
@@ -241,11 +241,13 @@ stages:
             cache: false
 
   runtime:        # per-step wall time of the expert and every model, one run, batch 1
-    cmd: PYTHONPATH=src python pipeline/runtime.py --params params.yaml --scenarios data/scenarios/test.parquet --models data/models --out reports/metrics/runtime.json
+    cmd: PYTHONPATH=src python pipeline/runtime.py --params params.yaml --scenarios data/scenarios/test.parquet --models data/models --out reports/timing
     deps:
       - data/params.valid
       - pipeline/runtime.py
       - src/multinav/evaluation
+      - src/multinav/reporting/tables.py   # the table of runtime.md
+      - src/multinav/reporting/paper.py
       - src/multinav/expert
       - src/multinav/models
       - src/multinav/world
@@ -262,9 +264,7 @@ stages:
       - runtime
       - expert
       - world
-    outs:
-      - reports/metrics/runtime.json:
-          cache: false
+    # no outs: it writes wall times, reports/timing/runtime.{json,md}, which differ on every run
 
   report:         # reports/README.md: our tables beside the paper's, and the figures
     cmd: PYTHONPATH=src python pipeline/report.py --params params.yaml --metrics reports/metrics --eval data/eval --models data/models --labels data/labels --out reports
@@ -314,7 +314,6 @@ stages:
     deps:
       - pipeline/study.py
       - src/multinav/reporting/study.py
-      - src/multinav/reporting/variants.py
       - reports/variants
       - reports/summary
     outs:

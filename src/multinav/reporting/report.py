@@ -1,8 +1,9 @@
 """reports/README.md: our results beside the paper's, with the figures.
 
-Inputs are the stage outputs: reports/metrics/{arch}.json (evaluate), reports/metrics/runtime.json
-(runtime), data/eval/{arch}/*.parquet (episodes, for the figures), data/models/{arch}/history.json
-(training), data/labels/summary.json (labels) and params.yaml (the scale).
+Inputs are the stage outputs: reports/metrics/{arch}.json (evaluate), data/eval/{arch}/*.parquet
+(episodes, for the figures), data/models/{arch}/history.json (training), data/labels/summary.json
+(labels) and params.yaml (the scale). No wall time enters it (they live in reports/timing/, outside
+DVC's outputs), so a rerun of the same params on one machine writes the same bytes.
 """
 
 from __future__ import annotations
@@ -154,9 +155,8 @@ def build_report(
     cfg = params.report
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    controllers = set(controller_names())  # not runtime.json, label_timing.json
+    controllers = set(controller_names())
     metrics = {p.stem: json.loads(p.read_text()) for p in sorted(metrics_dir.glob("*.json")) if p.stem in controllers}
-    runtime = _load_json(metrics_dir / "runtime.json") or {}
     histories = {p.parent.name: json.loads(p.read_text()) for p in sorted(models_dir.glob("*/history.json"))}
     labels = _load_json(labels_dir / "summary.json")
     footprint = Footprint.from_params(params.world)
@@ -289,17 +289,11 @@ def build_report(
             f"(`reports/variants/NAME/metrics/scale/`).{_gate_note(scale)} Published columns: {anchors['source']}.\n",
             tables.scale_table(scale, anchors),
         ]
-    if runtime:
-        models = [m for m in REPORT_ORDER if any(m in row for k, row in runtime.items() if k != "_meta")]
-        meta = runtime.get("_meta", {})
-        sections += [
-            "\n## Runtime per control step, milliseconds (supplementary Table III)\n",
-            f"Measured in one run on {meta.get('machine', 'this machine')}, batch 1, "
-            f"{meta.get('torch_threads', '?')} torch thread(s), the controller alone, warm-up excluded; "
-            f"the paper's numbers are from an Intel i7-10750H. MPC: our `{meta.get('expert_solver', '?')}` "
-            "expert, the paper's SLSQP with finite differences.\n",
-            tables.runtime_table({k: v for k, v in runtime.items() if k != "_meta"}, models),
-        ]
+    sections += [
+        "\n## Runtime per control step\n",
+        "The stage `runtime` measures it and writes [timing/runtime.md](timing/runtime.md), outside this "
+        "report: wall times differ from run to run, and this report is the same bytes on every run.\n",
+    ]
 
     # Figures: every model on one scenario, a GIF of the A-GNN, its attention over time.
     figure_lines = ["\n## Figures\n"]

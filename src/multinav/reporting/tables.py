@@ -156,6 +156,25 @@ def runtime_table(runtime: Mapping[str, Mapping[str, float | None]], models: Seq
     return "\n".join(lines)
 
 
+def runtime_page(runtime: Mapping[str, Mapping]) -> str:
+    """``reports/timing/runtime.md``: the runtime stage's table (supplementary Table III), with how
+    it was measured (its ``_meta``)."""
+    from multinav.reporting.paper import REPORT_ORDER
+
+    rows = {k: v for k, v in runtime.items() if k != "_meta"}
+    models = [m for m in REPORT_ORDER if any(m in row for row in rows.values())]
+    meta = runtime.get("_meta", {})
+    return (
+        "# Runtime per control step, milliseconds (supplementary Table III)\n\n"
+        "Written by the stage `runtime` (`dvc repro runtime`), outside its DVC outputs: wall times differ "
+        "from run to run, and every DVC output is the same bytes on every run of one machine.\n\n"
+        f"Measured in one run on {meta.get('machine', 'this machine')}, batch 1, "
+        f"{meta.get('torch_threads', '?')} torch thread(s), the controller alone, warm-up excluded; "
+        f"the paper's numbers are from an Intel i7-10750H. MPC: our `{meta.get('expert_solver', '?')}` "
+        "expert, the paper's SLSQP with finite differences.\n\n" + runtime_table(rows, models) + "\n"
+    )
+
+
 def _controller(name: str) -> str:
     """A controller's display name; ``{arch}_filtered`` is that controller behind the safety filter
     (``{arch}_filtered_{tag}``: with other filter settings, named by the tag), ``{variant}/{arch}``

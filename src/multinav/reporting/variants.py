@@ -123,6 +123,7 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
 
     from multinav.models.checkpoint import load_checkpoint
     from multinav.training import tracking
+    from multinav.training.checkpoint import read_run_id
 
     client = mlflow.MlflowClient(tracking_uri=tracking.tracking_uri())
     budget: dict = {}
@@ -132,7 +133,7 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
     for last in sorted(Path(models_dir).glob("*/last.pt")):
         extra = load_checkpoint(last)[1]["extra"]
         row = {"epochs": extra["epoch"], "best_epoch": extra["best_epoch"], "best_val_loss": extra["best_val_loss"]}
-        run_id = extra.get("mlflow_run_id", "")
+        run_id = read_run_id(last.parent, extra)
         try:
             run = client.get_run(run_id) if run_id else None
         except mlflow.exceptions.MlflowException:

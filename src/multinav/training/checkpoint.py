@@ -13,7 +13,10 @@ params, bounds, weights) whose ``extra`` carries what resuming needs.
     epochs_since_best  early-stopping counter
     history            per-epoch lists: train_loss, val_loss, lr
     finished           whether training ended (early stop or max epochs)
-    mlflow_run_id      the MLflow run to continue on resume (or "")
+
+The MLflow run to continue on resume is kept beside the folder, in ``{folder}.mlflow``
+(:func:`run_id_file`), not in the checkpoint: a random run id inside it would give two trainings of
+the same params on one machine different bytes.
 
 Any file that :class:`multinav.models.policy.Policy` can load is therefore also what training
 writes: ``best.pt`` goes straight into evaluation.
@@ -48,3 +51,25 @@ def load_training_checkpoint(
             f"{path}: checkpoint of architecture {meta['architecture']!r}, expected {arch!r}"
         )
     return model, meta
+
+
+def run_id_file(out_dir: str | Path) -> Path:
+    """``{out_dir}.mlflow``: the id of the MLflow run of the training in ``out_dir`` (not a stage
+    output: ``data/models/agnn.mlflow`` beside the output ``data/models/agnn``)."""
+    out_dir = Path(out_dir)
+    return out_dir.with_name(out_dir.name + ".mlflow")
+
+
+def read_run_id(out_dir: str | Path, extra: dict[str, Any] | None = None) -> str:
+    """The MLflow run id recorded for ``out_dir``, or the one a checkpoint of an older release
+    carried in its ``extra``, or ``""``."""
+    path = run_id_file(out_dir)
+    if path.is_file():
+        return path.read_text().strip()
+    return str((extra or {}).get("mlflow_run_id", ""))
+
+
+def write_run_id(out_dir: str | Path, run_id: str) -> None:
+    path = run_id_file(out_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(run_id + "\n")

@@ -36,9 +36,9 @@ import torch
 from multinav.config import ModelParams, TrainParams
 from multinav.files import atomic_write
 from multinav.models.backbone import GraphController
-from multinav.models.graph import graph_from_batch
 from multinav.models.checkpoint import SNAPSHOTS
-from multinav.training.checkpoint import load_training_checkpoint, save_training_checkpoint
+from multinav.models.graph import graph_from_batch
+from multinav.training.checkpoint import load_training_checkpoint, read_run_id, save_training_checkpoint, write_run_id
 from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
 
 
@@ -176,7 +176,7 @@ def train_model(
                 epochs_since_best=extra["epochs_since_best"],
                 finished=extra["finished"],
                 history={k: list(v) for k, v in extra["history"].items()},
-                mlflow_run_id=extra.get("mlflow_run_id", ""),
+                mlflow_run_id=read_run_id(out_dir, extra),
             )
             log(f"resuming {arch} from {last} at epoch {state.epoch}")
     if on_start:
@@ -194,9 +194,10 @@ def train_model(
             "epochs_since_best": state.epochs_since_best,
             "history": state.history,
             "finished": state.finished,
-            "mlflow_run_id": state.mlflow_run_id,
         }
         save_training_checkpoint(path, model, arch, model_params, extra)
+        if state.mlflow_run_id:
+            write_run_id(out_dir, state.mlflow_run_id)
 
     proximity = (cfg.proximity_weight, cfg.proximity_radius) if cfg.proximity_weight else None
     while not state.finished:
