@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
-# The scale `make repro` runs at: profiles/$(PROFILE).yaml is applied to params.yaml first.
+# The scale `make repro` runs at: profiles/$(PROFILE).yaml, applied to runs/$(PROFILE)/params.yaml.
 PROFILE ?= default
 # Let Python cache bytecode in the venv (an unset cache recompiles torch and mlflow every run).
 unexport PYTHONDONTWRITEBYTECODE
@@ -21,9 +21,11 @@ $(BIN)/.installed: pyproject.toml requirements.lock
 
 env: $(BIN)/.installed
 
+# The profile runs in runs/$(PROFILE)/, a git worktree the repository ignores: the committed run at
+# the root (params.yaml, dvc.lock, reports/) is never written.
 repro: env
-	$(BIN)/multinav profile $(PROFILE)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
+	$(BIN)/multinav checkout $(PROFILE)
+	cd runs/$(PROFILE) && PATH="$(CURDIR)/$(BIN):$$PATH" dvc repro
 
 # One pytest worker per CPU (pytest-xdist); each test file stays on one worker, so its module
 # fixtures are built once.

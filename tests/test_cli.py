@@ -68,6 +68,7 @@ def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(
     from multinav.config import load_params
     from multinav.data.scenarios import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller
+    from multinav.files import METRIC_DIGITS, rounded
 
     raw = default_params_raw(tmp_path)
     raw["evaluate"] = {**raw["evaluate"], "max_steps": 60, "step_efficiency": False, "n_jobs": 1}
@@ -85,7 +86,7 @@ def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(
     def direct(controller, **options):
         scenes = read_scenarios(tmp_path / "test.parquet")
         runs = evaluate_controller(controller, None, params.evaluate, params.world, scenes, **options)
-        return json.loads(json.dumps({r.key: r.summary for r in runs}))
+        return rounded({r.key: r.summary for r in runs}, METRIC_DIGITS)  # as stored
 
     plain, filtered = cli("pursuit"), cli("pursuit", "--safety-filter")
     assert filtered == direct("pursuit", safety=params.scale.safety_filter) != plain

@@ -2,9 +2,9 @@
 outputs against a plain-loop re-implementation written here from the raw state_dict."""
 
 import hashlib
+import math
 import subprocess
 import sys
-import math
 
 import numpy as np
 import pytest

@@ -72,11 +72,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
     model's graph, --safety-filter drives it through scale.safety_filter's filter."""
     import json
 
+    from tqdm import tqdm
+
     from multinav.config import ConfigError, load_params
     from multinav.data.scenarios import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller, summary_lines
-    from tqdm import tqdm
-
     from multinav.evaluation.metrics import headline
     from multinav.evaluation.runner import select_scenarios
     from multinav.files import METRIC_DIGITS, write_json
@@ -221,8 +221,7 @@ def _scenario(path: Path, scenario_id: str):
 def _controller(spec: str) -> tuple[str, object]:
     """(controller name, checkpoint) of ``original``, ``pursuit`` or a checkpoint file or folder."""
     from multinav.evaluation.controllers import PURSUIT
-    from multinav.models.checkpoint import checkpoint_file
-    from multinav.models.checkpoint import load_checkpoint
+    from multinav.models.checkpoint import checkpoint_file, load_checkpoint
 
     if spec in ("original", PURSUIT):
         return spec, None
@@ -278,7 +277,22 @@ def render_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def checkout_command(args: argparse.Namespace) -> int:
+    """Create or update runs/PROFILE, a checkout of this commit at that profile: the committed run stays put."""
+    from multinav.config import ConfigError
+    from multinav.runs import checkout
+
+    try:
+        path = checkout(args.name, args.root)
+    except ConfigError as err:
+        print(err, file=sys.stderr)
+        return 2
+    print(f"{path}: profile {args.name}; run it with `cd {path.relative_to(Path(args.root).resolve())} && dvc repro`")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "checkout": checkout_command,
     "render": render_command,
     "label": label_command,
     "compare": compare_command,
@@ -300,6 +314,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="a file name in profiles/ without .yaml")
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--profiles", default="profiles")
+    p = sub.add_parser("checkout", help=checkout_command.__doc__)
+    p.add_argument("name", help="a file name in profiles/ without .yaml")
+    p.add_argument("--root", default=".", help="the repository (default: here)")
     p = sub.add_parser("compare", help=compare_command.__doc__)
     p.add_argument("metrics", nargs="+", help="NAME=FILE pairs of per-combination metrics JSON")
     p.add_argument("--lead", default="agnn", help="the model checked against all the others")

@@ -32,8 +32,8 @@ from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory
 from multinav.expert.solvers import control_box, solver_from_params, solver_modules
 from multinav.expert.statuses import FAILURE_STATUSES
 from multinav.files import write_json
-from multinav.threads import single_thread
 from multinav.provenance import code_fingerprint
+from multinav.threads import single_thread
 from multinav.world.scenarios import Scenario
 
 

@@ -20,8 +20,6 @@ from pathlib import Path
 
 import yaml
 
-from multinav.reporting.variants import VARIANTS
-
 BASELINES = ("gain", "transformer", "edgeconv", "mlp")
 SEED_SD = 0.017
 """Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
@@ -64,7 +62,7 @@ def is_published_agnn(params: dict) -> bool:
     return not (params.get("architectures") or {}).get("agnn") and not (params.get("mine") or {}).get("enabled")
 
 
-def study_points(variants_dir: Path = VARIANTS) -> list[Point]:
+def study_points(variants_dir: Path) -> list[Point]:
     """Every committed variant of the published A-GNN with a training record, by sample passes."""
     points = []
     for record in sorted(Path(variants_dir).glob("*/training.json")):
@@ -74,14 +72,16 @@ def study_points(variants_dir: Path = VARIANTS) -> list[Point]:
         budget = json.loads(record.read_text())
         if not is_published_agnn(params) or not summary_file.is_file() or "agnn" not in budget.get("architectures", {}):
             continue
-        summary, run, labels = json.loads(summary_file.read_text()), budget["architectures"]["agnn"], budget.get("labels", {})
+        summary, run = json.loads(summary_file.read_text()), budget["architectures"]["agnn"]
+        labels = budget.get("labels", {})
         points.append(Point(
             name=folder.name, labels=label_source(params), samples=labels.get("samples"),
             scenes=labels.get("trajectories"), keep_every=params["label"].get("keep_every", 1),
             sample_passes=run.get("sample_passes"), epochs=run.get("epochs"), seconds=run.get("seconds"),
             success=summary["success"], success_3plus=summary["success_3plus"],
             collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
-            per_row=params["evaluate"].get("scenarios_per_combination") or min(c["scenarios"] for c in params["sample"]["test"]),
+            per_row=(params["evaluate"].get("scenarios_per_combination")
+                     or min(c["scenarios"] for c in params["sample"]["test"])),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 

@@ -23,20 +23,28 @@ from pathlib import Path
 from typing import Any
 
 MAX_PARAM_CHARS = 500
+RUNS = "runs"
+"""The folder of the profiles' checkouts (:mod:`multinav.runs`), in the repository's ``.gitignore``."""
 EXPERIMENT_COPIES = (".dvc", "tmp", "exps")
 """Where DVC runs ``--temp`` and queued experiments: inside the repository's own ``.dvc/``."""
 
 
 def repository_root(start: str | Path | None = None) -> Path:
     """The checkout at or above ``start`` (default: the working directory) that holds a
-    ``dvc.yaml``, looking through DVC's experiment copies to the repository that made them."""
+    ``dvc.yaml``, looking through DVC's experiment copies to the repository that made them, and
+    through a profile's checkout ``runs/{profile}/`` (:mod:`multinav.runs`) to the repository
+    it belongs to: one store for every run of a repository."""
     here = Path(start or Path.cwd()).resolve()
     parts = here.parts
     for i in range(len(parts) - len(EXPERIMENT_COPIES) + 1):
         if parts[i : i + len(EXPERIMENT_COPIES)] == EXPERIMENT_COPIES:
             here = Path(*parts[:i])
             break
-    return next((d for d in (here, *here.parents) if (d / "dvc.yaml").is_file()), here)
+    root = next((d for d in (here, *here.parents) if (d / "dvc.yaml").is_file()), here)
+    outer = root.parent.parent
+    if root.parent.name == RUNS and (outer / "dvc.yaml").is_file():
+        return outer
+    return root
 
 
 def tracking_uri() -> str:

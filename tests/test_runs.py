@@ -1,0 +1,111 @@
+"""A profile runs in its own checkout, runs/{profile}/, and leaves the committed run at the root as it
+was; two runs of the same params on one machine give the same bytes, through the real ``dvc`` CLI."""
+
+import shutil
+import subprocess
+
+import pytest
+import yaml
+from default_params import REPO, default_params_raw
+from dvc_repo import git_dvc_repo
+
+from multinav.config import ConfigError
+from multinav.runs import checkout
+from multinav.training.tracking import repository_root
+
+
+def _project(root):
+    """A repository holding the real pipeline (dvc.yaml, src/, pipeline/, profiles/) at tiny params."""
+    root.mkdir()
+    sh, dvc = git_dvc_repo(root)
+    for name in ("src", "pipeline", "profiles"):
+        shutil.copytree(REPO / name, root / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    shutil.copy(REPO / "dvc.yaml", root / "dvc.yaml")
+    shutil.copy(REPO / ".gitignore", root / ".gitignore")
+    raw = default_params_raw(root)
+    two = [{"vehicles": 1, "obstacles": 0, "scenarios": 2}, {"vehicles": 2, "obstacles": 1, "scenarios": 2}]
+    raw["sample"]["train"], raw["sample"]["test"] = two, two
+    raw["expert"].update(horizon=6)
+    raw["label"].update(steps=8, n_jobs=1)
+    raw["label"]["noise"]["noise_free_steps"] = 2
+    raw["train"].update(max_epochs=2, batch_size=8)
+    raw["evaluate"].update(max_steps=20, n_jobs=1, step_efficiency=False)
+    raw["report"].update(figure_combination="v2_o1", attention_combination="v2_o1")
+    (root / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    return sh, dvc
+
+
+def _outputs(lock_path):
+    """Every output's hash in a dvc.lock: {stage: {path: md5}}."""
+    stages = yaml.safe_load(lock_path.read_text())["stages"]
+    return {name: {o["path"]: o["md5"] for o in stage.get("outs", [])} for name, stage in stages.items()}
+
+
+def test_two_runs_of_the_same_params_give_the_same_bytes_for_every_output(tmp_path):
+    locks = []
+    for name in ("one", "two"):
+        sh, dvc = _project(tmp_path / name)
+        sh(dvc, "repro", "-q", "evaluate@mlp")
+        locks.append(_outputs(tmp_path / name / "dvc.lock"))
+    assert {"label", "train@mlp", "evaluate@mlp"} <= set(locks[0])
+    assert locks[0] == locks[1]
+    timing = tmp_path / "one" / "reports" / "timing" / "labels.json"
+    assert timing.is_file()  # the wall times exist, outside every output
+    assert not any("timing" in path for outs in locks[0].values() for path in outs)
+
+
+@pytest.fixture
+def repo(tmp_path):
+    sh, _ = git_dvc_repo(tmp_path)
+    for name in ("profiles",):
+        shutil.copytree(REPO / name, tmp_path / name)
+    shutil.copy(REPO / "dvc.yaml", tmp_path / "dvc.yaml")
+    shutil.copy(REPO / ".gitignore", tmp_path / ".gitignore")
+    raw = default_params_raw(tmp_path)
+    raw["profile"] = "medium"
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "a committed run")
+    return tmp_path, sh
+
+
+def test_a_profile_runs_in_its_own_checkout_and_the_root_stays_clean(repo):
+    root, sh = repo
+    committed = (root / "params.yaml").read_bytes()
+    path = checkout("default", root)
+    assert path == root / "runs" / "default"
+    assert (root / "params.yaml").read_bytes() == committed
+    assert sh("git", "status", "--short") == ""  # the checkout is ignored
+    assert yaml.safe_load((path / "params.yaml").read_text())["profile"] == "default"
+    assert "dir = " + str(root / ".dvc" / "cache") in (path / ".dvc" / "config.local").read_text()
+    assert repository_root(path / "pipeline") == root  # MLflow's store is the repository's
+    assert repository_root(path / ".dvc" / "tmp" / "exps" / "tmpabc") == root
+
+    (path / "dvc.lock").write_text("schema: '2.0'\nstages: {}\n")  # what a run there left
+    (path / "data").mkdir()
+    (path / "data" / "kept").write_text("labels")
+    (root / "dvc.yaml").write_text((root / "dvc.yaml").read_text() + "# changed, not committed\n")
+    checkout("default", root)
+    assert (path / "dvc.yaml").read_text().endswith("# changed, not committed\n")  # the work tree's change
+    assert (path / "dvc.lock").read_text() == "schema: '2.0'\nstages: {}\n"
+    assert (path / "data" / "kept").read_text() == "labels"
+    assert yaml.safe_load((path / "params.yaml").read_text())["profile"] == "default"
+
+
+def test_a_bad_profile_or_a_foreign_folder_stops_before_anything_is_written(repo):
+    root, _ = repo
+    with pytest.raises(ConfigError, match="unknown profile 'huge'; available: default, medium, paper"):
+        checkout("huge", root)
+    assert not (root / "runs").exists()
+    (root / "runs" / "paper").mkdir(parents=True)
+    (root / "runs" / "paper" / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="is not a worktree of this repository: move it away"):
+        checkout("paper", root)
+    assert (root / "runs" / "paper" / "notes.txt").read_text() == "mine"
+
+
+def test_make_repro_names_the_checkout_it_runs_in():
+    recipe = subprocess.run(["make", "-n", "repro", "PROFILE=medium"], cwd=REPO, capture_output=True, text=True)
+    lines = recipe.stdout.splitlines()
+    assert any(line.endswith("multinav checkout medium") for line in lines), recipe.stdout
+    assert any(line.startswith("cd runs/medium && ") and line.endswith("dvc repro") for line in lines)
