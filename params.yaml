@@ -34,43 +34,43 @@ sample:
     widening_batch: 4000
     repair_after: 100           # failed rounds before only the offending vehicles are redrawn; null: pure rejection
   train:          # paper: the 11 combinations of Table IV (20,961 trajectories)
-    - {vehicles: 1, obstacles: 0, scenarios: 100}
-    - {vehicles: 1, obstacles: 1, scenarios: 120}
-    - {vehicles: 1, obstacles: 2, scenarios: 180}
-    - {vehicles: 1, obstacles: 3, scenarios: 270}
-    - {vehicles: 1, obstacles: 4, scenarios: 329}
-    - {vehicles: 2, obstacles: 0, scenarios: 200}
-    - {vehicles: 2, obstacles: 1, scenarios: 60}
-    - {vehicles: 2, obstacles: 2, scenarios: 120}
-    - {vehicles: 2, obstacles: 3, scenarios: 179}
-    - {vehicles: 2, obstacles: 4, scenarios: 238}
-    - {vehicles: 3, obstacles: 0, scenarios: 300}
+    v1_o0: 100
+    v1_o1: 120
+    v1_o2: 180
+    v1_o3: 270
+    v1_o4: 329
+    v2_o0: 200
+    v2_o1: 60
+    v2_o2: 120
+    v2_o3: 179
+    v2_o4: 238
+    v3_o0: 300
   test:           # paper: 25 combinations x 4000 scenarios
-    - {vehicles: 1, obstacles: 0, scenarios: 500}
-    - {vehicles: 1, obstacles: 1, scenarios: 500}
-    - {vehicles: 1, obstacles: 2, scenarios: 500}
-    - {vehicles: 1, obstacles: 3, scenarios: 500}
-    - {vehicles: 1, obstacles: 4, scenarios: 500}
-    - {vehicles: 2, obstacles: 0, scenarios: 500}
-    - {vehicles: 2, obstacles: 1, scenarios: 500}
-    - {vehicles: 2, obstacles: 2, scenarios: 500}
-    - {vehicles: 2, obstacles: 3, scenarios: 500}
-    - {vehicles: 2, obstacles: 4, scenarios: 500}
-    - {vehicles: 3, obstacles: 0, scenarios: 500}
-    - {vehicles: 3, obstacles: 1, scenarios: 500}
-    - {vehicles: 3, obstacles: 2, scenarios: 500}
-    - {vehicles: 3, obstacles: 3, scenarios: 500}
-    - {vehicles: 3, obstacles: 4, scenarios: 500}
-    - {vehicles: 4, obstacles: 0, scenarios: 500}
-    - {vehicles: 4, obstacles: 1, scenarios: 500}
-    - {vehicles: 4, obstacles: 2, scenarios: 500}
-    - {vehicles: 4, obstacles: 3, scenarios: 500}
-    - {vehicles: 5, obstacles: 0, scenarios: 500}
-    - {vehicles: 5, obstacles: 1, scenarios: 500}
-    - {vehicles: 5, obstacles: 2, scenarios: 500}
-    - {vehicles: 6, obstacles: 0, scenarios: 500}
-    - {vehicles: 6, obstacles: 1, scenarios: 500}
-    - {vehicles: 6, obstacles: 2, scenarios: 500}
+    v1_o0: 500
+    v1_o1: 500
+    v1_o2: 500
+    v1_o3: 500
+    v1_o4: 500
+    v2_o0: 500
+    v2_o1: 500
+    v2_o2: 500
+    v2_o3: 500
+    v2_o4: 500
+    v3_o0: 500
+    v3_o1: 500
+    v3_o2: 500
+    v3_o3: 500
+    v3_o4: 500
+    v4_o0: 500
+    v4_o1: 500
+    v4_o2: 500
+    v4_o3: 500
+    v5_o0: 500
+    v5_o1: 500
+    v5_o2: 500
+    v6_o0: 500
+    v6_o1: 500
+    v6_o2: 500
 
 expert:
   horizon: 20

@@ -5,43 +5,43 @@
 
 sample:
   train:
-    - {vehicles: 1, obstacles: 0, scenarios: 1000}
-    - {vehicles: 1, obstacles: 1, scenarios: 1200}
-    - {vehicles: 1, obstacles: 2, scenarios: 1800}
-    - {vehicles: 1, obstacles: 3, scenarios: 2699}
-    - {vehicles: 1, obstacles: 4, scenarios: 3289}
-    - {vehicles: 2, obstacles: 0, scenarios: 2000}
-    - {vehicles: 2, obstacles: 1, scenarios: 600}
-    - {vehicles: 2, obstacles: 2, scenarios: 1199}
-    - {vehicles: 2, obstacles: 3, scenarios: 1794}
-    - {vehicles: 2, obstacles: 4, scenarios: 2380}
-    - {vehicles: 3, obstacles: 0, scenarios: 3000}
+    v1_o0: 1000
+    v1_o1: 1200
+    v1_o2: 1800
+    v1_o3: 2699
+    v1_o4: 3289
+    v2_o0: 2000
+    v2_o1: 600
+    v2_o2: 1199
+    v2_o3: 1794
+    v2_o4: 2380
+    v3_o0: 3000
   test:
-    - {vehicles: 1, obstacles: 0, scenarios: 4000}
-    - {vehicles: 1, obstacles: 1, scenarios: 4000}
-    - {vehicles: 1, obstacles: 2, scenarios: 4000}
-    - {vehicles: 1, obstacles: 3, scenarios: 4000}
-    - {vehicles: 1, obstacles: 4, scenarios: 4000}
-    - {vehicles: 2, obstacles: 0, scenarios: 4000}
-    - {vehicles: 2, obstacles: 1, scenarios: 4000}
-    - {vehicles: 2, obstacles: 2, scenarios: 4000}
-    - {vehicles: 2, obstacles: 3, scenarios: 4000}
-    - {vehicles: 2, obstacles: 4, scenarios: 4000}
-    - {vehicles: 3, obstacles: 0, scenarios: 4000}
-    - {vehicles: 3, obstacles: 1, scenarios: 4000}
-    - {vehicles: 3, obstacles: 2, scenarios: 4000}
-    - {vehicles: 3, obstacles: 3, scenarios: 4000}
-    - {vehicles: 3, obstacles: 4, scenarios: 4000}
-    - {vehicles: 4, obstacles: 0, scenarios: 4000}
-    - {vehicles: 4, obstacles: 1, scenarios: 4000}
-    - {vehicles: 4, obstacles: 2, scenarios: 4000}
-    - {vehicles: 4, obstacles: 3, scenarios: 4000}
-    - {vehicles: 5, obstacles: 0, scenarios: 4000}
-    - {vehicles: 5, obstacles: 1, scenarios: 4000}
-    - {vehicles: 5, obstacles: 2, scenarios: 4000}
-    - {vehicles: 6, obstacles: 0, scenarios: 4000}
-    - {vehicles: 6, obstacles: 1, scenarios: 4000}
-    - {vehicles: 6, obstacles: 2, scenarios: 4000}
+    v1_o0: 4000
+    v1_o1: 4000
+    v1_o2: 4000
+    v1_o3: 4000
+    v1_o4: 4000
+    v2_o0: 4000
+    v2_o1: 4000
+    v2_o2: 4000
+    v2_o3: 4000
+    v2_o4: 4000
+    v3_o0: 4000
+    v3_o1: 4000
+    v3_o2: 4000
+    v3_o3: 4000
+    v3_o4: 4000
+    v4_o0: 4000
+    v4_o1: 4000
+    v4_o2: 4000
+    v4_o3: 4000
+    v5_o0: 4000
+    v5_o1: 4000
+    v5_o2: 4000
+    v6_o0: 4000
+    v6_o1: 4000
+    v6_o2: 4000
 
 label:
   steps: 120

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from default_params import default_params_raw
 
-from multinav.config import ConfigError, load_params, parse_params
+from multinav.config import ConfigError, combination_key, load_params, parse_params
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -58,8 +58,15 @@ def test_no_silent_coercion(raw):
 
 
 def test_negative_count(raw):
-    raw["sample"]["train"][0]["scenarios"] = -3
+    raw["sample"]["train"]["v1_o0"] = -3
+    assert "sample.train: v1_o0: a scenario count must be a positive integer, got -3" in _error(raw)
+    raw["sample"]["train"] = [{"vehicles": 1, "obstacles": 0, "scenarios": -3}]  # the list form
     assert "sample.train.0.scenarios: Input should be greater than 0" in _error(raw)
+
+
+def test_a_grid_key_that_names_no_combination(raw):
+    raw["sample"]["test"]["v1-o0"] = 5
+    assert "sample.test: 'v1-o0' is not a combination key v{vehicles}_o{obstacles}" in _error(raw)
 
 
 def test_zero_horizon(raw):
@@ -84,8 +91,13 @@ def test_unknown_name(raw):
     assert "expert.solver:" in msg and "'slsqp'" in msg and "'ipopt'" in msg
 
 
-def test_duplicate_combination(raw):
-    raw["sample"]["test"].append(dict(raw["sample"]["test"][0]))
+def test_duplicate_combination(raw, tmp_path):
+    path = tmp_path / "params.yaml"
+    text = yaml.safe_dump(raw, sort_keys=False)
+    path.write_text(text.replace("  test:\n", "  test:\n    v1_o0: 7\n", 1))
+    with pytest.raises(ConfigError, match=r"line \d+: key 'v1_o0' given twice in one mapping"):
+        load_params(path)
+    raw["sample"]["test"] = [{"vehicles": 1, "obstacles": 0, "scenarios": 2}] * 2  # the list form
     assert "sample: test: combination listed twice: v1_o0" in _error(raw)
 
 
@@ -159,14 +171,14 @@ def test_vehicle_capacity_is_the_jamming_count_of_the_smaller_window():
 
 
 def test_a_crowd_the_layout_cannot_hold_fails_at_once_naming_combination_and_limit(raw):
-    raw["sample"]["test"].append({"vehicles": 1000, "obstacles": 0, "scenarios": 2})
+    raw["sample"]["test"]["v1000_o0"] = 2
     msg = _error(raw)
     assert "sample: test: v1000_o0: at most 34 vehicles fit the layout" in msg
 
 
 def test_the_independent_sampler_has_no_crowd_limit(raw):
     raw["sample"]["collision_mode"] = False
-    raw["sample"]["test"].append({"vehicles": 40, "obstacles": 0, "scenarios": 2})
+    raw["sample"]["test"]["v40_o0"] = 2
     parse_params(raw)
 
 
@@ -221,6 +233,8 @@ def test_validate_command_prints_every_error_and_stamps_only_valid_params(tmp_pa
 
 
 def _leaf_paths(tree, path=""):
+    if isinstance(tree, list) and path.startswith("sample.t"):  # a grid, resolved: its combinations
+        return {f"{path}.{combination_key(c['vehicles'], c['obstacles'])}" for c in tree}
     if not isinstance(tree, dict):
         return {path}
     return set().union(*(_leaf_paths(v, f"{path}.{k}" if path else k) for k, v in tree.items()))

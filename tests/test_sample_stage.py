@@ -81,11 +81,11 @@ def _run_stage(repo_root, params, out, cwd=None):
 
 def test_stage_rejects_bad_params_before_writing(repo_root, tmp_path):
     raw = default_params_raw(tmp_path)
-    raw["sample"]["test"][0]["obstacles"] = -1
+    raw["sample"]["test"]["v1_o0"] = 0
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
     result = _run_stage(repo_root, tmp_path / "params.yaml", tmp_path / "out")
     assert result.returncode != 0
-    assert "sample.test.0.obstacles: Input should be greater than or equal to 0" in result.stderr
+    assert "sample.test: v1_o0: a scenario count must be a positive integer, got 0" in result.stderr
     assert not (tmp_path / "out").exists()
 
 

@@ -14,7 +14,7 @@ BAD_INPUTS = {  # class of mistake -> (edit of params.yaml, words the error must
     "unknown combination": (lambda p: p["evaluate"].update(combinations=["v8_o8"]), "evaluate.combinations: v8_o8"),
     "figure not evaluated": (lambda p: p["report"].update(figure_combination="v9_o9"), "report.figure_combination"),
     "NaN": (lambda p: p["label"]["noise"].update(sigma=[0.25, float("nan"), 0.1, 0.25]), "finite number"),
-    "crowd": (lambda p: p["sample"]["test"].append({"vehicles": 1000, "obstacles": 0, "scenarios": 2}),
+    "crowd": (lambda p: p["sample"]["test"].update(v1000_o0=2),
               "v1000_o0: at most 34 vehicles"),
     "misspelt key": (lambda p: p["train"].update(lrr=0.1), "train.lrr: unknown key"),
     "wrong type": (lambda p: p["world"].update(dt="fast"), "world.dt"),

@@ -10,12 +10,13 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegInt = Annotated[int, Field(ge=0)]
@@ -76,10 +77,30 @@ def combination_key(vehicles: int, obstacles: int) -> str:
     return f"v{vehicles}_o{obstacles}"
 
 
+COMBINATION_KEY = re.compile(r"v([0-9]+)_o([0-9]+)")
+
+
 def combination_counts(key: str) -> tuple[int, int]:
     """(vehicles, obstacles) of a ``v{N}_o{M}`` key; its sort order (vehicles, then obstacles)."""
-    vehicles, obstacles = key.removeprefix("v").split("_o")
-    return int(vehicles), int(obstacles)
+    match = COMBINATION_KEY.fullmatch(key)
+    if match is None:
+        raise ValueError(f"{key!r} is not a combination key v{{vehicles}}_o{{obstacles}}")
+    return int(match.group(1)), int(match.group(2))
+
+
+def combination_grid(value: Any) -> Any:
+    """A grid as params spell it, ``{v1_o0: 100, v2_o1: 60, ...}`` (one short params key per
+    combination, so ``dvc params diff`` and ``-S sample.train.v1_o0=200`` name single counts), as
+    the list of ``{vehicles, obstacles, scenarios}`` the schema holds; a list passes unchanged."""
+    if not isinstance(value, dict):
+        return value
+    grid = []
+    for key, scenarios in value.items():
+        vehicles, obstacles = combination_counts(str(key))
+        if isinstance(scenarios, bool) or not isinstance(scenarios, int) or scenarios < 1:
+            raise ValueError(f"{key}: a scenario count must be a positive integer, got {scenarios!r}")
+        grid.append({"vehicles": vehicles, "obstacles": obstacles, "scenarios": scenarios})
+    return grid
 
 
 def combination_order(keys) -> list[str]:
@@ -112,6 +133,10 @@ class Combination(Block):
     @property
     def key(self) -> str:
         return combination_key(self.vehicles, self.obstacles)
+
+
+Grid = Annotated[list[Combination], BeforeValidator(combination_grid)]
+"""Scenario counts per combination: ``{v{N}_o{M}: count}`` in params (:func:`combination_grid`)."""
 
 
 class LayoutParams(Block):
@@ -169,9 +194,9 @@ class SampleParams(Block):
     seed: NonNegInt = 0
     collision_mode: bool = True
     """Multi-vehicle scenes use the collision-prone sampler (paper default)."""
-    train: list[Combination]
+    train: Grid
     """The training mix (the paper's 11 combinations of section 3.9)."""
-    test: list[Combination]
+    test: Grid
     """The test grid (the paper's 25 combinations, up to 6 vehicles)."""
     layout: LayoutParams = LayoutParams()
 
@@ -787,6 +812,21 @@ def unstated_keys(raw: dict[str, Any], params: Params) -> dict[str, Any]:
     return walk(params.model_dump(mode="json"), raw, "")
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the last one
+    silently: a grid listing ``v1_o0`` twice would lose a count)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} given twice in one mapping", key_node.start_mark)  # fmt: skip
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def load_params(path: str | Path = "params.yaml", complete: bool = False) -> Params:
     """Read and validate ``params.yaml``. With ``complete`` (the pipeline's own reads) every key
     must be written out: DVC tracks the values the file states, so a key left to its default
@@ -795,7 +835,10 @@ def load_params(path: str | Path = "params.yaml", complete: bool = False) -> Par
     if not path.is_file():
         raise ConfigError(f"{path}: no such parameter file")
     with path.open() as f:
-        raw = yaml.safe_load(f)
+        try:
+            raw = yaml.load(f, Loader=_UniqueKeyLoader)
+        except yaml.constructor.ConstructorError as err:
+            raise ConfigError(f"{path}: line {err.problem_mark.line + 1}: {err.problem}") from None
     params = parse_params(raw, str(path))
     missing = unstated_keys(raw, params) if complete else {}
     if missing:

@@ -2,7 +2,7 @@
 
 A profile names only the keys that set the scale of a run (scenario counts, trajectory length,
 epochs, ...). ``multinav profile NAME`` merges it into params.yaml in place (nested mappings key by
-key; lists and scalars replace) and sets ``profile: NAME``; comments and the order of keys
+key; lists, scalars and scenario grids replace) and sets ``profile: NAME``; comments and the order of keys
 survive. ``profiles/default.yaml`` holds the embedded default's values of the same keys, so any
 profile can be switched back. The merged file is validated before it is written: a bad profile
 leaves params.yaml as it was.
@@ -17,7 +17,7 @@ from typing import Any
 
 from ruamel.yaml import YAML
 
-from multinav.config import ConfigError, parse_params
+from multinav.config import COMBINATION_KEY, ConfigError, parse_params
 
 
 def round_trip_yaml() -> YAML:
@@ -35,12 +35,17 @@ def available(profiles_dir: Path) -> list[str]:
     return sorted(p.stem for p in profiles_dir.glob("*.yaml"))
 
 
+def _is_grid(value: Mapping) -> bool:
+    """A scenario grid ``{v{N}_o{M}: count}``: a profile's grid replaces the whole grid."""
+    return bool(value) and all(COMBINATION_KEY.fullmatch(str(k)) for k in value)
+
+
 def _merge(target: Any, overlay: Mapping[str, Any], path: str = "") -> list[str]:
     """Merge ``overlay`` into the ruamel mapping ``target``; returns the dotted keys it set."""
     changed = []
     for key, value in overlay.items():
         name = f"{path}{key}"
-        if isinstance(value, Mapping) and isinstance(target.get(key), Mapping):
+        if isinstance(value, Mapping) and isinstance(target.get(key), Mapping) and not _is_grid(value):
             changed += _merge(target[key], value, f"{name}.")
         else:
             if target.get(key) != value:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from multinav.config import combination_grid
 BASELINES = ("gain", "transformer", "edgeconv", "mlp")
 SEED_SD = 0.017
 """Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
@@ -81,7 +82,7 @@ def study_points(variants_dir: Path) -> list[Point]:
             success=summary["success"], success_3plus=summary["success_3plus"],
             collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
             per_row=(params["evaluate"].get("scenarios_per_combination")
-                     or min(c["scenarios"] for c in params["sample"]["test"])),
+                     or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 
