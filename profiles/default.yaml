@@ -3,52 +3,52 @@
 # Every profile sets the same keys, so any profile can be switched back.
 
 sample:
-  train:
-    - {vehicles: 1, obstacles: 0, scenarios: 4}
-    - {vehicles: 1, obstacles: 1, scenarios: 4}
-    - {vehicles: 1, obstacles: 2, scenarios: 4}
-    - {vehicles: 1, obstacles: 3, scenarios: 4}
-    - {vehicles: 1, obstacles: 4, scenarios: 4}
-    - {vehicles: 2, obstacles: 0, scenarios: 4}
-    - {vehicles: 2, obstacles: 1, scenarios: 4}
-    - {vehicles: 2, obstacles: 2, scenarios: 4}
-    - {vehicles: 2, obstacles: 3, scenarios: 4}
-    - {vehicles: 2, obstacles: 4, scenarios: 4}
-    - {vehicles: 3, obstacles: 0, scenarios: 4}
+  train:         # mostly single vehicles: enough for every model to learn to reach a goal
+    v1_o0: 40
+    v1_o1: 24
+    v1_o2: 16
+    v1_o3: 8
+    v1_o4: 8
+    v2_o0: 12
+    v2_o1: 4
+    v2_o2: 4
+    v2_o3: 4
+    v2_o4: 4
+    v3_o0: 8
   test:
-    - {vehicles: 1, obstacles: 0, scenarios: 20}
-    - {vehicles: 1, obstacles: 1, scenarios: 20}
-    - {vehicles: 1, obstacles: 2, scenarios: 20}
-    - {vehicles: 1, obstacles: 3, scenarios: 20}
-    - {vehicles: 1, obstacles: 4, scenarios: 20}
-    - {vehicles: 2, obstacles: 0, scenarios: 20}
-    - {vehicles: 2, obstacles: 1, scenarios: 20}
-    - {vehicles: 2, obstacles: 2, scenarios: 20}
-    - {vehicles: 2, obstacles: 3, scenarios: 20}
-    - {vehicles: 2, obstacles: 4, scenarios: 20}
-    - {vehicles: 3, obstacles: 0, scenarios: 20}
-    - {vehicles: 3, obstacles: 1, scenarios: 20}
-    - {vehicles: 3, obstacles: 2, scenarios: 20}
-    - {vehicles: 3, obstacles: 3, scenarios: 20}
-    - {vehicles: 3, obstacles: 4, scenarios: 20}
-    - {vehicles: 4, obstacles: 0, scenarios: 20}
-    - {vehicles: 4, obstacles: 1, scenarios: 20}
-    - {vehicles: 4, obstacles: 2, scenarios: 20}
-    - {vehicles: 4, obstacles: 3, scenarios: 20}
-    - {vehicles: 5, obstacles: 0, scenarios: 20}
-    - {vehicles: 5, obstacles: 1, scenarios: 20}
-    - {vehicles: 5, obstacles: 2, scenarios: 20}
-    - {vehicles: 6, obstacles: 0, scenarios: 20}
-    - {vehicles: 6, obstacles: 1, scenarios: 20}
-    - {vehicles: 6, obstacles: 2, scenarios: 20}
+    v1_o0: 20
+    v1_o1: 20
+    v1_o2: 20
+    v1_o3: 20
+    v1_o4: 20
+    v2_o0: 20
+    v2_o1: 20
+    v2_o2: 20
+    v2_o3: 20
+    v2_o4: 20
+    v3_o0: 20
+    v3_o1: 20
+    v3_o2: 20
+    v3_o3: 20
+    v3_o4: 20
+    v4_o0: 20
+    v4_o1: 20
+    v4_o2: 20
+    v4_o3: 20
+    v5_o0: 20
+    v5_o1: 20
+    v5_o2: 20
+    v6_o0: 20
+    v6_o1: 20
+    v6_o2: 20
 
 label:
   steps: 60
   trajectories_per_shard: 16
 
 train:
-  max_epochs: 30
-  batch_size: 256
+  max_epochs: 20
+  batch_size: 128
   lr_patience: 5
   early_stop: 10
 
