@@ -162,9 +162,18 @@ stages:
         - data/eval/${key}
         - reports/metrics/${key}.json:   # one entry per combination, for the report
             cache: false
-      metrics:            # `dvc metrics show`: one line per controller
-        - reports/summary/${key}.json:
+        - reports/summary/${key}.json:   # the means over the rows (stage headline gathers them)
             cache: false
+
+  headline:       # every controller's summary in one metrics file: `dvc metrics show`, `dvc exp show`
+    cmd: PYTHONPATH=src python pipeline/headline.py --summary reports/summary --out reports/headline.json
+    deps:
+      - pipeline/headline.py
+      - src/multinav/reporting/headline.py
+      - reports/summary
+    metrics:
+      - reports/headline.json:
+          cache: false
 
   curve:          # closed-loop success of every training snapshot (train.snapshot_every; none: {})
     foreach: [agnn]

@@ -6,9 +6,10 @@ A sweep is a set of DVC experiments that differ in one params key, for example
     dvc exp run --queue -S train.seed=1
     dvc queue start
 
-Each experiment commits its ``reports/summary/{arch}.json`` (the evaluate stage's headline
-metrics), so ``dvc exp show --json`` holds every point: the key's value in ``params.yaml`` and
-every model's summary. This module reads that listing, groups the points by the key's value and
+Each experiment is a commit holding its ``reports/summary/{arch}.json`` (the evaluate stage's
+summaries) and ``reports/headline.json`` (their successes, the metrics file), so ``dvc exp show
+--json`` lists every point with the key's value in ``params.yaml``, and the commit gives every
+model's summary (experiments of older commits have the summaries as metrics themselves). This module reads that listing, groups the points by the key's value and
 writes one line per value, one column per model. Several points at one value (seeds at a data
 share, say) give the mean, the sample standard deviation and their count. Seeds are the only
 other keys pooled so: points that also differ in another key that changes results (a scenario
@@ -26,8 +27,11 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from multinav.reporting.headline import HEADLINE, controller_of
+
 SUMMARY_DIR = "reports/summary/"
-"""Where the evaluate stage writes its headline metrics, one ``{arch}.json`` per controller."""
+"""Where the evaluate stage writes each controller's summary, ``{arch}.json``: metrics files
+themselves in experiments made before ``reports/headline.json``."""
 
 SAME_RESULTS = ("profile", "label.backend", "evaluate.batch_size", "evaluate.chunk_scenes")
 """Keys that change how a stage runs but not its numbers (with every ``*.n_jobs``)."""
@@ -59,13 +63,27 @@ def _flatten(tree: dict, prefix: str = "") -> dict[str, object]:
     return out
 
 
-def _point(name: str, data: dict) -> Point:
+def _point(name: str, data: dict, rev: str = "") -> Point:
     params = _flatten(data.get("params", {}).get("params.yaml", {}).get("data", {}) or {})
     summaries = {}
     for path, entry in (data.get("metrics") or {}).items():
-        if path.startswith(SUMMARY_DIR) and path.endswith(".json") and entry.get("data"):
+        if path.startswith(SUMMARY_DIR) and path.endswith(".json") and entry.get("data"):  # before headline.json
             summaries[Path(path).stem] = entry["data"]
+        elif path == HEADLINE and entry.get("data") and rev:
+            summaries |= committed_summaries(rev, [controller_of(k) for k in entry["data"]])
     return Point(name, params, summaries)
+
+
+def committed_summaries(rev: str, controllers: Sequence[str], repo: Path = Path(".")) -> dict[str, dict]:
+    """Each controller's ``reports/summary/{controller}.json`` in commit ``rev`` (an experiment is a
+    commit; its summaries are committed outputs), where the commit holds it."""
+    found = {}
+    for controller in controllers:
+        shown = subprocess.run(["git", "show", f"{rev}:{SUMMARY_DIR}{controller}.json"], cwd=repo,
+                               capture_output=True, text=True)  # fmt: skip
+        if shown.returncode == 0:
+            found[controller] = json.loads(shown.stdout)
+    return found
 
 
 def read_points(listing: list[dict], baseline: bool = True) -> list[Point]:
@@ -78,13 +96,13 @@ def read_points(listing: list[dict], baseline: bool = True) -> list[Point]:
         if commit.get("rev") == "workspace":
             continue
         if baseline and commit.get("data") and not commit.get("error"):
-            points.append(_point(commit.get("name") or commit["rev"][:7], commit["data"]))
+            points.append(_point(commit.get("name") or commit["rev"][:7], commit["data"], commit["rev"]))
         for experiment in commit.get("experiments") or []:
             if (experiment.get("executor") or {}).get("state", "success") != "success":
                 continue
             for rev in experiment.get("revs") or []:
                 if rev.get("data") and not rev.get("error"):
-                    points.append(_point(rev.get("name") or rev["rev"][:7], rev["data"]))
+                    points.append(_point(rev.get("name") or rev["rev"][:7], rev["data"], rev["rev"]))
     return points
 
 
@@ -188,6 +206,8 @@ def sweep_table(result: dict, display: dict[str, str] | None = None) -> str:
              "|---|" + ("---|" if split else "") + "---|" + "---:|" * len(models)]  # fmt: skip
     for row in result["values"]:
         names = ", ".join(result["points"][row])
+        if len(names) > 60:  # a line stays readable: the names are in the json
+            names = f"{len(result['points'][row])} experiments"
         label = f"{row[0]} | {row[1]}" if split else f"{row}"
         lines.append(f"| {label} | {names} | " + " | ".join(str(result["cells"][row][m]) for m in models) + " |")
     if "all" in result["cells"]:
