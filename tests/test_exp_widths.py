@@ -4,7 +4,6 @@ README's options fits 120 columns and names the changed params and every model's
 
 import re
 import shutil
-import subprocess
 import sys
 
 import yaml

@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from multinav.config import combination_grid
+
 BASELINES = ("gain", "transformer", "edgeconv", "mlp")
 SEED_SD = 0.017
 """Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
