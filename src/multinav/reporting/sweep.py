@@ -10,12 +10,12 @@ Each experiment is a commit holding its ``reports/summary/{arch}.json`` (the eva
 summaries) and ``reports/headline.json`` (their successes, the metrics file), so ``dvc exp show
 --json`` lists every point with the key's value in ``params.yaml``, and the commit gives every
 model's summary (experiments of older commits have the summaries as metrics themselves). This
-module reads that listing, groups the points by the key's value and writes one line per value, one column per model. Several points at one value (seeds at a data
-share, say) give the mean, the sample standard deviation and their count. Seeds are the only
-other keys pooled so: points that also differ in another key that changes results (a scenario
-count, a second data share) get lines of their own, named by those keys, and no line "all".
-Queued, running and failed experiments are left out: ``dvc exp show`` gives them their
-baseline's metrics.
+module reads that listing, groups the points by the key's value and writes one line per value, one
+column per model. Several points at one value (seeds at a data share, say) give the mean, the
+sample standard deviation and their count. Seeds are the only other keys pooled so: points that
+also differ in another key that changes results (a scenario count, a second data share) get lines
+of their own, named by those keys, and no line "all". Queued, running and failed experiments are
+left out: ``dvc exp show`` gives them their baseline's metrics.
 """
 
 from __future__ import annotations
