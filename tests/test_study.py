@@ -12,7 +12,7 @@ from multinav.reporting.study import comparisons, references, study_points, writ
 REPO_PARAMS = {"expert": {"solver": "policy", "policy": "original"}, "label": {"keep_every": 1},
                "train": {"teacher": "expert", "init": None}, "architectures": {"agnn": {}},
                "mine": {"enabled": False}, "evaluate": {"scenarios_per_combination": 200},
-               "sample": {"test": [{"vehicles": 1, "obstacles": 0, "scenarios": 500}]}}  # fmt: skip
+               "sample": {"test": {"v1_o0": 500}, "train": {"v1_o0": 1500, "v2_o1": 596}}}  # fmt: skip
 
 
 def variant(root, name, success, samples, scenes, keep=1, arch_options=None, epochs=20):
@@ -36,14 +36,20 @@ def summaries(root):
                                                        "collisions_per_m": 0.02}))  # fmt: skip
 
 
-def test_points_are_the_published_agnn_variants_with_a_training_record(tmp_path):
+def test_points_are_the_published_agnn_variants(tmp_path):
     variant(tmp_path, "few_scenes", 0.40, 250_000, 2_000)
     variant(tmp_path, "many_scenes", 0.60, 252_000, 20_000, keep=10)
     variant(tmp_path, "geometry", 0.94, 250_000, 2_000, arch_options={"edge_geometry": True})  # a deviation
-    (tmp_path / "no_record" / "summary").mkdir(parents=True)
+    (tmp_path / "no_summary" / "summary").mkdir(parents=True)
+    variant(tmp_path, "distilled", 0.36, 0, 0)
+    (tmp_path / "distilled" / "training.json").unlink()  # a variant without its training record
+    raw = yaml.safe_load((tmp_path / "distilled" / "params.yaml").read_text())
+    raw["expert"]["solver"], raw["train"]["teacher"] = "slsqp_fd", "original"
+    (tmp_path / "distilled" / "params.yaml").write_text(yaml.safe_dump(raw))
     points = study_points(tmp_path)
-    assert [p.name for p in points] == ["few_scenes", "many_scenes"]
-    assert points[1].keep_every == 10 and points[1].per_row == 200 and points[1].labels.startswith("teacher")
+    assert [p.name for p in points] == ["distilled", "few_scenes", "many_scenes"]
+    assert points[2].keep_every == 10 and points[2].per_row == 200 and points[2].labels.startswith("teacher")
+    assert (points[0].scenes, points[0].samples, points[0].epochs) == (1500 + 596, None, None)  # its params' grid
 
     (tmp_path / "s").mkdir()
     summaries(tmp_path / "s")
@@ -51,6 +57,10 @@ def test_points_are_the_published_agnn_variants_with_a_training_record(tmp_path)
     assert any("10x the distinct scenes" in line and "0.600 against 0.400" in line and "+0.200" in line
                for line in lines)  # fmt: skip
     assert any("`many_scenes`, reaches 0.600, above every baseline" in line for line in lines)
+    # the same targets (the released controls) from 10x the scenes, but driven by another: said so
+    (pair,) = [line for line in lines if "`many_scenes`" in line and "`distilled`" in line]
+    assert "0.600 (3+ rows 0.500) against 0.360 (0.260)" in pair and "+0.240" in pair
+    assert "does not tell scenes from state distribution apart" in pair
 
 
 def test_a_difference_within_seed_noise_separates_nothing(tmp_path):
