@@ -140,6 +140,22 @@ def test_a_moved_checkout_keeps_its_artifacts_in_its_own_folder(tmp_path):
         assert (Path(uri) / "note.txt").read_text() == "first"
 
 
+def test_no_experiment_of_the_store_points_outside_the_repository(tmp_path):
+    """A store first opened in a profile's checkout (runs/default) got MLflow's Default experiment
+    there; the next opening re-points it at the store's own mlruns/."""
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n")
+    checkout = tmp_path / "runs" / "default"
+    checkout.mkdir(parents=True)
+    (checkout / "dvc.yaml").write_text("stages: {}\n")
+    (checkout / "note.txt").write_text("first")
+    _log_run(checkout, "from the checkout")
+    assert not (tmp_path / "runs" / "default" / "mlflow.db").exists()  # the repository's store
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    homes = {e.name: e.artifact_location for e in client.search_experiments(view_type=mlflow.entities.ViewType.ALL)}
+    assert set(homes) == {"Default", "probe"}
+    assert all(home.removeprefix("file://").startswith(str(tmp_path / "mlruns") + "/") for home in homes.values()), homes
+
+
 def test_a_finished_training_resumed_opens_no_run_and_logs_nothing(params, tmp_path, monkeypatch):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)

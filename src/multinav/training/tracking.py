@@ -59,8 +59,9 @@ def open_experiment(mlflow, name: str) -> str:
     """Point ``mlflow`` at the store and make ``name`` the active experiment, created with its
     artifacts in the store's ``mlruns/{name}``; returns its id.
 
-    An experiment whose artifacts were under another ``mlruns/`` (the checkout moved) is moved to
-    this one's, with its runs, so new artifacts never go to the old folder."""
+    Every experiment of the store whose artifacts lie outside the store's ``mlruns/`` (the checkout
+    moved, or MLflow made its Default experiment where the store was first opened) is moved there,
+    with its runs, so no experiment points outside the repository."""
     uri = tracking_uri()
     mlflow.set_tracking_uri(uri)
     db = _sqlite_file(uri)
@@ -69,14 +70,14 @@ def open_experiment(mlflow, name: str) -> str:
     home = db.parent / "mlruns" / name
     client = mlflow.MlflowClient(tracking_uri=uri)
     experiment = client.get_experiment_by_name(name)
-    if experiment is None:
-        experiment_id = client.create_experiment(name, artifact_location=str(home))
-    else:
-        experiment_id = experiment.experiment_id
-        old = experiment.artifact_location.removeprefix("file://")
-        if "/mlruns/" in old and not old.startswith(str(db.parent / "mlruns") + "/"):
-            new = str(db.parent / "mlruns" / old.rsplit("/mlruns/", 1)[1])
-            _relocate(db, experiment_id, old, new)
+    experiment_id = (client.create_experiment(name, artifact_location=str(home)) if experiment is None
+                     else experiment.experiment_id)  # fmt: skip
+    for other in client.search_experiments(view_type=mlflow.entities.ViewType.ALL):  # Default and deleted ones too
+        old = other.artifact_location.removeprefix("file://")
+        if not old.startswith(str(db.parent / "mlruns") + "/"):
+            # Default was made wherever the store was first opened (a runs/ checkout, say): its home is here
+            tail = old.rsplit("/mlruns/", 1)[1] if "/mlruns/" in old else other.experiment_id
+            _relocate(db, other.experiment_id, old, str(db.parent / "mlruns" / tail))
     mlflow.set_experiment(experiment_id=experiment_id)
     return experiment_id
 
