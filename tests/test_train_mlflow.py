@@ -153,7 +153,8 @@ def test_no_experiment_of_the_store_points_outside_the_repository(tmp_path):
     client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     homes = {e.name: e.artifact_location for e in client.search_experiments(view_type=mlflow.entities.ViewType.ALL)}
     assert set(homes) == {"Default", "probe"}
-    assert all(home.removeprefix("file://").startswith(str(tmp_path / "mlruns") + "/") for home in homes.values()), homes
+    inside = str(tmp_path / "mlruns") + "/"
+    assert all(home.removeprefix("file://").startswith(inside) for home in homes.values()), homes
 
 
 def test_a_finished_training_resumed_opens_no_run_and_logs_nothing(params, tmp_path, monkeypatch):
