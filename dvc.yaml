@@ -351,3 +351,4 @@ metrics:   # committed variants (multinav variant), beside the main run in `dvc 
   - reports/variants/slsqp_fd_distilled/summary
   - reports/variants/slsqp_fd_edge_geometry/summary
   - reports/variants/slsqp_fd_edge_geometry_crowd/summary
+  - reports/variants/teacher_scenes10x_keep10/summary

@@ -170,7 +170,9 @@ def variant_command(args: argparse.Namespace) -> int:
     from multinav.reporting.variants import save_variant
 
     try:
-        imitation = args.imitation if args.imitation.is_file() else None
+        if args.imitation is not None and not args.imitation.is_file():
+            raise ValueError(f"{args.imitation}: no such file")
+        imitation = args.imitation
         out = save_variant(args.name, args.params, args.metrics, imitation=imitation, models=args.models,
                            labels=args.labels)
     except (ValueError, OSError) as err:
@@ -334,7 +336,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="lower-case letters, digits and underscores, e.g. edge_geometry")
     p.add_argument("--params", type=Path, default=Path("params.yaml"), help="the params of the run")
     p.add_argument("--metrics", type=Path, default=Path("reports/metrics"), help="its per-combination metrics")
-    p.add_argument("--imitation", type=Path, default=Path("reports/imitation.json"), help="its validation losses")
+    p.add_argument("--imitation", type=Path, default=None,
+                   help="its validation losses (reports/imitation.json of a run whose report stage ran)")
     p.add_argument("--models", type=Path, default=None,
                    help="its training folders ({arch}/best.pt, e.g. data/models): weights shipped to the variant")
     p.add_argument("--labels", type=Path, default=None,
