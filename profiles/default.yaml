@@ -46,10 +46,10 @@ label:
   steps: 120      # 60 left half the runs short of their goal: no model learnt to stop
   trajectories_per_shard: 16
 
-train:
-  max_epochs: 12
-  batch_size: 128
-  lr_patience: 3
+train:           # small batches and a quick plateau schedule: 12 epochs of 128 left every model at 0.0 on v1_o0
+  max_epochs: 30
+  batch_size: 64
+  lr_patience: 2
   early_stop: 6
 
 evaluate:
