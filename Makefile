@@ -25,7 +25,7 @@ env: $(BIN)/.installed
 # the root (params.yaml, dvc.lock, reports/) is never written.
 repro: env
 	$(BIN)/multinav checkout $(PROFILE)
-	cd runs/$(PROFILE) && PATH="$(CURDIR)/$(BIN):$$PATH" dvc repro
+	cd runs/$(PROFILE) && PATH="$(CURDIR)/$(BIN):$$PATH" multinav repro
 
 # One pytest worker per CPU (pytest-xdist); each test file stays on one worker, so its module
 # fixtures are built once.

@@ -11,8 +11,7 @@ import argparse
 from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
-from multinav.training.labels import teacher_set
-from multinav.training.mining import mine_rounds
+from multinav.training.mined import write_unmined
 
 
 def main() -> None:
@@ -25,9 +24,12 @@ def main() -> None:
 
     params = load_stage_params(args.params, "mine", arch=args.arch)
     if not (params.mine.enabled and args.arch in params.mine.architectures):
-        mine_rounds(args.arch, params, None, "", args.out)
+        write_unmined(args.out)  # before torch is imported: a stage that is off costs its start-up alone
         print(f"mine {args.arch}: off (mine.enabled, mine.architectures)")
         return
+    from multinav.training.labels import teacher_set
+    from multinav.training.mining import mine_rounds
+
     bounds = (params.world.pedal_max, params.world.steer_max)
     data, data_hash = teacher_set(args.labels, params.train.seed, params.train.teacher, bounds)
     summary = mine_rounds(args.arch, params, data, data_hash, args.out)

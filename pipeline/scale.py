@@ -13,18 +13,13 @@ import argparse
 import time
 from pathlib import Path
 
-from tqdm import tqdm
-
-from multinav.config import load_stage_params
-from multinav.data.scenarios import read_scenarios
-from multinav.evaluation.controllers import controller_names, flat_metrics, log_evaluation, summary_lines
-from multinav.evaluation.scale import evaluate_scale
+from multinav.config import CONTROLLER_NAMES, load_stage_params
 from multinav.files import METRIC_DIGITS, write_json
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--arch", required=True, help="a registry architecture or 'pursuit'")
+    parser.add_argument("--arch", required=True, choices=CONTROLLER_NAMES)
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--scenarios", type=Path, default=Path("data/scenarios/scale.parquet"))
     parser.add_argument("--model", type=Path, help="checkpoint file or folder (trained archs)")
@@ -34,8 +29,6 @@ def main() -> None:
     args = parser.parse_args()
 
     params = load_stage_params(args.params, "scale")
-    if args.arch not in controller_names():
-        parser.error(f"unknown architecture {args.arch!r}; choose one of {', '.join(controller_names())}")
     scale = params.scale
     runs = {}
     for name, filtered, out in (("scale", False, args.metrics), ("scale_filtered", True, args.filtered)):
@@ -50,6 +43,12 @@ def main() -> None:
         print(f"scale@{args.arch}: {why}; wrote {{}} to {out}")
     if not runs:
         return
+    from tqdm import tqdm  # torch and the models only now: a controller that is off costs its start-up alone
+
+    from multinav.data.scenarios import read_scenarios
+    from multinav.evaluation.controllers import flat_metrics, log_evaluation, summary_lines
+    from multinav.evaluation.scale import evaluate_scale
+
     rows = read_scenarios(args.scenarios)
     metrics = {}
     for name, (filtered, out) in runs.items():

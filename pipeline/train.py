@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
+from multinav.data.labels import LabelError
 from multinav.models.checkpoint import CheckpointError
 from multinav.training.run import run_training, training_inputs
 
@@ -26,10 +27,10 @@ def main() -> None:
     args = parser.parse_args()
 
     params = load_stage_params(args.params, "train", arch=args.arch)
-    data, data_hash, extra = training_inputs(params, args.arch, args.labels, args.mined)
     try:
+        data, data_hash, extra = training_inputs(params, args.arch, args.labels, args.mined)
         run_training(args.arch, params, data, data_hash, args.out, labels_path=str(args.labels), extra=extra)
-    except CheckpointError as err:  # one line that names the file and the remedy
+    except (CheckpointError, LabelError) as err:  # one line that names the file and the remedy
         parser.exit(1, f"train@{args.arch}: {err}\n")
 
 

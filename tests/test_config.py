@@ -185,9 +185,10 @@ def test_the_independent_sampler_has_no_crowd_limit(raw):
 @pytest.mark.parametrize("key, value, message", [
     (("evaluate", "combinations"), ["v1_o0", "v9_o9"], "evaluate.combinations: v9_o9 not in sample.test"),
     (("report", "figure_combination"), "v9_o9", "report.figure_combination: v9_o9 is not evaluated"),
-    (("report", "attention_index"), 20, "report.attention_index: 20, but v3_o2 has 20 evaluated scenarios"),
+    (("report", "attention_index"), 10, "report.attention_index: 10, but v3_o2 has 10 evaluated scenarios"),
 ])
 def test_references_between_blocks_must_resolve(raw, key, value, message):
+    raw["sample"]["test"]["v3_o2"] = 10  # not the default profile's count: a count of the test's own
     raw[key[0]][key[1]] = value
     assert message in _error(raw)
 
@@ -373,3 +374,10 @@ def test_a_stage_computes_on_omp_num_threads_threads_one_when_unset(tmp_path, se
     bad = subprocess.run([sys.executable, "-c", code], env={**env, "OMP_NUM_THREADS": "many"}, capture_output=True,
                          text=True)  # fmt: skip
     assert bad.returncode == 2 and "OMP_NUM_THREADS='many' is not a thread count" in bad.stderr
+
+
+def test_the_controller_names_of_the_params_are_the_registry_s_and_pursuit():
+    from multinav.config import CONTROLLER_NAMES
+    from multinav.evaluation.controllers import controller_names
+
+    assert sorted(CONTROLLER_NAMES) == sorted(controller_names())

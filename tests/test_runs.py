@@ -1,8 +1,11 @@
 """A profile runs in its own checkout, runs/{profile}/, and leaves the committed run at the root as it
 was; two runs of the same params on one machine give the same bytes, through the real ``dvc`` CLI."""
 
+import os
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -108,4 +111,55 @@ def test_make_repro_names_the_checkout_it_runs_in():
     recipe = subprocess.run(["make", "-n", "repro", "PROFILE=medium"], cwd=REPO, capture_output=True, text=True)
     lines = recipe.stdout.splitlines()
     assert any(line.endswith("multinav checkout medium") for line in lines), recipe.stdout
-    assert any(line.startswith("cd runs/medium && ") and line.endswith("dvc repro") for line in lines)
+    assert any(line.startswith("cd runs/medium && ") and line.endswith("multinav repro") for line in lines)
+
+
+def _stage(name, deps, out):
+    """A stage that logs its start and end times (s) to times/{name} and writes ``out``."""
+    script = (f"import time; t = time.time(); time.sleep(2); open('{out}', 'w').write('{name}'); "
+              f"open('times/{name}', 'w').write(f'{{t}} {{time.time()}}')")  # fmt: skip
+    return {"cmd": f'python -c "{script}"', "deps": deps, "outs": [out]}
+
+
+def test_multinav_repro_runs_the_trainings_side_by_side_and_leaves_the_pipeline_up_to_date(tmp_path):
+    sh, dvc = git_dvc_repo(tmp_path)
+    (tmp_path / "times").mkdir()
+    stages = {"label": _stage("label", [], "labels.txt")}
+    for arch in ("agnn", "gain", "mlp"):
+        stages[f"train@{arch}"] = _stage(arch, ["labels.txt"], f"{arch}.txt")
+    stages["report"] = _stage("report", ["agnn.txt", "gain.txt", "mlp.txt"], "report.txt")
+    # a foreach group as in the pipeline: train@{arch}
+    group = {"foreach": ["agnn", "gain", "mlp"], "do": {
+        "cmd": stages["train@agnn"]["cmd"].replace("agnn", "${item}"), "deps": ["labels.txt"], "outs": ["${item}.txt"]}}
+    dvc_yaml = {"stages": {"label": stages["label"], "train": group, "report": stages["report"]}}
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump(dvc_yaml, sort_keys=False))
+    (tmp_path / ".gitignore").write_text("times/\nmlflow.db\nmlruns/\n")
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "a pipeline of three trainings")
+
+    out = sh(sys.executable, "-m", "multinav", "repro", "--jobs", "2")
+    assert "[train@gain]" in out and "[train@agnn]" in out  # the lanes' lines, each named
+    spans = {p.name: tuple(map(float, p.read_text().split())) for p in (tmp_path / "times").iterdir()}
+    assert set(spans) == {"label", "agnn", "gain", "mlp", "report"}
+    (a0, a1), (g0, g1) = spans["agnn"], spans["gain"]
+    assert a0 < g1 and g0 < a1  # two trainings at once
+    trained = [end for name, (_, end) in spans.items() if name != "report"]
+    assert spans["label"][1] <= min(a0, g0) and spans["report"][0] >= max(trained)
+    assert "Data and pipelines are up to date" in sh(dvc, "status")
+
+
+def test_a_failed_training_stops_multinav_repro_before_the_stages_after_it(tmp_path):
+    sh, dvc = git_dvc_repo(tmp_path)
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump({"stages": {
+        "label": {"cmd": "echo labels > labels.txt", "outs": ["labels.txt"]},
+        "train": {"foreach": ["agnn", "mlp"], "do": {"cmd": "python -c \"import sys; sys.exit('${item}' == 'mlp')\" "
+                  "&& echo ${item} > ${item}.txt", "deps": ["labels.txt"], "outs": ["${item}.txt"]}},
+        "report": {"cmd": "cat agnn.txt mlp.txt > report.txt", "deps": ["agnn.txt", "mlp.txt"], "outs": ["report.txt"]},
+    }}))  # fmt: skip
+    (tmp_path / ".gitignore").write_text("mlflow.db\nmlruns/\n")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+    failed = subprocess.run([sys.executable, "-m", "multinav", "repro", "--jobs", "2"], cwd=tmp_path,
+                            capture_output=True, text=True, env=env)  # fmt: skip
+    assert failed.returncode == 1
+    assert "failed: train@mlp" in failed.stderr
+    assert (tmp_path / "agnn.txt").is_file() and not (tmp_path / "report.txt").exists()

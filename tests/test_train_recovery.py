@@ -7,6 +7,7 @@ import subprocess
 import yaml
 from dvc_repo import git_dvc_repo
 from test_label_stage import REPO, make_inputs
+from test_runs import _project
 
 from multinav.expert.labeling import run_labeling
 from multinav.models.checkpoint import load_checkpoint
@@ -42,3 +43,25 @@ def test_a_corrupt_best_checkpoint_names_a_remedy_that_works(tmp_path):
     model, meta = load_checkpoint(best)
     assert meta["architecture"] == "mlp" and meta["extra"]["epoch"] >= 1
     assert "Running stage" not in sh(dvc, "repro", "train@mlp")  # and the stage is up to date
+
+
+def test_a_corrupt_label_shard_names_a_remedy_that_works(tmp_path):
+    sh, dvc = _project(tmp_path / "p")
+    root = tmp_path / "p"
+    sh(dvc, "repro", "-q", "train@mlp")
+    shard = sorted((root / "data" / "labels").glob("v*_o*-*.parquet"))[0]
+    good = shard.read_bytes()
+    shard.write_bytes(good[: len(good) // 2])
+
+    failed = subprocess.run([dvc, "repro", "--single-item", "--force", "train@mlp"], cwd=root,
+                            capture_output=True, text=True)  # fmt: skip
+    assert failed.returncode != 0
+    assert "Traceback" not in failed.stderr
+    (line,) = [ln for ln in failed.stderr.splitlines() if "unreadable label shard" in ln]
+    assert shard.name in line
+    rerun = re.search(r"`(dvc repro [^`]+)`", line).group(1)
+
+    sh(*shlex.split(rerun.replace("dvc", dvc, 1)))  # the remedy, as written
+    assert shard.read_bytes() == good
+    sh(dvc, "repro", "-q", "--single-item", "--force", "train@mlp")
+    assert "Running stage" not in sh(dvc, "repro", "train@mlp")

@@ -289,12 +289,24 @@ def checkout_command(args: argparse.Namespace) -> int:
     except ConfigError as err:
         print(err, file=sys.stderr)
         return 2
-    print(f"{path}: profile {args.name}; run it with `cd {path.relative_to(Path(args.root).resolve())} && dvc repro`")
+    where = path.relative_to(Path(args.root).resolve())
+    print(f"{path}: profile {args.name}; run it with `cd {where} && multinav repro`")
     return 0
+
+
+def repro_command(args: argparse.Namespace) -> int:
+    """dvc repro here, with the trainings run side by side, one per CPU: the same results, sooner."""
+    from multinav.runs import repro
+
+    if args.jobs is not None and args.jobs < 1:
+        print(f"--jobs {args.jobs}: give a count of 1 or more", file=sys.stderr)
+        return 2
+    return repro(args.path, args.jobs)
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "checkout": checkout_command,
+    "repro": repro_command,
     "render": render_command,
     "label": label_command,
     "compare": compare_command,
@@ -319,6 +331,9 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("checkout", help=checkout_command.__doc__)
     p.add_argument("name", help="a file name in profiles/ without .yaml")
     p.add_argument("--root", default=".", help="the repository (default: here)")
+    p = sub.add_parser("repro", help=repro_command.__doc__)
+    p.add_argument("--jobs", type=int, default=None, help="trainings at once (default: one per CPU)")
+    p.add_argument("--path", default=".", help="the checkout (default: here)")
     p = sub.add_parser("compare", help=compare_command.__doc__)
     p.add_argument("metrics", nargs="+", help="NAME=FILE pairs of per-combination metrics JSON")
     p.add_argument("--lead", default="agnn", help="the model checked against all the others")

@@ -575,7 +575,9 @@ class ReportParams(Block):
 
 
 # ----------------------------------------------------------------------------------------- scale
-ControllerName = Literal[(*TRAINABLE_ARCHITECTURES, "original", "pursuit")]
+CONTROLLER_NAMES = (*TRAINABLE_ARCHITECTURES, "original", "pursuit")
+"""Every controller a closed-loop stage runs: the trained ones, the released checkpoint, pursuit."""
+ControllerName = Literal[CONTROLLER_NAMES]
 
 
 class ArenaParams(Block):
@@ -863,6 +865,7 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "evaluate": ("evaluate", "world"),
     "curve": ("evaluate", "world"),
     "study": (),
+    "headline": (),
     "runtime": ("runtime", "expert", "world"),
     "sample_scale": ("sample.seed", "sample.layout", "scale"),
     "scale": ("scale", "evaluate", "world"),

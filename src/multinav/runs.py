@@ -1,7 +1,7 @@
 """A profile's run in a checkout of its own, ``runs/{profile}/``, so the committed run stays put.
 
 The repository's root holds the committed run: its ``params.yaml``, ``dvc.lock``, ``reports/`` and
-shipped models. ``make repro`` (``multinav checkout PROFILE``, then ``dvc repro`` there) runs a
+shipped models. ``make repro`` (``multinav checkout PROFILE``, then :func:`repro` there) runs a
 profile in ``runs/{profile}/``, a git worktree that the repository ignores:
 
 - it holds the current commit and the work tree's changes to tracked files (``git stash create``),
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from multinav.config import ConfigError
@@ -68,3 +69,75 @@ def checkout(profile: str, root: str | Path = ".") -> Path:
                    cwd=path, check=True, capture_output=True)  # fmt: skip
     apply_profile(profile, path / "params.yaml", path / "profiles")
     return path
+
+
+TRAINING_COST = ("gain", "transformer", "agnn", "agnn_no_concat", "agnn_no_unet", "edgeconv", "mlp")
+"""The trainings from the longest to the shortest (seconds per epoch on the default profile), the
+order in which :func:`repro` hands them to its lanes."""
+
+
+def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> int:
+    """Run ``cmd``, printing its output line by line prefixed with ``stage``; returns its status."""
+    with subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as proc:
+        for line in proc.stdout:
+            for part in line.rstrip("\n").split("\r")[-1:]:  # a progress bar's last state only
+                with lock:
+                    print(f"[{stage}] {part}", flush=True)
+    return proc.returncode
+
+
+def repro(path: str | Path = ".", jobs: int | None = None) -> int:
+    """``dvc repro`` in the checkout at ``path``, its trainings ``jobs`` at a time (default: one per
+    CPU); returns the exit status.
+
+    DVC runs one stage at a time, and a training holds one thread (:mod:`multinav.threads`), so on
+    2 cores half the machine would idle through them. Here, first everything the trainings read is
+    reproduced (``dvc repro mine``: validate, sample, label and mining), then each ``train@{arch}``
+    runs with ``dvc repro --single-item`` in one of ``jobs`` lanes (DVC releases its lock while a
+    stage's command runs, ``--wait-for-lock`` waits for the short moments it holds it), then
+    ``dvc repro`` does the rest. Every stage runs exactly as ``dvc repro`` alone would run it, on
+    one thread: the results are the same bytes."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    path = Path(path).resolve()
+    dvc = [sys.executable, "-m", "dvc"]
+    jobs = max(1, jobs or os.cpu_count() or 1)
+    listed = subprocess.run([*dvc, "stage", "list", "--name-only"], cwd=path, capture_output=True, text=True)
+    if listed.returncode:
+        print(listed.stderr.strip() or listed.stdout.strip(), file=sys.stderr)
+        return listed.returncode
+    names = listed.stdout.split()
+    trainings = [f"train@{a}" for a in TRAINING_COST if f"train@{a}" in names]
+    trainings += sorted(n for n in names if n.startswith("train@") and n not in trainings)
+    upstream = "mine" if any(n.startswith("mine@") for n in names) else "label"
+    if subprocess.run([*dvc, "repro", upstream], cwd=path).returncode:
+        return 1
+    _open_store(path)  # before two trainings at once would both create it
+    lock = threading.Lock()
+    with ThreadPoolExecutor(jobs) as pool:
+        statuses = dict(zip(trainings, pool.map(
+            lambda stage: _stream(stage, [*dvc, "--wait-for-lock", "repro", "--single-item", stage], path, lock),
+            trainings)))  # fmt: skip
+    failed = [stage for stage, status in statuses.items() if status]
+    if failed:
+        print(f"failed: {', '.join(failed)} (their output above); nothing after them ran", file=sys.stderr)
+        return 1
+    return subprocess.run([*dvc, "repro"], cwd=path).returncode
+
+
+def _open_store(path: Path) -> None:
+    """Create the MLflow store and the trainings' experiment, from ``path``'s point of view."""
+    import os
+
+    import mlflow
+
+    from multinav.training import tracking
+    from multinav.training.run import EXPERIMENT
+
+    here = Path.cwd()
+    os.chdir(path)
+    try:
+        tracking.open_experiment(mlflow, EXPERIMENT)
+    finally:
+        os.chdir(here)

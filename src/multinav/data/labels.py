@@ -280,19 +280,24 @@ def labels_digest(directory: Path) -> str:
     return digest.hexdigest()
 
 
+class LabelError(ValueError):
+    """A label folder that cannot be read: the message names the file and the remedy."""
+
+
 def read_label_table(directory: Path) -> pa.Table:
     files = label_files(directory)
     if not files:
-        raise FileNotFoundError(f"{directory}: no label shards (v*_o*-*.parquet); run `dvc repro label`")
+        raise LabelError(f"{directory}: no label shards (v*_o*-*.parquet); run `dvc repro label`")
     tables = []
     for path in files:
         try:
             table = pq.read_table(path)
         except (OSError, pa.ArrowInvalid) as err:
-            raise ValueError(f"{path}: unreadable label shard ({err}); `dvc repro label` relabels "
+            raise LabelError(f"{path}: unreadable label shard ({err}); `dvc repro label` relabels "
                              "it") from err
         if not table.schema.equals(LABEL_SCHEMA, check_metadata=False):
-            raise ValueError(f"{path}: not a label shard (schema differs from LABEL_SCHEMA)")
+            raise LabelError(f"{path}: not a label shard (schema differs from LABEL_SCHEMA); `dvc repro "
+                             "label` relabels it")
         tables.append(table)
     return pa.concat_tables(tables)
 

@@ -82,6 +82,13 @@ def imitation_loss(
     return loss, labels.shape[0]
 
 
+def adam(model: torch.nn.Module, cfg: TrainParams, fused: bool = True) -> torch.optim.Adam:
+    """The training's Adam. ``fused`` updates every tensor in one kernel: the same algorithm, rounded
+    otherwise, and as deterministic; on the CPU it saves about a quarter of a batch-64 step, which
+    the per-tensor loop spends in Python (``bench/train_throughput.py`` measures both)."""
+    return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=fused)
+
+
 @torch.no_grad()
 def evaluate_loss(
     model: torch.nn.Module, data: ImitationSet, cfg: TrainParams, device: torch.device
@@ -142,7 +149,7 @@ def train_model(
     out_dir = Path(out_dir)
     device = pick_device(cfg.device)
     model.to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = adam(model, cfg)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
     )

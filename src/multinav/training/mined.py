@@ -9,15 +9,26 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from multinav.config import MineParams
-from multinav.training.dataset import ImitationSet
-from multinav.training.labels import imitation_set_from_table, with_teacher
+from multinav.files import write_json
+
+if TYPE_CHECKING:
+    from multinav.training.dataset import ImitationSet
 
 SUMMARY = "summary.json"
+
+
+def write_unmined(directory: str | Path) -> dict:
+    """The summary of a ``mine@{arch}`` that is off: no rounds. Imports no torch, so a stage that
+    is off costs its start-up alone."""
+    summary = {"mined": False, "rounds": []}
+    write_json(Path(directory) / SUMMARY, summary)
+    return summary
 
 
 def mined_samples(directory: str | Path, seed: int, *, teacher: str, bounds: tuple[float, float]
@@ -39,6 +50,8 @@ def mined_set(files: list[Path], seed: int, *, teacher: str, bounds: tuple[float
     as the labels' are: with ``original`` the mined states, too, are imitated with the released
     checkpoint's controls (the distillation test at the states near the learner's own contacts).
     The hash is the files'; the teacher is in the labels' hash it is joined with."""
+    from multinav.training.labels import imitation_set_from_table, with_teacher
+
     if not files:
         return None, ""
     digest = hashlib.sha256(b"".join(hashlib.sha256(f.read_bytes()).digest() for f in files)).hexdigest()

@@ -34,7 +34,7 @@ from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
 from multinav.files import atomic_write, write_json
 from multinav.training.dataset import ImitationSet
-from multinav.training.mined import SUMMARY, combined_hash, mined_set
+from multinav.training.mined import SUMMARY, combined_hash, mined_set, write_unmined
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
@@ -191,9 +191,7 @@ def mine_rounds(arch: str, params: Params, data: ImitationSet, data_hash: str, o
     bounds = (params.world.pedal_max, params.world.steer_max)
     settings = mining_settings(params, arch)
     if not (cfg.enabled and arch in cfg.architectures):
-        summary = {"mined": False, "rounds": []}
-        write_json(out_dir / SUMMARY, summary)
-        return summary
+        return write_unmined(out_dir)
     stamp = out_dir / "settings.json"
     if out_dir.exists() and (not stamp.is_file() or json.loads(stamp.read_text()) != settings):
         log(f"mine {arch}: {out_dir} holds other settings; starting afresh")
