@@ -63,6 +63,23 @@ def test_points_are_the_published_agnn_variants(tmp_path):
     assert "does not tell scenes from state distribution apart" in pair
 
 
+def test_the_same_scenes_driven_by_teacher_or_expert_tell_the_state_distribution_apart(tmp_path):
+    variant(tmp_path, "teacher", 0.30, 250_000, 2_096)
+    variant(tmp_path, "distilled", 0.36, 0, 0)
+    (tmp_path / "distilled" / "training.json").unlink()  # its scenes: its params' grid, 1500 + 596
+    raw = yaml.safe_load((tmp_path / "distilled" / "params.yaml").read_text())
+    raw["expert"]["solver"], raw["train"]["teacher"] = "slsqp_fd", "original"
+    (tmp_path / "distilled" / "params.yaml").write_text(yaml.safe_dump(raw))
+    variant(tmp_path, "teacher_fewer", 0.20, 250_000, 1_000)  # other scenes: no pair with distilled
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    lines = comparisons(study_points(tmp_path), references(tmp_path / "s"))
+    (pair,) = [line for line in lines if "state distribution alone" in line]
+    assert "`teacher`" in pair and "`distilled`" in pair and "`teacher_fewer`" not in pair
+    assert "On the same 2,096 scenes" in pair and "0.300 (3+ rows 0.200) against 0.360 (0.260)" in pair
+    assert "-0.060" in pair
+
+
 def test_a_difference_within_seed_noise_separates_nothing(tmp_path):
     variant(tmp_path, "few_scenes", 0.420, 250_000, 2_000)
     variant(tmp_path, "many_scenes", 0.425, 250_000, 20_000, keep=10)

@@ -133,7 +133,8 @@ def study_table(points: list[Point], refs: dict[str, dict]) -> str:
 
 def comparisons(points: list[Point], refs: dict[str, dict]) -> list[str]:
     """Sentences that the points support, each with its numbers: pairs at (about) equal samples
-    that differ in distinct scenes, and where the best point stands between the baselines and the
+    that differ in distinct scenes, pairs on the same scenes that differ in who drove the states,
+    and where the best point stands between the baselines and the
     released checkpoint. A difference below :data:`SEED_SD` is called what it is: no separation."""
     found = []
     for a in points:
@@ -159,6 +160,18 @@ def comparisons(points: list[Point], refs: dict[str, dict]) -> list[str]:
                              f"`{a.name}` ({a.labels}, {_count(a.scenes)} scenes): {verdict}. The two also differ "
                              "in who drove the states (the teacher, or the expert), so this pair alone does not "
                              "tell scenes from state distribution apart.")  # fmt: skip
+    for a in points:
+        for b in points:
+            if (released_targets(a) and released_targets(b) and "rollouts" in b.labels and "rollouts" not in a.labels
+                    and a.scenes == b.scenes and a.keep_every == b.keep_every and a.start == b.start):  # fmt: skip
+                delta = b.success - a.success
+                verdict = ("within seed noise: who drove the states does not matter here" if abs(delta) < SEED_SD
+                           else f"a change of {delta:+.3f}")  # fmt: skip
+                found.append(f"On the same {_count(a.scenes)} scenes with the released checkpoint's controls as "
+                             f"targets in both, the states the teacher drove itself (`{b.name}`) give mean success "
+                             f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
+                             f"({a.success_3plus:.3f}) for the states the expert drove (`{a.name}`): {verdict}. "
+                             "The pair differs in the state distribution alone.")  # fmt: skip
     if points and "original" in refs:
         best = max(points, key=lambda p: p.success)
         baselines = [refs[b]["success"] for b in BASELINES if b in refs]
