@@ -117,7 +117,7 @@ def test_make_repro_names_the_checkout_it_runs_in():
 def _stage(name, deps, out):
     """A stage that logs its start and end times (s) to times/{name} and writes ``out``."""
     script = (f"import time; t = time.time(); time.sleep(2); open('{out}', 'w').write('{name}'); "
-              f"open('times/{name}', 'w').write(f'{{t}} {{time.time()}}')")  # fmt: skip
+              f"open('times/{name}', 'w').write(f'{{t}} {{time.time()}}'); print('done: {name}')")  # fmt: skip
     return {"cmd": f'python -c "{script}"', "deps": deps, "outs": [out]}
 
 
@@ -138,7 +138,7 @@ def test_multinav_repro_runs_the_trainings_side_by_side_and_leaves_the_pipeline_
     sh("git", "commit", "-qm", "a pipeline of three trainings")
 
     out = sh(sys.executable, "-m", "multinav", "repro", "--jobs", "2")
-    assert "[train@gain]" in out and "[train@agnn]" in out  # the lanes' lines, each named
+    assert "[train@gain] done: gain" in out and "[train@agnn] done: agnn" in out  # each lane's lines, named
     spans = {p.name: tuple(map(float, p.read_text().split())) for p in (tmp_path / "times").iterdir()}
     assert set(spans) == {"label", "agnn", "gain", "mlp", "report"}
     (a0, a1), (g0, g1) = spans["agnn"], spans["gain"]

@@ -115,10 +115,12 @@ def repro(path: str | Path = ".", jobs: int | None = None) -> int:
         return 1
     _open_store(path)  # before two trainings at once would both create it
     lock = threading.Lock()
+
+    def lane(stage: str) -> int:
+        return _stream(stage, [*dvc, "--wait-for-lock", "repro", "--quiet", "--single-item", stage], path, lock)
+
     with ThreadPoolExecutor(jobs) as pool:
-        statuses = dict(zip(trainings, pool.map(
-            lambda stage: _stream(stage, [*dvc, "--wait-for-lock", "repro", "--single-item", stage], path, lock),
-            trainings)))  # fmt: skip
+        statuses = dict(zip(trainings, pool.map(lane, trainings)))
     failed = [stage for stage, status in statuses.items() if status]
     if failed:
         print(f"failed: {', '.join(failed)} (their output above); nothing after them ran", file=sys.stderr)
