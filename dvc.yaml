@@ -319,12 +319,16 @@ stages:
           cache: false
 
   study:          # why the A-GNN as published falls short at this scale: the committed variants' points
-    cmd: PYTHONPATH=src python pipeline/study.py --variants reports/variants --summary reports/summary --out reports/study/README.md --figure reports/figures/training_gap.png
+    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:
       - pipeline/study.py
       - src/multinav/reporting/study.py
       - reports/variants
       - reports/summary
+    params:
+      - sample.train      # the committed run's training: its scenes, kept states and schedule
+      - label.keep_every
+      - train
     outs:
       - reports/study/README.md:
           cache: false
@@ -352,3 +356,4 @@ metrics:   # committed variants (multinav variant), beside the main run in `dvc 
   - reports/variants/slsqp_fd_edge_geometry/summary
   - reports/variants/slsqp_fd_edge_geometry_crowd/summary
   - reports/variants/teacher_scenes10x_keep10/summary
+  - reports/variants/teacher_scenes1x/summary

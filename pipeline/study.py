@@ -1,7 +1,7 @@
 """Stage `study`: why the A-GNN as published falls short at this scale, from the committed variants.
 
-Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json} and the committed run's
-reports/summary/; writes the study's markdown and figure (src/multinav/reporting/study.py).
+Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json}, the committed run's
+reports/summary/ and its training grid and schedule (params.yaml); writes the study's markdown and figure (src/multinav/reporting/study.py).
 """
 
 from __future__ import annotations
@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.reporting.study import write_study
+from multinav.config import load_stage_params
+from multinav.reporting.study import CommittedRun, schedule_of, write_study
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--variants", type=Path, default=Path("reports/variants"))
     parser.add_argument("--summary", type=Path, default=Path("reports/summary"))
     parser.add_argument("--out", type=Path, default=Path("reports/study/README.md"))
@@ -22,7 +24,11 @@ def main() -> None:
     for folder in (args.variants, args.summary):
         if not folder.is_dir():
             parser.error(f"{folder}: no such folder")
-    print(write_study(args.variants, args.summary, args.out, args.figure), end="")
+    params = load_stage_params(args.params, "study")
+    committed = CommittedRun(scenes=sum(c.scenarios for c in params.sample.train),
+                             keep_every=params.label.keep_every,
+                             schedule=schedule_of(params.train.model_dump(mode="json")))  # fmt: skip
+    print(write_study(args.variants, args.summary, args.out, args.figure, committed), end="")
 
 
 if __name__ == "__main__":

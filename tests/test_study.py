@@ -80,6 +80,25 @@ def test_the_same_scenes_driven_by_teacher_or_expert_tell_the_state_distribution
     assert "-0.060" in pair
 
 
+def test_teacher_labels_trained_like_the_committed_run_tell_labels_from_training(tmp_path):
+    from multinav.reporting.study import CommittedRun, schedule_of
+
+    variant(tmp_path, "teacher", 0.43, 250_000, 2_096)
+    variant(tmp_path, "teacher_other_schedule", 0.43, 250_000, 2_096)
+    raw = yaml.safe_load((tmp_path / "teacher_other_schedule" / "params.yaml").read_text())
+    raw["train"]["max_epochs"] = 50
+    (tmp_path / "teacher_other_schedule" / "params.yaml").write_text(yaml.safe_dump(raw))
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")  # the committed A-GNN: 0.42
+    committed = CommittedRun(scenes=2_096, keep_every=1, schedule=schedule_of(REPO_PARAMS["train"]))
+    lines = comparisons(study_points(tmp_path), references(tmp_path / "s"), committed)
+    (line,) = [ln for ln in lines if "committed A-GNN on the expert's labels" in ln]
+    assert "`teacher`" in line and "0.430 (3+ rows 0.330) against 0.420 (0.320)" in line
+    assert "within seed noise" in line and "not in the labels but in the training" in line
+    assert not any("committed A-GNN on the expert's labels" in ln
+                   for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")))  # no committed run given
+
+
 def test_a_difference_within_seed_noise_separates_nothing(tmp_path):
     variant(tmp_path, "few_scenes", 0.420, 250_000, 2_000)
     variant(tmp_path, "many_scenes", 0.425, 250_000, 20_000, keep=10)

@@ -864,7 +864,7 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
               "mine.architectures", "mine.samples_from.{arch}"),
     "evaluate": ("evaluate", "world"),
     "curve": ("evaluate", "world"),
-    "study": (),
+    "study": ("sample.train", "label.keep_every", "train"),
     "headline": (),
     "runtime": ("runtime", "expert", "world"),
     "sample_scale": ("sample.seed", "sample.layout", "scale"),

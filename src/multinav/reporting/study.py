@@ -44,6 +44,23 @@ class Point:
     start: str
     per_row: int
     """Test scenarios per combination evaluated."""
+    schedule: tuple = ()
+    """The ``train`` block but for the targets and the starting weights, as sorted items."""
+
+
+@dataclass(frozen=True)
+class CommittedRun:
+    """What the committed run's A-GNN was trained on and how: its scenes, kept states and schedule."""
+
+    scenes: int
+    keep_every: int
+    schedule: tuple
+
+
+def schedule_of(train: dict) -> tuple:
+    """The training schedule a point shares with another: the ``train`` block without the targets
+    (``teacher``), the starting weights (``init``) and what keeps snapshots."""
+    return tuple(sorted((k, v) for k, v in train.items() if k not in ("teacher", "init", "snapshot_every")))
 
 
 def label_source(params: dict) -> str:
@@ -87,6 +104,7 @@ def study_points(variants_dir: Path) -> list[Point]:
             collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
             per_row=(params["evaluate"].get("scenarios_per_combination")
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
+            schedule=schedule_of(params["train"]),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 
@@ -131,10 +149,10 @@ def study_table(points: list[Point], refs: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def comparisons(points: list[Point], refs: dict[str, dict]) -> list[str]:
+def comparisons(points: list[Point], refs: dict[str, dict], committed: CommittedRun | None = None) -> list[str]:
     """Sentences that the points support, each with its numbers: pairs at (about) equal samples
     that differ in distinct scenes, pairs on the same scenes that differ in who drove the states,
-    and where the best point stands between the baselines and the
+    a teacher point trained like the ``committed`` run's A-GNN against that model, and where the best point stands between the baselines and the
     released checkpoint. A difference below :data:`SEED_SD` is called what it is: no separation."""
     found = []
     for a in points:
@@ -172,6 +190,21 @@ def comparisons(points: list[Point], refs: dict[str, dict]) -> list[str]:
                              f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
                              f"({a.success_3plus:.3f}) for the states the expert drove (`{a.name}`): {verdict}. "
                              "The pair differs in the state distribution alone.")  # fmt: skip
+    if committed is not None and "agnn" in refs:
+        ours = refs["agnn"]
+        for b in points:
+            if ("rollouts" in b.labels and b.start == "scratch" and b.scenes == committed.scenes
+                    and b.keep_every == committed.keep_every and b.schedule == committed.schedule):  # fmt: skip
+                delta = b.success - ours["success"]
+                verdict = ("within seed noise: at this volume and budget the training reaches the same level "
+                           "whichever labels it imitates, the released function's own among them: the gap is not in "
+                           "the labels but in the training, its volume, budget or recipe" if abs(delta) < SEED_SD
+                           else f"a change of {delta:+.3f}")  # fmt: skip
+                found.append(f"On the committed run's {_count(committed.scenes)} scenes with its schedule, the "
+                             f"released checkpoint's own rollouts as labels (`{b.name}`) give mean success "
+                             f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {ours['success']:.3f} "
+                             f"({ours['success_3plus']:.3f}) for the committed A-GNN on the expert's labels: "
+                             f"{verdict}.")  # fmt: skip
     if points and "original" in refs:
         best = max(points, key=lambda p: p.success)
         baselines = [refs[b]["success"] for b in BASELINES if b in refs]
@@ -220,7 +253,8 @@ def study_figure(points: list[Point], refs: dict[str, dict], path: Path) -> Path
     return path
 
 
-def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path) -> str:
+def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
+                committed: CommittedRun | None = None) -> str:  # fmt: skip
     """The study's markdown at ``out`` and its figure at ``figure``; returns the markdown."""
     points, refs = study_points(variants_dir), references(summary_dir)
     text = "\n\n".join([
@@ -232,7 +266,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path) 
         f"![success against samples, scenes and sample passes]({os.path.relpath(figure, out.parent)})",
         study_table(points, refs),
         "## What the points show" if points else "No study point is committed yet.",
-        *[f"- {line}" for line in comparisons(points, refs)],
+        *[f"- {line}" for line in comparisons(points, refs, committed)],
     ]) + "\n"  # fmt: skip
     study_figure(points, refs, figure)
     out.parent.mkdir(parents=True, exist_ok=True)
