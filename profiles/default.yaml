@@ -46,11 +46,11 @@ label:
   steps: 120      # 60 left half the runs short of their goal: no model learnt to stop
   trajectories_per_shard: 16
 
-train:           # small batches and a quick plateau schedule: 12 epochs of 128 left every model at 0.0 on v1_o0
-  max_epochs: 30
+train:           # batch 64, a patient schedule: 30 epochs at patience 2 left GAIN, TransformerConv and the
+  max_epochs: 60 # ablations below 0.8 alone without obstacles, each loss still falling when it stopped
   batch_size: 64
-  lr_patience: 2
-  early_stop: 6
+  lr_patience: 5
+  early_stop: 12
 
 evaluate:
   scenarios_per_combination: null
