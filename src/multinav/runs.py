@@ -20,6 +20,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 from multinav.config import ConfigError
@@ -111,21 +112,37 @@ def repro(path: str | Path = ".", jobs: int | None = None) -> int:
     trainings = [f"train@{a}" for a in TRAINING_COST if f"train@{a}" in names]
     trainings += sorted(n for n in names if n.startswith("train@") and n not in trainings)
     upstream = "mine" if any(n.startswith("mine@") for n in names) else "label"
+    started = time.perf_counter()
     if subprocess.run([*dvc, "repro", upstream], cwd=path).returncode:
         return 1
+    phases = {f"dvc repro {upstream}": time.perf_counter() - started}
     _open_store(path)  # before two trainings at once would both create it
-    lock = threading.Lock()
+    lock, seconds = threading.Lock(), {}
 
     def lane(stage: str) -> int:
-        return _stream(stage, [*dvc, "--wait-for-lock", "repro", "--quiet", "--single-item", stage], path, lock)
+        tic = time.perf_counter()
+        status = _stream(stage, [*dvc, "--wait-for-lock", "repro", "--quiet", "--single-item", stage], path, lock)
+        seconds[stage] = time.perf_counter() - tic
+        return status
 
+    tic = time.perf_counter()
     with ThreadPoolExecutor(jobs) as pool:
         statuses = dict(zip(trainings, pool.map(lane, trainings)))
+    phases[f"{len(trainings)} trainings in {jobs} lanes"] = time.perf_counter() - tic
     failed = [stage for stage, status in statuses.items() if status]
     if failed:
         print(f"failed: {', '.join(failed)} (their output above); nothing after them ran", file=sys.stderr)
         return 1
-    return subprocess.run([*dvc, "repro"], cwd=path).returncode
+    tic = time.perf_counter()
+    status = subprocess.run([*dvc, "repro"], cwd=path).returncode
+    phases["dvc repro (the rest)"] = time.perf_counter() - tic
+    print("multinav repro: " + "; ".join(f"{name} {_minutes(t)}" for name, t in phases.items())
+          + " (" + ", ".join(f"{stage} {_minutes(seconds[stage])}" for stage in trainings) + ")")  # fmt: skip
+    return status
+
+
+def _minutes(seconds: float) -> str:
+    return f"{int(seconds // 60)} min {seconds % 60:02.0f} s"
 
 
 def _open_store(path: Path) -> None:
