@@ -1,7 +1,8 @@
 """Stage `study`: why the A-GNN as published falls short at this scale, from the committed variants.
 
 Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json}, the committed run's
-reports/summary/ and its training grid and schedule (params.yaml); writes the study's markdown and figure (src/multinav/reporting/study.py).
+reports/summary/ and its training grid and schedule (params.yaml); writes the study's markdown
+and figure (src/multinav/reporting/study.py).
 """
 
 from __future__ import annotations
