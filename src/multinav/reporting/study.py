@@ -153,7 +153,8 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
     """Sentences that the points support, each with its numbers: pairs at (about) equal samples
     that differ in distinct scenes, pairs on the same scenes that differ in who drove the states,
     a teacher point trained like the ``committed`` run's A-GNN against that model, and where the
-    best point stands between the baselines and the released checkpoint. A difference below :data:`SEED_SD` is called what it is: no separation."""
+    best point stands between the baselines and the released checkpoint. A difference below
+    :data:`SEED_SD` is called what it is: no separation."""
     found = []
     for a in points:
         for b in points:
