@@ -22,10 +22,11 @@ $(BIN)/.installed: pyproject.toml requirements.lock
 env: $(BIN)/.installed
 
 # The profile runs in runs/$(PROFILE)/, a git worktree the repository ignores: the committed run at
-# the root (params.yaml, dvc.lock, reports/) is never written.
+# the root (params.yaml, dvc.lock, reports/) is never written. The run is committed there, on a
+# detached HEAD, so that `dvc exp` in runs/$(PROFILE) compares against it.
 repro: env
 	$(BIN)/multinav checkout $(PROFILE)
-	cd runs/$(PROFILE) && PATH="$(CURDIR)/$(BIN):$$PATH" multinav repro
+	cd runs/$(PROFILE) && PATH="$(CURDIR)/$(BIN):$$PATH" multinav repro --commit
 
 # One pytest worker per CPU (pytest-xdist); each test file stays on one worker, so its module
 # fixtures are built once.

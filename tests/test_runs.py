@@ -75,6 +75,10 @@ def repo(tmp_path):
 
 def test_a_profile_runs_in_its_own_checkout_and_the_root_stays_clean(repo):
     root, sh = repo
+    (root / "reports").mkdir()
+    (root / "reports" / "headline.json").write_text('{"mlp": 0.4}')  # the committed run's result
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "its result")
     committed = (root / "params.yaml").read_bytes()
     path = checkout("default", root)
     assert path == root / "runs" / "default"
@@ -85,13 +89,26 @@ def test_a_profile_runs_in_its_own_checkout_and_the_root_stays_clean(repo):
     assert repository_root(path / "pipeline") == root  # MLflow's store is the repository's
     assert repository_root(path / ".dvc" / "tmp" / "exps" / "tmpabc") == root
 
-    (path / "dvc.lock").write_text("schema: '2.0'\nstages: {}\n")  # what a run there left
+    # the profile's params are committed there, on a detached HEAD: experiments there compare against them
+    head = sh("git", "rev-parse", "HEAD").strip()
+    def there(*args):
+        return subprocess.run(["git", *args], cwd=path, capture_output=True, text=True).stdout.strip()
+
+    assert there("status", "--short") == "" and there("rev-parse", "HEAD~1") == head
+    assert sh("git", "rev-parse", "HEAD").strip() == head and sh("git", "status", "--short") == ""
+
+    # what a run there left: a lock listing one tracked output (a metrics file) and one in data/
+    lock = {"schema": "2.0", "stages": {"evaluate@mlp": {"cmd": "x", "outs": [
+        {"path": "reports/headline.json", "md5": "0", "size": 1}, {"path": "data/eval/mlp", "md5": "1", "size": 1}]}}}
+    (path / "dvc.lock").write_text(yaml.safe_dump(lock))
+    (path / "reports" / "headline.json").write_text('{"mlp": 0.9}')
     (path / "data").mkdir()
     (path / "data" / "kept").write_text("labels")
     (root / "dvc.yaml").write_text((root / "dvc.yaml").read_text() + "# changed, not committed\n")
     checkout("default", root)
     assert (path / "dvc.yaml").read_text().endswith("# changed, not committed\n")  # the work tree's change
-    assert (path / "dvc.lock").read_text() == "schema: '2.0'\nstages: {}\n"
+    assert yaml.safe_load((path / "dvc.lock").read_text()) == lock
+    assert (path / "reports" / "headline.json").read_text() == '{"mlp": 0.9}'  # the run's, not the root's
     assert (path / "data" / "kept").read_text() == "labels"
     assert yaml.safe_load((path / "params.yaml").read_text())["profile"] == "default"
 
@@ -112,7 +129,7 @@ def test_make_repro_names_the_checkout_it_runs_in():
     recipe = subprocess.run(["make", "-n", "repro", "PROFILE=medium"], cwd=REPO, capture_output=True, text=True)
     lines = recipe.stdout.splitlines()
     assert any(line.endswith("multinav checkout medium") for line in lines), recipe.stdout
-    assert any(line.startswith("cd runs/medium && ") and line.endswith("multinav repro") for line in lines)
+    assert any(line.startswith("cd runs/medium && ") and line.endswith("multinav repro --commit") for line in lines)
 
 
 def _stage(name, deps, out):
@@ -165,4 +182,7 @@ def test_a_failed_training_stops_multinav_repro_before_the_stages_after_it(tmp_p
                             capture_output=True, text=True, env=env)  # fmt: skip
     assert failed.returncode == 1
     assert "failed: train@mlp" in failed.stderr
+    refused = subprocess.run([sys.executable, "-m", "multinav", "repro", "--commit"], cwd=tmp_path,
+                             capture_output=True, text=True, env=env)  # fmt: skip
+    assert refused.returncode == 2 and "is not a profile's checkout (runs/PROFILE)" in refused.stderr
     assert (tmp_path / "agnn.txt").is_file() and not (tmp_path / "report.txt").exists()

@@ -301,7 +301,7 @@ def repro_command(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         print(f"--jobs {args.jobs}: give a count of 1 or more", file=sys.stderr)
         return 2
-    return repro(args.path, args.jobs)
+    return repro(args.path, args.jobs, commit_run=args.commit)
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
@@ -334,6 +334,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("repro", help=repro_command.__doc__)
     p.add_argument("--jobs", type=int, default=None, help="trainings at once (default: one per CPU)")
     p.add_argument("--path", default=".", help="the checkout (default: here)")
+    p.add_argument("--commit", action="store_true", help="in runs/PROFILE: commit the run there (make repro)")
     p = sub.add_parser("compare", help=compare_command.__doc__)
     p.add_argument("metrics", nargs="+", help="NAME=FILE pairs of per-combination metrics JSON")
     p.add_argument("--lead", default="agnn", help="the model checked against all the others")

@@ -8,11 +8,14 @@ profile in ``runs/{profile}/``, a git worktree that the repository ignores:
   with the profile applied to its ``params.yaml``;
 - its DVC cache is the root's, and its MLflow runs go to the root's store
   (:func:`multinav.training.tracking.repository_root` looks through ``runs/``);
-- a second checkout brings it to the current commit and keeps its ``data/`` and ``dvc.lock``, so
-  ``dvc repro`` there reruns only what the new commit changes.
+- the profile's ``params.yaml`` is committed there, on its detached HEAD (no branch moves), and
+  ``make repro`` commits the run's results on top (``multinav repro --commit``): experiments
+  run there (``dvc exp run``) compare against that run, their params diff is the keys they set;
+- a second checkout brings it to the current commit and keeps its ``data/``, ``dvc.lock`` and the
+  results it holds, so ``dvc repro`` there reruns only what the new commit changes.
 
-``git -C runs/medium status`` after ``make repro PROFILE=medium`` lists what the rerun of the
-committed profile did not reproduce byte for byte.
+``git -C runs/medium diff main --stat`` after ``make repro PROFILE=medium`` lists what the rerun
+of the committed profile did not reproduce byte for byte.
 """
 
 from __future__ import annotations
@@ -58,9 +61,13 @@ def checkout(profile: str, root: str | Path = ".") -> Path:
             raise ConfigError(f"{path} is a checkout of another repository: move it away")
         lock = path / "dvc.lock"
         kept = lock.read_bytes() if lock.is_file() else None
+        results = _tracked_outputs(path)
         _git(path, "checkout", "--quiet", "--detach", "--force", rev)
-        if kept is not None:
-            lock.write_bytes(kept)  # what was run there: dvc repro reruns only what changed
+        if kept is not None:  # what was run there: dvc repro reruns only what the new commit changes
+            lock.write_bytes(kept)
+        for name, data in results.items():
+            (path / name).parent.mkdir(parents=True, exist_ok=True)
+            (path / name).write_bytes(data)
     elif path.exists() and any(path.iterdir()):
         raise ConfigError(f"{path} exists and is not a worktree of this repository: move it away")
     else:
@@ -69,7 +76,33 @@ def checkout(profile: str, root: str | Path = ".") -> Path:
     subprocess.run([sys.executable, "-m", "dvc", "cache", "dir", "--local", str(root / ".dvc" / "cache")],
                    cwd=path, check=True, capture_output=True)  # fmt: skip
     apply_profile(profile, path / "params.yaml", path / "profiles")
+    if _git(path, "status", "--porcelain", "--", "params.yaml"):
+        commit(path, f"multinav checkout {profile}: {rev[:12]} with profiles/{profile}.yaml applied", "params.yaml")
     return path
+
+
+def commit(path: Path, message: str, *names: str) -> None:
+    """Commit ``names`` (every tracked file that changed, if none is named) in the checkout at
+    ``path``, on its detached HEAD: no branch moves. Experiments run there (``dvc exp``) compare
+    against this commit, the profile's params and, after ``make repro``, its run."""
+    _git(path, "add", *(names or ("--update",)))
+    _git(path, "-c", "user.name=multinav", "-c", "user.email=multinav@localhost", "commit", "--quiet",
+         "--no-verify", "-m", message)  # fmt: skip
+
+
+def _tracked_outputs(path: Path) -> dict[str, bytes]:
+    """The files of the checkout at ``path`` that git tracks and its ``dvc.lock`` lists as stage
+    outputs (metrics, reports, shipped weights), as they are: the run's results, which a checkout
+    of another commit would replace with that commit's."""
+    import yaml
+
+    lock = path / "dvc.lock"
+    if not lock.is_file():
+        return {}
+    stages = (yaml.safe_load(lock.read_text()) or {}).get("stages", {})
+    outs = sorted({o["path"] for stage in stages.values() for o in stage.get("outs", [])})
+    tracked = _git(path, "ls-files", "--", *outs).splitlines() if outs else []
+    return {name: (path / name).read_bytes() for name in tracked if (path / name).is_file()}
 
 
 TRAINING_COST = ("gain", "transformer", "agnn", "agnn_no_concat", "agnn_no_unet", "edgeconv", "mlp")
@@ -87,9 +120,10 @@ def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> int:
     return proc.returncode
 
 
-def repro(path: str | Path = ".", jobs: int | None = None) -> int:
+def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = False) -> int:
     """``dvc repro`` in the checkout at ``path``, its trainings ``jobs`` at a time (default: one per
-    CPU); returns the exit status.
+    CPU); returns the exit status. With ``commit_run`` (a profile's checkout only) a run that
+    succeeded is committed there (:func:`commit`), so that experiments compare against it.
 
     DVC runs one stage at a time, and a training holds one thread (:mod:`multinav.threads`), so on
     2 cores half the machine would idle through them. Here, first everything the trainings read is
@@ -102,6 +136,10 @@ def repro(path: str | Path = ".", jobs: int | None = None) -> int:
     from concurrent.futures import ThreadPoolExecutor
 
     path = Path(path).resolve()
+    if commit_run and path.parent.name != RUNS:
+        print(f"{path} is not a profile's checkout (runs/PROFILE): nothing there is committed by a run",
+              file=sys.stderr)  # fmt: skip
+        return 2
     dvc = [sys.executable, "-m", "dvc"]
     jobs = max(1, jobs or os.cpu_count() or 1)
     listed = subprocess.run([*dvc, "stage", "list", "--name-only"], cwd=path, capture_output=True, text=True)
@@ -138,6 +176,8 @@ def repro(path: str | Path = ".", jobs: int | None = None) -> int:
     phases["dvc repro (the rest)"] = time.perf_counter() - tic
     print("multinav repro: " + "; ".join(f"{name} {_minutes(t)}" for name, t in phases.items())
           + " (" + ", ".join(f"{stage} {_minutes(seconds[stage])}" for stage in trainings) + ")")  # fmt: skip
+    if commit_run and status == 0 and _git(path, "status", "--porcelain", "--untracked-files=no"):
+        commit(path, f"multinav repro: the run of profile {path.name}")
     return status
 
 
