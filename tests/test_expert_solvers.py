@@ -33,7 +33,7 @@ def problems(seed, n, m, horizon, count):
 
 
 # ------------------------------------------------------------------------------ the box
-@pytest.mark.parametrize("name", SOLVERS)
+@pytest.mark.parametrize("name", [s for s in SOLVERS if s != "policy"])  # a controller: test_label_teacher.py
 @pytest.mark.parametrize("n, m", [(1, 0), (2, 2), (3, 1)])
 def test_every_solver_stays_inside_the_box(name, n, m):
     solver = make_solver(name, SPEC, NARROW_LOWER, NARROW_UPPER)

@@ -200,7 +200,8 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
     text = build_report(params, metrics, empty, empty, empty, tmp_path / "out", variants_dir=variant.parent).read_text()
     assert "## Beyond the paper: 8 to 50 vehicles" in text
     assert "Every model's graph here was gated at 10 m (`scale.radius`)." in text
-    assert "- this run: labels by `slsqp_fd`, at most 30 epochs, every model as published" in text
+    epochs = params.train.max_epochs
+    assert f"- this run: labels by `slsqp_fd`, at most {epochs} epochs, every model as published" in text
     assert "- geometry: labels by `ipopt`, at most 5 epochs, `edge_geometry: true` for agnn" in text
     same = next(line for line in text.splitlines() if line.startswith("| A-GNN | ") and line.count("|") == 5)
     assert len(set(same.strip("| ").split(" | ")[1:])) == 1  # the paper's rows as ours: one mean thrice

@@ -24,8 +24,8 @@ def _project(root):
     sh, dvc = git_dvc_repo(root)
     for name in ("src", "pipeline", "profiles"):
         shutil.copytree(REPO / name, root / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
-    shutil.copy(REPO / "dvc.yaml", root / "dvc.yaml")
-    shutil.copy(REPO / ".gitignore", root / ".gitignore")
+    for name in ("dvc.yaml", ".gitignore", ".dvcignore"):  # .dvcignore: bytecode leaves source hashes alone
+        shutil.copy(REPO / name, root / name)
     raw = default_params_raw(root)
     two = [{"vehicles": 1, "obstacles": 0, "scenarios": 2}, {"vehicles": 2, "obstacles": 1, "scenarios": 2}]
     raw["sample"]["train"], raw["sample"]["test"] = two, two

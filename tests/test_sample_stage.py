@@ -109,8 +109,8 @@ def test_dvc_repro_sample_on_a_fresh_clone(repo_root, tmp_path):
     train = read_scenarios(clone / "data/scenarios/train.parquet")
     test = read_scenarios(clone / "data/scenarios/test.parquet")
     params = yaml.safe_load((clone / "params.yaml").read_text())["sample"]
-    assert len(train) == sum(c["scenarios"] for c in params["train"])
-    assert len(test) == sum(c["scenarios"] for c in params["test"])
+    assert len(train) == sum(params["train"].values())  # the grids: {v{N}_o{M}: count}
+    assert len(test) == sum(params["test"].values())
     assert (clone / "dvc.lock").exists()
     # bytecode that later stages write into hashed source folders changes nothing DVC sees
     cache = clone / "src/multinav/expert/__pycache__"

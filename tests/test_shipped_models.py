@@ -75,19 +75,25 @@ def test_multinav_evaluate_on_the_shipped_file_gives_the_training_checkpoints_me
     assert set(json.loads(outputs["best"])) == {"v1_o1", "v2_o0"}
 
 
-def _assert_ships_the_run(shipped: list[Path], metrics_dir: Path, params, labels: str) -> None:
+def _assert_ships_the_run(shipped: list[Path], metrics_dir: Path, params, labels: str | None) -> None:
     """Every trained architecture with metrics in ``metrics_dir`` is shipped, each file slim and
     carrying the run's label hash, train block and model settings."""
-    from multinav.config import TRAINABLE_ARCHITECTURES
+    from multinav.config import TRAINABLE_ARCHITECTURES, TrainParams
+
+    wanted = params.train.model_dump(mode="json", exclude={"snapshot_every"})  # what a checkpoint records
+    defaults = TrainParams().model_dump(mode="json")
 
     evaluated = {p.stem for p in metrics_dir.glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
     assert {p.stem for p in shipped} == evaluated
     for path in shipped:
         _, meta = load_checkpoint(path)
         assert set(meta["extra"]) == set(SHIPPED_EXTRA), path
-        assert meta["extra"]["data_hash"] == labels, path
+        assert labels is None or meta["extra"]["data_hash"] == labels, path
         assert meta["model_params"] == params.model_for(path.stem), path
-        assert meta["extra"]["train_config"] == params.train.model_dump(mode="json"), path
+        saved = meta["extra"]["train_config"]
+        assert saved == {k: v for k, v in wanted.items() if k in saved}, path
+        # keys that came after the training (train.init) are at the value that changes nothing
+        assert all(wanted[k] == defaults[k] for k in set(wanted) - set(saved)), path
 
 
 def test_the_committed_shipped_models_are_the_committed_runs():
@@ -111,8 +117,12 @@ def test_the_committed_variants_shipped_models_are_their_runs():
         variant = folder.parent
         shipped = sorted(folder.glob("*.pt"))
         assert shipped, variant.name
-        imitation = json.loads((variant / "imitation.json").read_text())
-        labels = combined_hash(imitation["labels_sha256"], imitation.get("mined_sha256", ""))
+        if (variant / "imitation.json").is_file():
+            imitation = json.loads((variant / "imitation.json").read_text())
+            labels = combined_hash(imitation["labels_sha256"], imitation.get("mined_sha256", ""))
+        else:  # no report stage ran for it (a study point): its training record, and no label hash to check
+            assert (variant / "training.json").is_file(), variant.name
+            labels = None
         _assert_ships_the_run(shipped, variant / "metrics", load_params(variant / "params.yaml"), labels)
 
 
