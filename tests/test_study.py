@@ -88,6 +88,10 @@ def test_teacher_labels_trained_like_the_committed_run_tell_labels_from_training
     raw = yaml.safe_load((tmp_path / "teacher_other_schedule" / "params.yaml").read_text())
     raw["train"]["max_epochs"] = 50
     (tmp_path / "teacher_other_schedule" / "params.yaml").write_text(yaml.safe_dump(raw))
+    variant(tmp_path, "other_teacher", 0.43, 250_000, 2_096)  # rollouts of another controller: not the released one
+    raw = yaml.safe_load((tmp_path / "other_teacher" / "params.yaml").read_text())
+    raw["expert"]["policy"] = "reports/models/mlp.pt"
+    (tmp_path / "other_teacher" / "params.yaml").write_text(yaml.safe_dump(raw))
     (tmp_path / "s").mkdir()
     summaries(tmp_path / "s")  # the committed A-GNN: 0.42
     committed = CommittedRun(scenes=2_096, keep_every=1, schedule=schedule_of(REPO_PARAMS["train"]))

@@ -44,7 +44,7 @@ class Point:
     start: str
     per_row: int
     """Test scenarios per combination evaluated."""
-    schedule: tuple = ()
+    schedule: tuple
     """The ``train`` block but for the targets and the starting weights, as sorted items."""
 
 
@@ -115,6 +115,11 @@ def released_targets(point: Point) -> bool:
     return "released checkpoint" in point.labels
 
 
+def teacher_driven(point: Point) -> bool:
+    """Whether a controller drove the point's states (``expert.solver: policy``), not the MPC expert."""
+    return "rollouts" in point.labels
+
+
 def references(summary_dir: Path) -> dict[str, dict]:
     """The committed run's summaries of the released checkpoint, its A-GNN and the baselines."""
     found = {}
@@ -181,7 +186,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                              "tell scenes from state distribution apart.")  # fmt: skip
     for a in points:
         for b in points:
-            if (released_targets(a) and released_targets(b) and "rollouts" in b.labels and "rollouts" not in a.labels
+            if (released_targets(a) and released_targets(b) and teacher_driven(b) and not teacher_driven(a)
                     and a.scenes == b.scenes and a.keep_every == b.keep_every and a.start == b.start):  # fmt: skip
                 delta = b.success - a.success
                 verdict = ("within seed noise: who drove the states does not matter here" if abs(delta) < SEED_SD
@@ -194,7 +199,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
     if committed is not None and "agnn" in refs:
         ours = refs["agnn"]
         for b in points:
-            if ("rollouts" in b.labels and b.start == "scratch" and b.scenes == committed.scenes
+            if (released_targets(b) and teacher_driven(b) and b.start == "scratch" and b.scenes == committed.scenes
                     and b.keep_every == committed.keep_every and b.schedule == committed.schedule):  # fmt: skip
                 delta = b.success - ours["success"]
                 verdict = ("within seed noise: at this volume and budget the training reaches the same level "
