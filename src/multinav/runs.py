@@ -20,6 +20,7 @@ of the committed profile did not reproduce byte for byte.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
@@ -114,9 +115,9 @@ def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> int:
     """Run ``cmd``, printing its output line by line prefixed with ``stage``; returns its status."""
     with subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as proc:
         for line in proc.stdout:
-            for part in line.rstrip("\n").split("\r")[-1:]:  # a progress bar's last state only
-                with lock:
-                    print(f"[{stage}] {part}", flush=True)
+            last = line.rstrip("\n").split("\r")[-1]  # a progress bar's last state only
+            with lock:
+                print(f"[{stage}] {last}", flush=True)
     return proc.returncode
 
 
@@ -132,7 +133,6 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
     stage's command runs, ``--wait-for-lock`` waits for the short moments it holds it), then
     ``dvc repro`` does the rest. Every stage runs exactly as ``dvc repro`` alone would run it, on
     one thread: the results are the same bytes."""
-    import os
     from concurrent.futures import ThreadPoolExecutor
 
     path = Path(path).resolve()
@@ -187,8 +187,6 @@ def _minutes(seconds: float) -> str:
 
 def _open_store(path: Path) -> None:
     """Create the MLflow store and the trainings' experiment, from ``path``'s point of view."""
-    import os
-
     import mlflow
 
     from multinav.training import tracking
