@@ -126,3 +126,27 @@ def test_the_stage_writes_the_table_and_the_figure(tmp_path):
     bad = subprocess.run([sys.executable, str(script), "--variants", str(tmp_path / "nowhere")],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "nowhere: no such folder" in bad.stderr
+
+
+def test_a_training_that_kept_snapshots_adds_its_budget_curve(tmp_path):
+    from multinav.reporting.study import RELEASED_SAMPLE_PASSES
+
+    variant(tmp_path / "v", "long", 0.50, 250_000, 2_096, epochs=30)
+    curve = {f"epoch_{e:03d}": {"epoch": e, "sample_passes": e * 200_000, "val_loss": 0.3 - e / 1000,
+                                "success": s, "success_3plus": s - 0.1, "train_loss": 0.2}
+             for e, s in [(20, 0.42), (10, 0.40), (30, 0.55)]}  # fmt: skip
+    (tmp_path / "v" / "long" / "metrics" / "curve").mkdir(parents=True)
+    (tmp_path / "v" / "long" / "metrics" / "curve" / "agnn.json").write_text(json.dumps(curve))
+    variant(tmp_path / "v", "short", 0.42, 250_000, 2_096)  # no snapshots: no curve
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    points = {p.name: p for p in study_points(tmp_path / "v")}
+    assert [s.epoch for s in points["long"].curve] == [10, 20, 30] and points["short"].curve == ()
+    lines = comparisons(list(points.values()), references(tmp_path / "s"))
+    (line,) = [ln for ln in lines if "Along `long`'s training" in ln]
+    share = 30 * 200_000 / RELEASED_SAMPLE_PASSES
+    assert "3 snapshots, epochs 10-30" in line and f"{share:.1%} of the released checkpoint's budget" in line
+    assert "from 0.400 to 0.550, with its peak 0.550 at epoch 30: a rise of +0.150" in line
+    text = write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md", tmp_path / "r" / "gap.png")
+    assert "## Success along a training" in text and "| `long` | 20 | 4.00 M | " in text
+    assert "`short` | 10" not in text

@@ -80,6 +80,22 @@ def test_a_variant_keeps_the_scale_grid_it_ran_and_the_report_names_its_column(r
     assert not (run / "reports" / "variants" / "broken").exists()
 
 
+def test_a_variant_keeps_the_training_curve_the_curve_stage_wrote(run):
+    curve = run / "run" / "metrics" / "curve"
+    curve.mkdir()
+    entry = {"epoch": 10, "sample_passes": 2_000_000, "success": 0.4, "success_3plus": 0.3, "val_loss": 0.25}
+    (curve / "agnn.json").write_text(json.dumps({"epoch_010": entry}))
+    (curve / "gain.json").write_text("{}")  # a training without snapshots
+    out = save_variant("long", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    assert sorted(p.name for p in (out / "metrics" / "curve").iterdir()) == ["agnn.json"]
+    assert json.loads((out / "metrics" / "curve" / "agnn.json").read_text()) == {"epoch_010": entry}
+    assert sorted(p.name for p in (out / "summary").iterdir()) == ["agnn.json"]  # a curve is no controller
+    (curve / "agnn.json").write_text(json.dumps({"epoch_010": {"success": 0.4}}))
+    with pytest.raises(ValueError, match="agnn.json: not a training curve"):
+        save_variant("broken", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
+    assert not (run / "reports" / "variants" / "broken").exists()
+
+
 def test_dvc_metrics_show_lists_the_variant_beside_the_main_run(run, repo_root):
     save_variant("edge_geometry", run / "run" / "params.yaml", run / "run" / "metrics", root=run)
     shutil.copy(repo_root / "params.yaml", run / "params.yaml")  # dvc.yaml's train stages come from it

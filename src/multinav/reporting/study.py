@@ -6,9 +6,13 @@ data/labels``) of the paper's A-GNN as published (no per-architecture option, no
 what the study varies: the label source (the ``slsqp_fd`` expert, or a trained controller through
 ``expert.solver: policy``), the volume (``sample.train``), the distinct scenes at a given volume
 (``label.keep_every``), the targets (``train.teacher``), the starting weights (``train.init``) and
-the schedule. The study writes a table of every point, a figure of closed-loop success against
-samples, distinct scenes and sample passes (the released checkpoint and the committed baselines
-as lines), and the comparisons the points allow, each computed from them.
+the schedule. A point whose training kept snapshots (``train.snapshot_every``, evaluated by the
+``curve`` stage and kept in the variant's ``metrics/curve/agnn.json``) adds its budget curve:
+closed-loop success at each snapshot against the sample passes so far. The study writes a table
+of every point and of every curve, a figure of closed-loop success against samples, distinct
+scenes and sample passes (the released checkpoint and the committed baselines as lines, the
+curves as lines through their snapshots), and the comparisons the points allow, each computed
+from them.
 """
 
 from __future__ import annotations
@@ -26,6 +30,20 @@ BASELINES = ("gain", "transformer", "edgeconv", "mlp")
 SEED_SD = 0.017
 """Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
 a difference below it separates nothing."""
+RELEASED_SAMPLE_PASSES = 66_056 * 4_096
+"""The released checkpoint's training budget, at most: its BatchNorm counter (66,056 batches)
+times the original's batch of 4,096 (ORIGINAL_IMPLEMENTATION.md section 5.3)."""
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One evaluated snapshot of a point's training (the ``curve`` stage's entry)."""
+
+    epoch: int
+    sample_passes: int
+    val_loss: float | None
+    success: float
+    success_3plus: float | None
 
 
 @dataclass(frozen=True)
@@ -46,6 +64,8 @@ class Point:
     """Test scenarios per combination evaluated."""
     schedule: tuple
     """The ``train`` block but for the targets and the starting weights, as sorted items."""
+    curve: tuple[Snapshot, ...] = ()
+    """Its evaluated snapshots in epoch order; empty when the training kept none."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +101,17 @@ def is_published_agnn(params: dict) -> bool:
     return not (params.get("architectures") or {}).get("agnn") and not (params.get("mine") or {}).get("enabled")
 
 
+def budget_curve(folder: Path) -> tuple[Snapshot, ...]:
+    """The A-GNN's evaluated snapshots in a variant's ``metrics/curve/agnn.json``, by epoch."""
+    path = Path(folder) / "metrics" / "curve" / "agnn.json"
+    if not path.is_file():
+        return ()
+    entries = json.loads(path.read_text()).values()
+    return tuple(sorted((Snapshot(epoch=e["epoch"], sample_passes=e["sample_passes"], val_loss=e.get("val_loss"),
+                                  success=e["success"], success_3plus=e.get("success_3plus"))
+                         for e in entries), key=lambda s: s.epoch))  # fmt: skip
+
+
 def study_points(variants_dir: Path) -> list[Point]:
     """Every committed variant of the paper's A-GNN as published, by sample passes. A variant with
     a training record (``training.json``, ``multinav variant --models --labels``) gives its samples,
@@ -104,7 +135,7 @@ def study_points(variants_dir: Path) -> list[Point]:
             collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
             per_row=(params["evaluate"].get("scenarios_per_combination")
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
-            schedule=schedule_of(params["train"]),
+            schedule=schedule_of(params["train"]), curve=budget_curve(folder),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 
@@ -152,6 +183,41 @@ def study_table(points: list[Point], refs: dict[str, dict]) -> str:
         lines.append(f"| {label} (committed run) | | | | | | | | | | {s['success']:.3f} | {s['success_3plus']:.3f} | "
                      f"{s['collisions_per_m']:.2e} |")  # fmt: skip
     return "\n".join(lines)
+
+
+def curve_table(points: list[Point]) -> str:
+    """Markdown: a line per evaluated snapshot of every point that kept some; empty without any."""
+    lines = []
+    for p in points:
+        for s in p.curve:
+            loss = "–" if s.val_loss is None else f"{s.val_loss:.4f}"
+            plus = "–" if s.success_3plus is None else f"{s.success_3plus:.3f}"
+            lines.append(f"| `{p.name}` | {s.epoch} | {_count(s.sample_passes)} | "
+                         f"{s.sample_passes / RELEASED_SAMPLE_PASSES:.1%} | {loss} | {s.success:.3f} | {plus} |")
+    if not lines:
+        return ""
+    return "\n".join(["| point | epoch | sample passes | of the released budget | validation loss | success | "
+                      "success 3+ |", "|---|---:|---:|---:|---:|---:|---:|", *lines])  # fmt: skip
+
+
+def curve_findings(points: list[Point]) -> list[str]:
+    """For every point with two or more snapshots: how its success moved along the training, and
+    how far the training got toward the released checkpoint's budget."""
+    found = []
+    for p in points:
+        if len(p.curve) < 2:
+            continue
+        first, last = p.curve[0], p.curve[-1]
+        peak = max(p.curve, key=lambda s: s.success)
+        moved = peak.success - first.success
+        verdict = ("within seed noise: success does not move with budget over this range" if abs(moved) < SEED_SD
+                   else f"a rise of {moved:+.3f} to its peak" if moved > 0 else f"a fall of {moved:+.3f}")
+        found.append(f"Along `{p.name}`'s training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
+                     f"{_count(first.sample_passes)} to {_count(last.sample_passes)} sample passes, "
+                     f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget of "
+                     f"at most {_count(RELEASED_SAMPLE_PASSES)}), mean success goes from {first.success:.3f} to "
+                     f"{last.success:.3f}, with its peak {peak.success:.3f} at epoch {peak.epoch}: {verdict}.")
+    return found
 
 
 def comparisons(points: list[Point], refs: dict[str, dict], committed: CommittedRun | None = None) -> list[str]:
@@ -211,6 +277,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                              f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {ours['success']:.3f} "
                              f"({ours['success_3plus']:.3f}) for the committed A-GNN on the expert's labels: "
                              f"{verdict}.")  # fmt: skip
+    found.extend(curve_findings(points))
     if points and "original" in refs:
         best = max(points, key=lambda p: p.success)
         baselines = [refs[b]["success"] for b in BASELINES if b in refs]
@@ -240,6 +307,13 @@ def study_figure(points: list[Point], refs: dict[str, dict], path: Path) -> Path
             ax.scatter([x], [p.success], color="C0", zorder=3)
             ax.scatter([x], [p.success_3plus], facecolors="none", edgecolors="C0", zorder=3)
             ax.annotate(p.name, (x, p.success), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        if field == "sample_passes":
+            for i, p in enumerate(q for q in points if len(q.curve) >= 2):
+                xs = [s.sample_passes for s in p.curve]
+                ax.plot(xs, [s.success for s in p.curve], marker=".", color=f"C{i + 4}", label=f"{p.name} (snapshots)")
+                ax.plot(xs, [s.success_3plus for s in p.curve], linestyle="--", color=f"C{i + 4}", linewidth=0.8)
+            ax.axvline(RELEASED_SAMPLE_PASSES, color="k", linestyle="-.", linewidth=0.8,
+                       label="released budget (at most)")
         for name, s in refs.items():
             style = {"original": ("k", "-", "released"), "agnn": ("C3", ":", "committed A-GNN")}.get(
                 name, ("0.6", "--", name))
@@ -271,6 +345,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
         "`success_to_goal` over the test rows evaluated (all rows; 3+: the rows with three or more vehicles).",
         f"![success against samples, scenes and sample passes]({os.path.relpath(figure, out.parent)})",
         study_table(points, refs),
+        *([f"## Success along a training\n\n{table}"] if (table := curve_table(points)) else []),
         "## What the points show" if points else "No study point is committed yet.",
         *[f"- {line}" for line in comparisons(points, refs, committed)],
     ]) + "\n"  # fmt: skip

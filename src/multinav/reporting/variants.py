@@ -7,6 +7,7 @@ labels) is a run of another configuration whose results are kept beside it:
     reports/variants/{name}/params.yaml         the params that produced it
     reports/variants/{name}/metrics/{arch}.json  per combination, as reports/metrics/
     reports/variants/{name}/metrics/scale/*.json the scale grid, as reports/metrics/scale/ (when run)
+    reports/variants/{name}/metrics/curve/*.json success along a training, as reports/metrics/curve/
     reports/variants/{name}/summary/{arch}.json  the means over the rows, as reports/summary/
     reports/variants/{name}/imitation.json       its validation losses, as reports/imitation.json
     reports/variants/{name}/models/{arch}.pt     its weights, as reports/models (when given)
@@ -80,7 +81,8 @@ def save_variant(
     each controller's summary (:func:`multinav.evaluation.metrics.headline`), copy its
     ``imitation`` file (the report's validation losses) and ship the ``models`` folder's weights
     (``models/{arch}/best.pt``, :func:`ship_models`) when given, keep the scale grid's files of
-    ``metrics_dir/scale/`` that hold results, and list the summary folder in dvc.yaml. With
+    ``metrics_dir/scale/`` that hold results and the training curves of ``metrics_dir/curve/``
+    (the ``curve`` stage's snapshots, when it evaluated any), and list the summary folder in dvc.yaml. With
     ``models``, ``training.json`` records what each training cost (:func:`training_budget`, the
     label set's size from ``labels``' summary). A ``ValueError`` names bad input before anything
     is written."""
@@ -92,6 +94,7 @@ def save_variant(
     if not metrics:
         raise ValueError(f"{metrics_dir}: no per-combination metrics files")
     scale = scale_metrics(Path(metrics_dir) / "scale")
+    curves = training_curves(Path(metrics_dir) / "curve")
     if imitation is not None and "losses" not in json.loads(Path(imitation).read_text()):
         raise ValueError(f"{imitation}: not the report's imitation.json (no losses)")
     if models is not None and not any(Path(models).glob("*/best.pt")):
@@ -107,6 +110,8 @@ def save_variant(
         write_json(out / "summary" / f"{controller}.json", headline(rows), METRIC_DIGITS)
     for controller, arenas in scale.items():
         write_json(out / "metrics" / "scale" / f"{controller}.json", arenas, METRIC_DIGITS)
+    for controller, snapshots in curves.items():
+        write_json(out / "metrics" / "curve" / f"{controller}.json", snapshots, METRIC_DIGITS)
     if models is not None:
         ship_models(Path(models), out / "models")
         write_json(out / "training.json", training_budget(Path(models), labels), METRIC_DIGITS)
@@ -173,6 +178,20 @@ def scale_metrics(scale_dir: Path) -> dict[str, dict]:
                     combination_counts(key)
         except (AttributeError, ValueError):
             raise ValueError(f"{path}: not a scale grid's metrics ({{arena: {{v{{N}}_o{{M}}: ...}}}})") from None
+        if content:
+            found[path.stem] = content
+    return found
+
+
+def training_curves(curve_dir: Path) -> dict[str, dict]:
+    """``{arch: {snapshot: entry}}`` of the ``curve`` stage's files in ``curve_dir`` that hold
+    snapshots; a file whose entries lack an epoch, sample passes or success is an error naming it."""
+    found = {}
+    for path in sorted(Path(curve_dir).glob("*.json")):
+        content = json.loads(path.read_text())
+        if not isinstance(content, dict) or not all(
+                isinstance(e, dict) and {"epoch", "sample_passes", "success"} <= set(e) for e in content.values()):
+            raise ValueError(f"{path}: not a training curve ({{snapshot: {{epoch, sample_passes, success, ...}}}})")
         if content:
             found[path.stem] = content
     return found
