@@ -2,7 +2,7 @@ stages:
   validate:       # every stage depends on it: bad params stop `dvc repro` before any output is removed
     cmd: PYTHONPATH=src python -m multinav validate --params params.yaml --stamp data/params.valid
     deps:
-      - src/multinav/config.py
+      - src/multinav/params
       - src/multinav/cli.py
       - src/multinav/__main__.py
     params:
@@ -30,6 +30,9 @@ stages:
       - pipeline/sample.py
       - src/multinav/world/scenarios.py
       - src/multinav/data/scenarios.py
+      - src/multinav/params
+      - src/multinav/world/arena.py
+      - src/multinav/world/combinations.py
     params:
       - sample
     outs:
@@ -50,6 +53,9 @@ stages:
       - src/multinav/world/scenarios.py
       - src/multinav/world/stopping.py   # when an expert run stops
       - data/scenarios/train.parquet
+      - src/multinav/params
+      - src/multinav/world/arena.py
+      - src/multinav/world/combinations.py
     params:
       - world
       - expert
@@ -71,7 +77,7 @@ stages:
         - src/multinav/evaluation
         - src/multinav/world
         - src/multinav/data
-        - src/multinav/config.py   # the arena rules of mine.arena
+        - src/multinav/params   # the schema: mine.arena's layouts
         - data/labels
       params:
         - mine
@@ -114,6 +120,9 @@ stages:
         - src/multinav/world/scenarios.py
         - data/labels
         - data/mined/${item}
+        - src/multinav/params
+        - src/multinav/world/arena.py
+        - src/multinav/world/combinations.py
       params:
         - train
         - model
@@ -155,6 +164,7 @@ stages:
         - src/multinav/data/scenarios.py
         - data/scenarios/test.parquet
         - ${item.model}
+        - src/multinav/params
       params:
         - evaluate
         - world
@@ -190,6 +200,7 @@ stages:
         - src/multinav/data/scenarios.py
         - data/scenarios/test.parquet
         - data/models/${item}
+        - src/multinav/params
       params:
         - evaluate
         - world
@@ -205,7 +216,9 @@ stages:
       - pipeline/sample_scale.py
       - src/multinav/world/scenarios.py
       - src/multinav/data/scenarios.py
-      - src/multinav/config.py   # the arena rules: sizes at each count
+      - src/multinav/params   # the schema: each arena's layout at each count
+      - src/multinav/world/arena.py
+      - src/multinav/world/combinations.py
     params:
       - sample.seed
       - sample.layout
@@ -236,7 +249,7 @@ stages:
         - src/multinav/models
         - src/multinav/world
         - src/multinav/data/scenarios.py
-        - src/multinav/config.py   # the arena rules: step budgets
+        - src/multinav/params   # the schema: each arena's step budget
         - data/scenarios/scale.parquet
         - ${item.model}
       params:
@@ -269,6 +282,7 @@ stages:
       - data/models/mlp
       - data/models/agnn_no_concat
       - data/models/agnn_no_unet
+      - src/multinav/params
     params:
       - runtime
       - expert
@@ -292,6 +306,7 @@ stages:
       - data/labels
       - data/models
       - reports/variants
+      - src/multinav/params
     params:
       - report
       - train
@@ -325,6 +340,9 @@ stages:
       - src/multinav/reporting/study.py
       - reports/variants
       - reports/summary
+      - src/multinav/params
+      - src/multinav/world/arena.py
+      - src/multinav/world/combinations.py
     params:
       - sample.train      # the committed run's training: its scenes, kept states and schedule
       - label.keep_every

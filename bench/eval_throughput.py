@@ -26,11 +26,11 @@ from pathlib import Path
 
 import torch
 
-from multinav.config import load_params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import rollout
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.runner import evaluate_policy
+from multinav.params import load_params
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint

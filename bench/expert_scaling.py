@@ -43,11 +43,12 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from multinav.config import combination_counts, load_params  # noqa: E402
 from multinav.expert.cost import CostSpec  # noqa: E402
 from multinav.expert.local import LocalSolver  # noqa: E402
 from multinav.expert.rollout import rollout_expert, trajectory_rng  # noqa: E402
 from multinav.expert.solvers import Problem, control_box, make_solver, shift_and_hold  # noqa: E402
+from multinav.params import load_params  # noqa: E402
+from multinav.world.combinations import combination_counts  # noqa: E402
 from multinav.world.dynamics import wrap_angle  # noqa: E402
 from multinav.world.scenarios import sample_scenario  # noqa: E402
 

@@ -48,11 +48,12 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from multinav.config import LayoutParams, ModelParams  # noqa: E402
 from multinav.models.graph import graph_from_batch  # noqa: E402
 from multinav.models.policy import Policy  # noqa: E402
 from multinav.models.registry import ARCHITECTURES, build_model  # noqa: E402
+from multinav.params import LayoutParams, ModelParams  # noqa: E402
 from multinav.world.batch import SceneBatch  # noqa: E402
+from multinav.world.combinations import combination_key  # noqa: E402
 from multinav.world.scenarios import sample_scenario  # noqa: E402
 
 
@@ -139,7 +140,7 @@ def dense_layout(models: dict, calls: int, rounds: int) -> dict:
         row["dense_ms"] = cpu_ms(lambda g=graph, h=hint: forward(g.x, g.edge_index, h), n, rounds, warmup=2)
         row = {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}
         row["speedup"] = round(row["listed_ms"] / row["dense_ms"], 2)
-        out[f"v{nv}_o{no}"] = row
+        out[combination_key(nv, no)] = row
         print(f"original, 32 scenes v{nv}_o{no}: edges listed {row['listed_ms']:.2f} ms, dense layout "
               f"{row['dense_ms']:.2f} ms: {row['speedup']:.2f}x", flush=True)  # fmt: skip
     return out

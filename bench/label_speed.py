@@ -53,7 +53,6 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import Bounds, minimize  # noqa: E402
 
-from multinav.config import load_params  # noqa: E402
 from multinav.expert.cost import CostSpec  # noqa: E402
 from multinav.expert.local import LocalSolver  # noqa: E402
 from multinav.expert.noise import StateNoise  # noqa: E402
@@ -64,6 +63,8 @@ from multinav.expert.solvers import (  # noqa: E402
     make_solver,
     shift_and_hold,
 )
+from multinav.params import load_params  # noqa: E402
+from multinav.world.combinations import combination_counts  # noqa: E402
 from multinav.world.dynamics import wrap_angle  # noqa: E402
 from multinav.world.scenarios import sample_scenario  # noqa: E402
 
@@ -150,7 +151,7 @@ def main() -> None:
              f"{'p95':>7} {'steer p95':>9} {'pedal p95':>9} {'>0.1 rad':>8}  statuses"
     print(header)
     for key in args.combos:
-        n, m = (int(part[1:]) for part in key.split("_"))
+        n, m = combination_counts(key)
         problems = record_problems(spec, lower, upper, expert.tol, expert.maxiter, n, m, args,
                                    params.sample.layout, label, params.sample.collision_mode)
         chosen = {name: candidate(name, spec, lower, upper, expert) for name in solvers}

@@ -23,7 +23,8 @@ import json
 import numpy as np
 from scipy.stats import ks_2samp
 
-from multinav.config import LayoutParams
+from multinav.params import LayoutParams
+from multinav.world.combinations import combination_counts
 from multinav.world.scenarios import (
     batch_widening,
     original_batch_obstacles,
@@ -51,7 +52,7 @@ def main() -> None:
     own_rule = LayoutParams(obstacle_widening="scenario")
     table = {}
     for key in args.combos:
-        n, m = (int(part[1:]) for part in key.split("_"))
+        n, m = combination_counts(key)
         widening = batch_widening(n, m, batch_rule, True)
         table[key] = {}
         for seed in range(args.seeds):

@@ -24,8 +24,8 @@ import time
 import numpy as np
 import torch
 
-from multinav.config import TRAINABLE_ARCHITECTURES, load_params
 from multinav.models.registry import build_model
+from multinav.params import TRAINABLE_ARCHITECTURES, load_params
 from multinav.training.labels import load_imitation_set
 from multinav.training.loop import adam, imitation_loss, pick_device
 

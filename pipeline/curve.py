@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.curve import evaluate_snapshots, log_curve
+from multinav.params import TRAINABLE_ARCHITECTURES, load_stage_params
 
 
 def main() -> None:

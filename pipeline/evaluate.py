@@ -15,7 +15,6 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.controllers import (
     controller_names,
@@ -28,6 +27,7 @@ from multinav.evaluation.episodes import write_episodes
 from multinav.evaluation.metrics import headline
 from multinav.evaluation.runner import select_scenarios
 from multinav.files import METRIC_DIGITS, write_json
+from multinav.params import load_stage_params
 
 
 def main() -> None:

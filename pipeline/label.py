@@ -10,8 +10,8 @@ import argparse
 import json
 from pathlib import Path
 
-from multinav.config import load_stage_params
 from multinav.expert.labeling import LabelingError, run_labeling
+from multinav.params import load_stage_params
 
 
 def main() -> None:

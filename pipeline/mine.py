@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
+from multinav.params import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.training.mined import write_unmined
 
 

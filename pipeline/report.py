@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import load_stage_params
+from multinav.params import load_stage_params
 from multinav.reporting.report import build_report
 
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.config import load_stage_params
 from multinav.data.scenarios import read_scenarios
 from multinav.evaluation.runtime import runtime_table
+from multinav.params import load_stage_params
 from multinav.reporting.tables import runtime_page
 
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.config import load_stage_params
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.params import load_stage_params
 
 
 def main() -> None:

@@ -11,8 +11,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.config import combination_counts, load_stage_params
 from multinav.data.scenarios import draw_scale, scenarios_to_table, write_scenarios
+from multinav.params import load_stage_params
+from multinav.world.combinations import combination_counts
 
 
 def main() -> None:

@@ -13,8 +13,8 @@ import argparse
 import time
 from pathlib import Path
 
-from multinav.config import CONTROLLER_NAMES, load_stage_params
 from multinav.files import METRIC_DIGITS, write_json
+from multinav.params import CONTROLLER_NAMES, load_stage_params
 
 
 def main() -> None:

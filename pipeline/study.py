@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import load_stage_params
+from multinav.params import load_stage_params
 from multinav.reporting.study import CommittedRun, schedule_of, write_study
 
 

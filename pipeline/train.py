@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.config import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.data.labels import LabelError
 from multinav.models.checkpoint import CheckpointError
+from multinav.params import TRAINABLE_ARCHITECTURES, load_stage_params
 from multinav.training.run import run_training, training_inputs
 
 

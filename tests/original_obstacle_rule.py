@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multinav.config import LayoutParams
+from multinav.params import LayoutParams
 from multinav.world.scenarios import obstacle_is_clear
 
 

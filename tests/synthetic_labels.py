@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from multinav.config import LayoutParams
+from multinav.params import LayoutParams
 from multinav.training.dataset import ImitationSet, random_obstacle_headings
 from multinav.world.scenarios import sample_scenario
 

@@ -6,8 +6,8 @@ import sys
 import yaml
 from default_params import default_params_raw
 
-from multinav.config import Combination, LayoutParams
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.params import Combination, LayoutParams
 
 
 def _label(tmp_path, *args):
@@ -65,10 +65,10 @@ def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(
     import json
 
     from multinav.cli import main
-    from multinav.config import load_params
     from multinav.data.scenarios import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller
     from multinav.files import METRIC_DIGITS, rounded
+    from multinav.params import load_params
 
     raw = default_params_raw(tmp_path)
     raw["evaluate"] = {**raw["evaluate"], "max_steps": 60, "step_efficiency": False, "n_jobs": 1}

@@ -11,7 +11,8 @@ import pytest
 import yaml
 from default_params import default_params_raw
 
-from multinav.config import ConfigError, combination_key, load_params, parse_params
+from multinav.params import ConfigError, load_params, parse_params
+from multinav.world.combinations import combination_key
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -162,7 +163,7 @@ def test_every_stage_entry_reports_bad_params_in_plain_words_and_exit_code_2(tmp
 
 
 def test_vehicle_capacity_is_the_jamming_count_of_the_smaller_window():
-    from multinav.config import LayoutParams
+    from multinav.params import LayoutParams
 
     # starts: 0.547 (2*15 + 5)^2 / (pi 5^2 / 4) = 34.1; targets: 0.547 (2*20 + 5)^2 / 5^2 = 44.3
     assert LayoutParams().vehicle_capacity() == 34
@@ -246,7 +247,7 @@ def test_the_pipeline_refuses_a_key_left_to_its_default_naming_it_and_the_defaul
     """DVC sees only the values params.yaml states: a default that changed in the code would not
     rerun a stage, so `validate` and every stage entry refuse an unstated key before any work."""
     from multinav.cli import main
-    from multinav.config import load_stage_params
+    from multinav.params import load_stage_params
 
     raw = default_params_raw(tmp_path)
     *parents, leaf = key.split(".")
@@ -289,7 +290,7 @@ def test_params_yaml_states_every_key_at_every_profile(repo_root, tmp_path, prof
 
 
 def test_dvc_yaml_declares_exactly_the_params_each_stage_may_read(repo_root):
-    from multinav.config import STAGE_PARAMS
+    from multinav.params import STAGE_PARAMS
 
     stages = yaml.safe_load((repo_root / "dvc.yaml").read_text())["stages"]
     assert set(stages) == set(STAGE_PARAMS)
@@ -301,7 +302,7 @@ def test_dvc_yaml_declares_exactly_the_params_each_stage_may_read(repo_root):
 
 
 def test_a_stage_cannot_read_a_key_it_does_not_declare(tmp_path):
-    from multinav.config import UndeclaredParamsError, load_stage_params
+    from multinav.params import UndeclaredParamsError, load_stage_params
 
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(default_params_raw(tmp_path)))
@@ -344,7 +345,7 @@ def test_a_data_share_trains_for_the_same_optimiser_steps(tmp_path):
 def test_every_worker_count_takes_a_positive_count_or_minus_one(tmp_path, block):
     import os
 
-    from multinav.config import worker_count
+    from multinav.threads import worker_count
 
     raw = default_params_raw(tmp_path)
     for bad in (0, -2):
@@ -360,7 +361,7 @@ def test_a_stage_computes_on_omp_num_threads_threads_one_when_unset(tmp_path, se
     on a machine with two or more cores torch alone would take them all."""
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(default_params_raw(tmp_path)))
-    code = ("import torch, threadpoolctl\nfrom multinav.config import load_stage_params\n"
+    code = ("import torch, threadpoolctl\nfrom multinav.params import load_stage_params\n"
             f"load_stage_params({str(path)!r}, 'train', arch='agnn')\n"
             "pools = {p['num_threads'] for p in threadpoolctl.threadpool_info()}\n"
             "print(torch.get_num_threads(), max(pools or {0}))")  # fmt: skip
@@ -377,7 +378,7 @@ def test_a_stage_computes_on_omp_num_threads_threads_one_when_unset(tmp_path, se
 
 
 def test_the_controller_names_of_the_params_are_the_registry_s_and_pursuit():
-    from multinav.config import CONTROLLER_NAMES
     from multinav.evaluation.controllers import controller_names
+    from multinav.params import CONTROLLER_NAMES
 
     assert sorted(CONTROLLER_NAMES) == sorted(controller_names())

@@ -12,11 +12,11 @@ import yaml
 from default_params import REPO, default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.config import Combination, LayoutParams, parse_params
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
 from multinav.evaluation.controllers import evaluate_controller
 from multinav.evaluation.metrics import headline
 from multinav.models.checkpoint import load_checkpoint
+from multinav.params import Combination, LayoutParams, parse_params
 from multinav.training.run import run_training
 
 

@@ -32,7 +32,7 @@ def test_every_multinav_line_of_the_readme_parses_and_fits_the_default_profile(t
     import yaml
 
     from multinav.cli import _parser
-    from multinav.config import combination_counts
+    from multinav.world.combinations import combination_counts
 
     profile = yaml.safe_load((README.parent / "profiles" / "default.yaml").read_text())
     grids = {split: profile["sample"][split] for split in ("train", "test")}

@@ -12,7 +12,7 @@ from multinav.world.dynamics import BicycleModel
 from multinav.world.scenarios import Scenario
 from multinav.world.stopping import StopRule
 
-MODEL = BicycleModel()
+MODEL = BicycleModel.default()
 
 
 class CrowdAwarePolicy:
@@ -158,7 +158,7 @@ def test_bad_policies_and_arguments_are_rejected():
     with pytest.raises(ValueError, match="max_steps"):
         rollout(GoalSeekingPolicy(), batch, MODEL, max_steps=0)
     with pytest.raises(ValueError, match="window"):
-        StopRule(window=1)
+        StopRule(window=1, tolerance=0.05)
 
 
 def test_out_of_bounds_controls_are_clipped():

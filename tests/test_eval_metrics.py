@@ -20,8 +20,8 @@ from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 from multinav.world.stopping import StopRule
 
-FP = Footprint()
-STOP = StopRule()
+FP = Footprint.default()
+STOP = StopRule.default()
 
 
 def _episode(paths, targets, obstacles=(), max_steps=None):
@@ -153,7 +153,7 @@ def test_the_edge_free_run_is_judged_as_vehicles_driving_alone():
 def test_step_efficiency_skips_episodes_with_a_failure_in_either_run():
     rng = np.random.default_rng(7)
     scen = [_goal_scene(rng, 2) for _ in range(6)]
-    res = rollout(GoalSeekingPolicy(), SceneBatch.from_scenarios(scen), BicycleModel(), 200)
+    res = rollout(GoalSeekingPolicy(), SceneBatch.from_scenarios(scen), BicycleModel.default(), 200)
     joint = episode_metrics(res)
     fake_ind = episode_metrics(res)
     keep = joint.all_success.copy()
@@ -185,7 +185,7 @@ def _crowded_rollouts():
     rng = np.random.default_rng(11)
     counts = [(5, 3), (3, 2), (6, 0), (2, 4), (4, 1), (1, 2)] * 3
     scen = [_goal_scene(rng, n, m) for n, m in counts]
-    return rollout(GoalSeekingPolicy(), SceneBatch.from_scenarios(scen), BicycleModel(), 200)
+    return rollout(GoalSeekingPolicy(), SceneBatch.from_scenarios(scen), BicycleModel.default(), 200)
 
 
 def test_collision_flags_and_onsets_match_brute_force():

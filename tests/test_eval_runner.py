@@ -5,7 +5,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from multinav.config import EvaluateParams, LayoutParams, WorldParams
 from multinav.evaluation.closed_loop import ChunkedPolicy, chunked, rollout
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.episodes import (
@@ -17,12 +16,13 @@ from multinav.evaluation.episodes import (
 from multinav.evaluation.metrics import episode_metrics, summarize
 from multinav.evaluation.policies import GoalSeekingPolicy
 from multinav.evaluation.runner import evaluate_policy, select_scenarios
+from multinav.params import EvaluateParams, LayoutParams, WorldParams
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import sample_scenario
 
-MODEL, FP = BicycleModel(), Footprint()
+MODEL, FP = BicycleModel.default(), Footprint.default()
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 
-MODEL, FOOTPRINT = BicycleModel(), Footprint()
+MODEL, FOOTPRINT = BicycleModel.default(), Footprint.default()
 
 
 class Fixed:
@@ -162,9 +162,9 @@ def test_the_speed_cap_keeps_every_next_speed_within_it():
 
 def test_the_filter_keys_reach_the_closed_loop():
     # scale.safety_filter.max_speed and goal_horizon through evaluate_controller, the stages' path
-    from multinav.config import Combination, EvaluateParams, LayoutParams, SafetyFilterParams, WorldParams
     from multinav.data.scenarios import draw_split
     from multinav.evaluation.controllers import evaluate_controller
+    from multinav.params import Combination, EvaluateParams, LayoutParams, SafetyFilterParams, WorldParams
 
     rows = list(draw_split("test", [Combination(vehicles=3, obstacles=0, scenarios=4)], 0, LayoutParams()))
     cfg = EvaluateParams(max_steps=60, batch_size=4, n_jobs=1, step_efficiency=False)

@@ -10,12 +10,12 @@ import pytest
 import yaml
 from default_params import default_params_raw
 
-from multinav.config import Combination, LayoutParams, ModelParams, WorldParams
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.episodes import read_episodes
 from multinav.models.checkpoint import save_checkpoint
 from multinav.models.registry import build_model
+from multinav.params import Combination, LayoutParams, ModelParams, WorldParams
 from multinav.world.batch import SceneBatch
 from multinav.world.scenarios import Scenario
 
@@ -114,10 +114,10 @@ def test_evaluate_stage_rejects_bad_requests_before_work(tmp_path, repo_root):
 def test_an_evaluation_records_the_weights_and_labels_it_ran(tmp_path):
     import hashlib
 
-    from multinav.config import ModelParams
     from multinav.evaluation.controllers import provenance
     from multinav.models.checkpoint import original_path
     from multinav.models.registry import build_model
+    from multinav.params import ModelParams
     from multinav.training.checkpoint import save_training_checkpoint
 
     save_training_checkpoint(tmp_path / "best.pt", build_model("mlp", ModelParams(hidden=8)), "mlp",
@@ -146,8 +146,8 @@ def test_multinav_evaluate_names_a_bad_request_in_one_line(tmp_path):
 def test_the_step_efficiency_key_decides_the_one_at_a_time_rerun():
     # evaluate.step_efficiency -> evaluate_controller: on, every episode in which all vehicles succeed is
     # rerun one vehicle at a time and the ratio is reported; off, no rerun and no ratio
-    from multinav.config import EvaluateParams
     from multinav.evaluation.controllers import evaluate_controller
+    from multinav.params import EvaluateParams
 
     combos = [Combination(vehicles=2, obstacles=0, scenarios=4)]
     rows = list(draw_split("test", combos, 0, LayoutParams()))

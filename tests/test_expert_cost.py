@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from expert_problems import random_problem
 
-from multinav.config import CostWeights
 from multinav.expert.compiled import loop_costs
 from multinav.expert.cost import (
     OBSTACLE_EPS,
@@ -14,9 +13,10 @@ from multinav.expert.cost import (
     mpc_cost_loop,
     predicted_states,
 )
+from multinav.params import CostWeights
 from multinav.world.dynamics import BicycleModel, angle_error
 
-MODEL = BicycleModel()
+MODEL = BicycleModel.default()
 FORMS = [(s, p) for s in ("linear", "squared") for p in ("ordered", "unordered")]
 
 

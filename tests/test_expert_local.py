@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from expert_problems import random_problem
 
-from multinav.config import ExpertParams, WorldParams
 from multinav.expert.cost import CostSpec, mpc_cost, mpc_cost_loop, predicted_states
 from multinav.expert.local import LocalSolver
 from multinav.expert.rollout import rollout_expert, trajectory_rng
 from multinav.expert.solvers import Problem, make_solver, solver_from_params
+from multinav.params import ExpertParams, WorldParams
 from multinav.world.scenarios import Scenario
 
 LOWER, UPPER = np.array([-1.0, -0.8]), np.array([1.0, 0.8])
@@ -219,8 +219,8 @@ def test_params_pick_the_local_expert_and_reject_another_solver_for_it():
 def test_the_label_fingerprint_ignores_the_local_keys_under_scope_scene(tmp_path):
     from default_params import default_params_raw
 
-    from multinav.config import parse_params
     from multinav.expert.labeling import label_settings
+    from multinav.params import parse_params
 
     raw = default_params_raw(tmp_path)
 
@@ -236,7 +236,7 @@ def test_the_label_fingerprint_ignores_the_local_keys_under_scope_scene(tmp_path
 def test_a_local_expert_rollout_crosses_two_routes_at_the_pair_margin():
     # Two routes that cross at right angles, the second vehicle two metres behind: the local
     # expert brings both home and, like the scene's expert, keeps them at the 5 m pair margin.
-    from multinav.config import LabelParams
+    from multinav.params import LabelParams
 
     expert = ExpertParams(solver="slsqp", scope="local")
     starts = np.array([[-10.0, 0.0, 0.0, 0.0], [0.0, -12.0, np.pi / 2, 0.0]])

@@ -3,11 +3,11 @@ import math
 import numpy as np
 import pytest
 
-from multinav.config import LabelParams, LayoutParams, NoiseParams
 from multinav.expert.cost import CostSpec
 from multinav.expert.noise import StateNoise, noise_scale
 from multinav.expert.rollout import ExpertPolicy, has_stopped, reached_goal, rollout_expert, trajectory_rng
 from multinav.expert.solvers import SlsqpSolver, Solution, make_solver, shift_and_hold
+from multinav.params import LabelParams, LayoutParams, NoiseParams
 from multinav.world.dynamics import angle_error
 from multinav.world.scenarios import Scenario, sample_scenario
 

@@ -5,7 +5,6 @@ import pytest
 from expert_problems import random_problem
 
 import multinav.expert.solvers as solvers_module
-from multinav.config import CostWeights, ExpertParams, WorldParams
 from multinav.expert.cost import CostSpec, mpc_cost
 from multinav.expert.rollout import ExpertPolicy
 from multinav.expert.solvers import (
@@ -19,6 +18,7 @@ from multinav.expert.solvers import (
     solver_from_params,
 )
 from multinav.expert.statuses import STATUSES
+from multinav.params import CostWeights, ExpertParams, WorldParams
 
 SPEC = CostSpec()
 LOWER, UPPER = np.array([-1.0, -0.8]), np.array([1.0, 0.8])
@@ -306,8 +306,8 @@ def test_ipopt_options_reach_ipopt():
 def test_the_label_fingerprint_holds_only_the_chosen_solvers_options(tmp_path):
     from default_params import default_params_raw
 
-    from multinav.config import parse_params
     from multinav.expert.labeling import label_settings
+    from multinav.params import parse_params
 
     raw = default_params_raw(tmp_path)
 

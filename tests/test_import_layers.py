@@ -1,5 +1,6 @@
 """The package's import graph (every import, at module level or inside a function) has no circles,
-and ``world/`` imports nothing from the layers above it."""
+``world/`` imports nothing from the layers above it but the params schema, and the schema
+nothing but the domain rules it checks (combination keys, arena rules: leaves of ``world/``)."""
 
 import ast
 from pathlib import Path
@@ -74,11 +75,14 @@ def test_no_import_circles():
 
 
 @pytest.mark.parametrize("layer, allowed", [
-    ("multinav.world", ("multinav.world", "multinav.config")),
-    ("multinav.config", ("multinav.config", "multinav.threads")),  # threads: a leaf, for the stage entry
+    ("multinav.world", ("multinav.world", "multinav.params")),
+    # threads: a leaf, for the stage entry; the domain rules the schema checks: leaves of world/
+    ("multinav.params", ("multinav.params", "multinav.threads", "multinav.world.combinations", "multinav.world.arena")),
+    ("multinav.world.combinations", ()),
+    ("multinav.world.arena", ()),
 ])
 def test_lower_layers_import_nothing_above_them(layer, allowed):
     graph = import_graph()
-    wrong = {m: sorted(t for t in targets if not t.startswith(allowed))
+    wrong = {m: sorted(t for t in targets if not (allowed and t.startswith(allowed)))
              for m, targets in graph.items() if m.startswith(layer)}  # fmt: skip
     assert {m: t for m, t in wrong.items() if t} == {}

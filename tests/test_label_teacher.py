@@ -14,11 +14,11 @@ from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 from test_label_stage import REPO, make_inputs
 
-from multinav.config import parse_params
 from multinav.data.labels import label_files
 from multinav.expert.labeling import label_settings, run_labeling
 from multinav.models.checkpoint import load_checkpoint, load_original
 from multinav.models.policy import Policy
+from multinav.params import parse_params
 from multinav.training.run import run_training
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel

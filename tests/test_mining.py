@@ -10,10 +10,10 @@ import pytest
 from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.config import TRAINABLE_ARCHITECTURES, ConfigError, parse_params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Rollouts
 from multinav.expert.rollout import ExpertPolicy
+from multinav.params import TRAINABLE_ARCHITECTURES, ConfigError, parse_params
 from multinav.training.mining import (
     first_contact_steps,
     label_starts,
@@ -28,7 +28,7 @@ from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario
 
-FP = Footprint()  # 2.5 m x 1 m, centred on the state's position
+FP = Footprint.default()  # 2.5 m x 1 m, centred on the state's position
 BOUNDS = (1.0, 0.8)  # the default world's pedal and steering limits
 
 
@@ -213,7 +213,7 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
     import multinav.expert.labeling as labeling
-    from multinav.config import STAGE_PARAMS, StageParams
+    from multinav.params import STAGE_PARAMS, StageParams
 
     workers, engine = [], labeling.run_joblib
     monkeypatch.setattr(labeling, "run_joblib", lambda fn, jobs, n: workers.append(n) or engine(fn, jobs, n))
@@ -259,7 +259,7 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
 def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
-    from multinav.config import STAGE_PARAMS, StageParams
+    from multinav.params import STAGE_PARAMS, StageParams
     from multinav.training.mining import mine_rounds
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
@@ -282,7 +282,7 @@ def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, m
 
 
 def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
-    from multinav.config import STAGE_PARAMS, StageParams, UndeclaredParamsError
+    from multinav.params import STAGE_PARAMS, StageParams, UndeclaredParamsError
     from multinav.training.mined import mined_source
 
     def source(arch, **mine):

@@ -7,9 +7,9 @@ import torch
 from test_models_layers import randomise
 from torch import nn
 
-from multinav.config import ModelParams, load_params
 from multinav.models.graph import build_graph
 from multinav.models.registry import ARCHITECTURES, TRAINABLE, build_model, parameter_counts
+from multinav.params import ModelParams, load_params
 
 
 # ---------------------------------------------------------------- parameter counts by formula

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from multinav.config import ModelParams
 from multinav.models.checkpoint import (
     ORIGINAL_SHA256,
     CheckpointError,
@@ -22,6 +21,7 @@ from multinav.models.checkpoint import (
 )
 from multinav.models.graph import graph_from_batch
 from multinav.models.registry import build_model
+from multinav.params import ModelParams
 from multinav.world.batch import SceneBatch
 from multinav.world.scenarios import Scenario
 
@@ -185,7 +185,7 @@ def test_the_same_model_gives_the_same_bytes_under_any_name_and_in_any_process(t
     model = build_model("agnn", params, bounds=(1.0, 0.8))
     save_checkpoint(tmp_path / "a" / "best.pt", model, architecture="agnn", params=params, extra={"epoch": 1})
     save_checkpoint(tmp_path / "b" / "last.pt", model, architecture="agnn", params=params, extra={"epoch": 1})
-    script = ("import sys, torch; from multinav.config import ModelParams; from multinav.models.checkpoint import "
+    script = ("import sys, torch; from multinav.params import ModelParams; from multinav.models.checkpoint import "
               "load_checkpoint, save_checkpoint; m, meta = load_checkpoint(sys.argv[1]); "
               "save_checkpoint(sys.argv[2], m, architecture='agnn', params=meta['model_params'], extra=meta['extra'])")
     subprocess.run([sys.executable, "-c", script, str(tmp_path / "a" / "best.pt"), str(tmp_path / "c.pt")], check=True)

@@ -12,11 +12,11 @@ from default_params import default_params_raw
 from test_models_backbone import mixed_graph
 from test_models_layers import randomise
 
-from multinav.config import ConfigError, ModelParams, parse_params
 from multinav.models.checkpoint import load_checkpoint, save_checkpoint
 from multinav.models.graph import EDGE_GEOMETRY_FEATURES, build_graph, edge_geometry
 from multinav.models.inference import compile_controller
 from multinav.models.registry import build_model
+from multinav.params import ConfigError, ModelParams, parse_params
 
 GEOMETRY = ModelParams(edge_geometry=True)
 

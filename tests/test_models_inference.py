@@ -10,12 +10,12 @@ import torch
 from test_models_backbone import mixed_graph
 from test_models_layers import randomise
 
-from multinav.config import ModelParams
 from multinav.models.checkpoint import load_original
 from multinav.models.graph import build_graph
 from multinav.models.inference import DenseLayout, _FusedUAttention, compile_controller
 from multinav.models.policy import Policy
 from multinav.models.registry import build_model
+from multinav.params import ModelParams
 from multinav.world.batch import SceneBatch
 from multinav.world.scenarios import Scenario
 

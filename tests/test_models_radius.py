@@ -4,10 +4,10 @@ import numpy as np
 import torch
 from synthetic_labels import synthetic_set
 
-from multinav.config import ModelParams, WorldParams
 from multinav.evaluation.controllers import load_controller
 from multinav.models.graph import graph_from_batch
 from multinav.models.registry import build_model
+from multinav.params import ModelParams, WorldParams
 from multinav.training.checkpoint import save_training_checkpoint
 from multinav.training.labels import vehicle_controls
 from multinav.training.loop import imitation_loss

@@ -6,7 +6,7 @@ import pytest
 import yaml
 from default_params import default_params_file
 
-from multinav.config import ConfigError, load_params
+from multinav.params import ConfigError, load_params
 from multinav.profiles import apply_profile, available
 
 

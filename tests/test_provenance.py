@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from multinav.config import EDGE_GEOMETRY_ARCHITECTURES, ExpertParams
 from multinav.expert.labeling import label_modules
 from multinav.models.registry import TRAINABLE, member_modules
+from multinav.params import EDGE_GEOMETRY_ARCHITECTURES, ExpertParams
 from multinav.provenance import NOT_COMPUTATION, code_fingerprint, import_closure, module_names, syntax_digest
 from multinav.training.run import TRAINING_MODULES
 
@@ -71,7 +71,7 @@ def test_the_label_fingerprint_covers_every_module_a_solve_loads_and_no_other_so
     loaded = _loaded_after(
         f"import importlib\nfor m in {entries!r}: importlib.import_module(m)\n"
         "import numpy as np\nfrom expert_problems import random_problem\n"
-        "from multinav.config import ExpertParams, WorldParams\nfrom multinav.expert.problem import Problem\n"
+        "from multinav.params import ExpertParams, WorldParams\nfrom multinav.expert.problem import Problem\n"
         "from multinav.expert.solvers import solver_from_params\n"
         f"solver = solver_from_params(ExpertParams(horizon=4, **{expert!r}), WorldParams())\n"
         "state, targets, obstacles, warm = random_problem(np.random.default_rng(0), 2, 1, 4)\n"
@@ -95,7 +95,7 @@ def test_the_training_fingerprint_covers_every_module_a_training_loads(tmp_path,
     (edge geometry where it applies) in one fresh process."""
     entries = (*TRAINING_MODULES, *member_modules(archs[0]))
     lines = [f"import importlib\nfor m in {entries!r}: importlib.import_module(m)",
-             "from synthetic_labels import synthetic_set\nfrom multinav.config import ModelParams, TrainParams",
+             "from synthetic_labels import synthetic_set\nfrom multinav.params import ModelParams, TrainParams",
              "from multinav.models.registry import build_model\nfrom multinav.training.loop import train_model",
              "train, val = synthetic_set(n_trajectories=6, steps=4).split(0.34, seed=0)"]  # fmt: skip
     for arch in archs:
@@ -115,4 +115,6 @@ def test_the_fingerprint_is_the_same_in_a_fresh_process_and_leaves_out_non_compu
     code = f"from multinav.provenance import code_fingerprint; print(code_fingerprint({entries!r}))"
     fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert fresh == code_fingerprint(entries)
-    assert "multinav.config" in import_closure(entries) and "multinav.config" in NOT_COMPUTATION
+    closure = import_closure(entries)
+    assert "multinav.files" in closure and "multinav.files" in NOT_COMPUTATION
+    assert "multinav.params.root" in closure and "multinav.params.root" not in NOT_COMPUTATION  # model_for decides

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 import yaml
 
-from multinav.config import LayoutParams, combination_order
 from multinav.evaluation.policies import GoalSeekingPolicy
 from multinav.evaluation.runtime import batch_policy_controller, time_closed_loop
+from multinav.params import LayoutParams
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.paper import is_unseen, paper_results
+from multinav.world.combinations import combination_order
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import sample_scenario
@@ -78,7 +79,7 @@ def test_attention_matrices_match_the_edges(original_policy):
 
 
 def test_figures_render(tmp_path):
-    fp = Footprint()
+    fp = Footprint.default()
     states = np.zeros((5, 2, 4))
     states[:, 0, 0] = np.linspace(0, 4, 5)
     states[:, 1, 0] = 4.0  # vehicle 0 drives into vehicle 1
@@ -107,12 +108,12 @@ def test_runtime_timer_counts_calls_after_warmup_in_closed_loop():
         return policy(batch)
 
     scenarios = [sample_scenario(np.random.default_rng(s), 2, 1, LayoutParams()) for s in range(3)]
-    timing = time_closed_loop(batch_policy_controller(recording), scenarios, BicycleModel(), steps=7, warmup=2)
+    timing = time_closed_loop(batch_policy_controller(recording), scenarios, BicycleModel.default(), steps=7, warmup=2)
     assert timing.calls == 3 * 5 and timing.mean_s > 0
     assert len(seen) == 21
     assert not np.allclose(seen[0], seen[6])  # the controller drove the states forward
     with pytest.raises(ValueError, match="must exceed warmup"):
-        time_closed_loop(batch_policy_controller(policy), scenarios, BicycleModel(), steps=2, warmup=2)
+        time_closed_loop(batch_policy_controller(policy), scenarios, BicycleModel.default(), steps=2, warmup=2)
 
 
 def test_runs_table_sets_each_runs_means_beside_the_papers(tmp_path):

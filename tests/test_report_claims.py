@@ -90,8 +90,8 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
 
     from synthetic_labels import synthetic_set
 
-    from multinav.config import parse_params
     from multinav.models.checkpoint import load_checkpoint
+    from multinav.params import parse_params
     from multinav.reporting.imitation_fit import fit_table, training_batches, validation_losses
     from multinav.training.run import run_training
 
@@ -166,7 +166,7 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
 def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root, paper_as_ours):
     import json
 
-    from multinav.config import load_stage_params
+    from multinav.params import load_stage_params
     from multinav.reporting.report import build_report
 
     metrics = tmp_path / "metrics"
@@ -242,8 +242,8 @@ def test_control_errors_add_up_to_the_vehicle_part_of_the_loss():
     import torch
     from synthetic_labels import synthetic_set
 
-    from multinav.config import ModelParams, TrainParams
     from multinav.models.registry import build_model
+    from multinav.params import ModelParams, TrainParams
     from multinav.reporting.imitation_fit import control_errors
     from multinav.training.loop import evaluate_loss
 
@@ -281,8 +281,8 @@ def test_interaction_response_is_zero_without_vehicle_edges_to_remove():
     import torch
     from synthetic_labels import synthetic_set
 
-    from multinav.config import ModelParams
     from multinav.models.registry import build_model
+    from multinav.params import ModelParams
     from multinav.reporting.imitation_fit import interaction_response
 
     data = synthetic_set(n_trajectories=9, steps=3)  # 1, 2 and 3 vehicles
@@ -298,7 +298,7 @@ def test_interaction_response_is_zero_without_vehicle_edges_to_remove():
 
 
 def test_report_names_each_changed_option_and_the_models_it_applies_to(tmp_path):
-    from multinav.config import load_params
+    from multinav.params import load_params
     from multinav.reporting.report import deviations
 
     raw = default_params_raw(tmp_path)
@@ -338,10 +338,10 @@ def test_the_figure_selectors_pick_the_scenarios_the_report_draws(tmp_path):
     # attention_combination / attention_index the attention figure's
     import json
 
-    from multinav.config import Combination, EvaluateParams, LayoutParams, parse_params
     from multinav.data.scenarios import draw_split
     from multinav.evaluation.controllers import evaluate_controller
     from multinav.evaluation.episodes import write_episodes
+    from multinav.params import Combination, EvaluateParams, LayoutParams, parse_params
     from multinav.reporting.report import build_report
 
     rows = list(draw_split("test", [Combination(vehicles=v, obstacles=1, scenarios=3) for v in (2, 3)], 0,

@@ -13,7 +13,7 @@ import yaml
 from default_params import REPO, default_params_raw
 from dvc_repo import git_dvc_repo
 
-from multinav.config import ConfigError
+from multinav.params import ConfigError
 from multinav.runs import checkout
 from multinav.training.tracking import repository_root
 

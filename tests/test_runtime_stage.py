@@ -5,10 +5,10 @@ import yaml
 from default_params import default_params_raw
 
 import multinav.evaluation.runtime as runtime
-from multinav.config import Combination, LayoutParams, ModelParams, load_stage_params
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.runtime import runtime_table
 from multinav.models.registry import build_model
+from multinav.params import Combination, LayoutParams, ModelParams, load_stage_params
 from multinav.training.checkpoint import save_training_checkpoint
 
 

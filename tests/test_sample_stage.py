@@ -9,7 +9,6 @@ import pytest
 import yaml
 from default_params import default_params_raw
 
-from multinav.config import Combination, LayoutParams
 from multinav.data.scenarios import (
     SCENARIO_SCHEMA,
     draw_split,
@@ -18,6 +17,7 @@ from multinav.data.scenarios import (
     scenarios_to_table,
     write_scenarios,
 )
+from multinav.params import Combination, LayoutParams
 from multinav.world.scenarios import sample_scenario
 
 COMBOS = [Combination(vehicles=v, obstacles=o, scenarios=30) for v, o in [(1, 0), (2, 3), (4, 1)]]

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from default_params import default_params_raw
 
-from multinav.config import ConfigError, arena_max_steps, combination_counts, parse_params
 from multinav.data.scenarios import draw_scale, scenario_seed, scenario_split, scenarios_to_table
+from multinav.params import ConfigError, parse_params
+from multinav.world.arena import arena_max_steps
+from multinav.world.combinations import combination_counts
 
 
 def tiny(tmp_path, **scale):

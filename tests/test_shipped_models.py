@@ -11,9 +11,9 @@ from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
 from multinav.cli import main
-from multinav.config import Combination, LayoutParams, load_params, parse_params
 from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
 from multinav.models.checkpoint import SHIPPED_EXTRA, CheckpointError, load_checkpoint, ship_checkpoint
+from multinav.params import Combination, LayoutParams, load_params, parse_params
 from multinav.reporting.report import ship_models
 from multinav.reporting.variants import save_variant
 
@@ -78,7 +78,7 @@ def test_multinav_evaluate_on_the_shipped_file_gives_the_training_checkpoints_me
 def _assert_ships_the_run(shipped: list[Path], metrics_dir: Path, params, labels: str | None) -> None:
     """Every trained architecture with metrics in ``metrics_dir`` is shipped, each file slim and
     carrying the run's label hash, train block and model settings."""
-    from multinav.config import TRAINABLE_ARCHITECTURES, TrainParams
+    from multinav.params import TRAINABLE_ARCHITECTURES, TrainParams
 
     wanted = params.train.model_dump(mode="json", exclude={"snapshot_every"})  # what a checkpoint records
     defaults = TrainParams().model_dump(mode="json")

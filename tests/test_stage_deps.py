@@ -62,7 +62,7 @@ def test_every_module_a_stage_runs_is_a_dependency_of_it(name):
 
 def test_validate_depends_on_what_it_runs():
     deps = _stages()["validate"]["deps"]
-    assert {"src/multinav/config.py", "src/multinav/cli.py", "src/multinav/__main__.py"} <= set(deps)
+    assert {"src/multinav/params", "src/multinav/cli.py", "src/multinav/__main__.py"} <= set(deps)
 
 
 def test_every_stage_runs_the_package_of_its_own_checkout(tmp_path):

@@ -9,9 +9,9 @@ import torch
 from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.config import ModelParams, TrainParams, parse_params
 from multinav.expert.rollout import ExpertPolicy
 from multinav.models.registry import build_model
+from multinav.params import ModelParams, TrainParams, parse_params
 from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.loop import train_model
 from multinav.world.dynamics import BicycleModel, angle_error

@@ -6,8 +6,8 @@ import pytest
 import torch
 from synthetic_labels import synthetic_set
 
-from multinav.config import ModelParams, TrainParams
 from multinav.models.registry import TRAINABLE, build_model
+from multinav.params import ModelParams, TrainParams
 from multinav.training.checkpoint import CheckpointError, load_training_checkpoint
 from multinav.training.dataset import ImitationSet
 from multinav.training.loop import evaluate_loss, pick_device, train_model

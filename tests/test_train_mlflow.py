@@ -13,7 +13,7 @@ from default_params import default_params_raw
 from dvc_repo import git_dvc_repo
 from synthetic_labels import synthetic_set
 
-from multinav.config import STAGE_PARAMS, StageParams, parse_params
+from multinav.params import STAGE_PARAMS, StageParams, parse_params
 from multinav.training import tracking
 from multinav.training.run import run_training
 
@@ -181,7 +181,7 @@ sys.path.insert(0, {tests!r})
 from default_params import default_params_raw
 from pathlib import Path
 from synthetic_labels import synthetic_set
-from multinav.config import parse_params
+from multinav.params import parse_params
 from multinav.training.run import run_training
 raw = default_params_raw(Path({tmp!r}))
 raw["train"] = {{"max_epochs": 100000, "early_stop": 100000, "batch_size": 32, "seed": 0}}

@@ -6,7 +6,7 @@ import torch
 
 from multinav.world.dynamics import BicycleModel, angle_error, wrap_angle
 
-MODEL = BicycleModel()
+MODEL = BicycleModel.default()
 
 
 def test_defaults_match_the_original():
@@ -104,7 +104,7 @@ def test_clip_control_both_backends():
 
 
 def test_the_world_block_sets_every_constant_of_the_model_and_the_footprint():
-    from multinav.config import WorldParams
+    from multinav.params import WorldParams
     from multinav.world.geometry import Footprint
 
     world = WorldParams(dt=0.1, velocity_decay=0.9, pedal_gain=2.0, wheelbase=3.0, pedal_max=0.5, steer_max=0.4,

@@ -13,7 +13,7 @@ import pytest
 
 from multinav.world.geometry import Footprint
 
-FP = Footprint()
+FP = Footprint.default()
 
 
 def _inside(points, pose, half):

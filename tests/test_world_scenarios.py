@@ -5,7 +5,7 @@ import pytest
 from original_obstacle_rule import batch_obstacles
 from scipy.stats import ks_2samp
 
-from multinav.config import LayoutParams
+from multinav.params import LayoutParams
 from multinav.world.scenarios import (
     batch_widening,
     min_pairwise_distance,
@@ -236,8 +236,8 @@ def test_test_obstacles_redraw_at_once_exactly_as_one_at_a_time(n, m):
 
 
 def test_the_root_seed_and_the_lateral_spread_of_the_targets_act():
-    from multinav.config import Combination
     from multinav.data.scenarios import draw_split
+    from multinav.params import Combination
 
     combos = [Combination(vehicles=3, obstacles=0, scenarios=4)]
     first = [s for _, _, s in draw_split("train", combos, 0, LayoutParams())]

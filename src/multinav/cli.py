@@ -14,8 +14,8 @@ from pathlib import Path
 
 def params_command(args: argparse.Namespace) -> int:
     """Print the trainable parameter count of every architecture."""
-    from multinav.config import ModelParams, load_params
     from multinav.models.registry import ARCHITECTURES, build_model
+    from multinav.params import ModelParams, load_params
 
     params = load_params(args.params) if args.params else None
     counts = {
@@ -30,7 +30,7 @@ def params_command(args: argparse.Namespace) -> int:
 
 def profile_command(args: argparse.Namespace) -> int:
     """Switch params.yaml to a scale profile of profiles/ (default, medium, paper)."""
-    from multinav.config import ConfigError
+    from multinav.params import ConfigError
     from multinav.profiles import apply_profile
 
     try:
@@ -51,8 +51,8 @@ the stages that declare the changed keys."""
 
 def validate_command(args: argparse.Namespace) -> int:
     """Check the whole params.yaml (every block and the references between them); exit 2 on errors."""
-    from multinav.config import ConfigError, load_params
     from multinav.files import atomic_write
+    from multinav.params import ConfigError, load_params
 
     try:
         params = load_params(args.params, complete=True)
@@ -74,13 +74,13 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from multinav.config import ConfigError, load_params
     from multinav.data.scenarios import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller, summary_lines
     from multinav.evaluation.metrics import headline
     from multinav.evaluation.runner import select_scenarios
     from multinav.files import METRIC_DIGITS, write_json
     from multinav.models.checkpoint import CheckpointError
+    from multinav.params import ConfigError, load_params
 
     if args.radius is not None and not args.radius > 0:
         print(f"multinav evaluate: --radius {args.radius:g} is not a distance > 0 m", file=sys.stderr)
@@ -185,8 +185,8 @@ def variant_command(args: argparse.Namespace) -> int:
 def label_command(args: argparse.Namespace) -> int:
     """Run the MPC expert on one scenario as the label stage does; print each step's solver status,
     iterations, cost and time. Writes nothing."""
-    from multinav.config import ConfigError, load_params, parse_params
     from multinav.expert.labeling import label_one
+    from multinav.params import ConfigError, load_params, parse_params
 
     try:
         params = load_params(args.params)
@@ -236,8 +236,8 @@ def render_command(args: argparse.Namespace) -> int:
     or an animation (.gif), with red marks at collisions."""
     import numpy as np
 
-    from multinav.config import ConfigError, load_params
     from multinav.models.checkpoint import CheckpointError
+    from multinav.params import ConfigError, load_params
     from multinav.reporting import figures
     from multinav.world.geometry import Footprint
 
@@ -281,7 +281,7 @@ def render_command(args: argparse.Namespace) -> int:
 
 def checkout_command(args: argparse.Namespace) -> int:
     """Create or update runs/PROFILE, a checkout of this commit at that profile: the committed run stays put."""
-    from multinav.config import ConfigError
+    from multinav.params import ConfigError
     from multinav.runs import checkout
 
     try:

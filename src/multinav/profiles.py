@@ -17,7 +17,8 @@ from typing import Any
 
 from ruamel.yaml import YAML
 
-from multinav.config import COMBINATION_KEY, ConfigError, parse_params
+from multinav.params import ConfigError, parse_params
+from multinav.world.combinations import is_combination_key
 
 
 def round_trip_yaml() -> YAML:
@@ -37,7 +38,7 @@ def available(profiles_dir: Path) -> list[str]:
 
 def _is_grid(value: Mapping) -> bool:
     """A scenario grid ``{v{N}_o{M}: count}``: a profile's grid replaces the whole grid."""
-    return bool(value) and all(COMBINATION_KEY.fullmatch(str(k)) for k in value)
+    return bool(value) and all(map(is_combination_key, value))
 
 
 def _merge(target: Any, overlay: Mapping[str, Any], path: str = "") -> list[str]:

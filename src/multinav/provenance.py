@@ -33,8 +33,6 @@ NOT_COMPUTATION = {
     "multinav.training.tracking": "MLflow logging, outside every output",
     "multinav.provenance": "this module: it names the code, it computes nothing",
     "multinav.threads": "the thread count: the machine's share, like the library versions",
-    "multinav.config": "the params schema: values reach a computation as params (validate refuses a key left to a "
-    "default), and those are fingerprinted as such",
 }
 """Modules that a computation imports but whose code decides none of its numbers, and why."""
 

@@ -27,7 +27,7 @@ import threading
 import time
 from pathlib import Path
 
-from multinav.config import ConfigError
+from multinav.params import ConfigError
 from multinav.profiles import apply_profile
 from multinav.training.tracking import RUNS
 

@@ -3,7 +3,7 @@
 Torch's and BLAS's pools otherwise take every core, and a sum split over another number of threads
 rounds differently: the same seed would give other weights, or another last bit of an episode, on
 a machine with more cores. So each stage holds its process to this count first thing
-(:func:`multinav.config.load_stage_params`), and worker processes inherit it.
+(:func:`multinav.params.load_stage_params`), and worker processes inherit it.
 """
 
 from __future__ import annotations
@@ -58,3 +58,8 @@ def single_thread() -> Iterator[None]:
         finally:
             if torch and before:
                 torch.set_num_threads(before)
+
+
+def worker_count(n_jobs: int) -> int:
+    """The processes a ``n_jobs`` value (:data:`multinav.params.base.Workers`) asks for: itself, or every CPU for -1."""
+    return (os.cpu_count() or 1) if n_jobs == -1 else n_jobs

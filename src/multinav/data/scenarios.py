@@ -30,8 +30,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from multinav.config import Combination, LayoutParams, ScaleParams, combination_counts
 from multinav.files import atomic_write
+from multinav.params import Combination, LayoutParams, ScaleParams
+from multinav.world.combinations import combination_counts
 from multinav.world.scenarios import Placement, Scenario, sample_scenario
 
 SPLIT_CODES = {"train": 0, "test": 1, "mine": 2, "scale-fixed": 3, "scale-growing": 4}
@@ -88,7 +89,7 @@ def draw_split(
 def draw_scale(scale: ScaleParams, root_seed: int, layout: LayoutParams) -> Iterator[tuple[str, int, Scenario]]:
     """Yield ``(id, seed, scenario)`` for the scale grid: per arena (split ``scale-{arena}``) and
     combination, ``scale.scenarios_per_combination`` collision-prone layouts in the arena's
-    geometry (:meth:`~multinav.config.ArenaParams.layout`), test obstacle placement."""
+    geometry (:meth:`~multinav.params.ArenaParams.layout`), test obstacle placement."""
     for name, arena in scale.arenas().items():
         for key in arena.combinations:
             vehicles, obstacles = combination_counts(key)

@@ -122,9 +122,11 @@ def rollout(
     batch: SceneBatch,
     model: BicycleModel,
     max_steps: int = 200,
-    stop: StopRule = StopRule(),  # noqa: B008 (frozen: a shared default is safe)
+    stop: StopRule | None = None,
 ) -> Rollouts:
-    """Run ``policy`` in closed loop on every scene of ``batch`` (see the module docstring)."""
+    """Run ``policy`` in closed loop on every scene of ``batch`` (see the module docstring);
+    ``stop`` defaults to the ``evaluate`` block's rule."""
+    stop = stop or StopRule.default()
     if max_steps < 1:
         raise ValueError(f"max_steps must be at least 1, got {max_steps}")
     if batch.size == 0:

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from multinav.config import WorldParams
 from multinav.evaluation.closed_loop import Policy
 from multinav.evaluation.policies import GoalSeekingPolicy
+from multinav.params import WorldParams
 from multinav.world.dynamics import BicycleModel
 
 PURSUIT = "pursuit"
@@ -86,10 +86,10 @@ def evaluate_controller(
     radius: float | None = None,
 ):
     """Controller ``name`` (weights from ``checkpoint``) in closed loop on the test ``rows`` that
-    ``evaluate`` (an :class:`~multinav.config.EvaluateParams`) selects: one
+    ``evaluate`` (an :class:`~multinav.params.EvaluateParams`) selects: one
     :class:`~multinav.evaluation.runner.CombinationResult` per combination, in key order, yielded
     as each finishes. What the ``evaluate`` stage and ``multinav evaluate`` both run. With
-    ``safety`` (a :class:`~multinav.config.SafetyFilterParams`) the controller drives through the
+    ``safety`` (a :class:`~multinav.params.SafetyFilterParams`) the controller drives through the
     run-time safety filter (:class:`~multinav.evaluation.safety.SafetyFilter`); ``radius`` as in
     :func:`load_controller`."""
     from multinav.evaluation.runner import evaluate_policy

@@ -14,11 +14,11 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
-from multinav.config import EvaluateParams, WorldParams
 from multinav.evaluation.controllers import evaluate_controller
 from multinav.evaluation.metrics import headline
 from multinav.files import METRIC_DIGITS, write_json
 from multinav.models.checkpoint import SNAPSHOTS, load_checkpoint, sha256
+from multinav.params import EvaluateParams, WorldParams
 
 UNREAD = {"n_jobs", "batch_size", "chunk_scenes"}
 """Evaluation keys that change how the scenes are stepped, not a result."""

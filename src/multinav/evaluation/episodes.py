@@ -44,6 +44,7 @@ from multinav.evaluation.closed_loop import Rollouts
 from multinav.evaluation.metrics import EpisodeMetrics
 from multinav.files import atomic_write
 from multinav.world.batch import SceneBatch
+from multinav.world.combinations import combination_key
 
 
 def _rows(width: int) -> pa.DataType:
@@ -110,7 +111,7 @@ def episodes_table(
     per_vehicle = lambda a: [a[k] for k in range(e)]  # noqa: E731
     cols = {
         "id": pa.array(list(ids), pa.string()),
-        "combination": pa.array([f"v{n}_o{m}"] * e, pa.string()),
+        "combination": pa.array([combination_key(n, m)] * e, pa.string()),
         "n_vehicles": pa.array(np.full(e, n, np.int32)),
         "n_obstacles": pa.array(np.full(e, m, np.int32)),
         "steps": pa.array(steps.astype(np.int32)),

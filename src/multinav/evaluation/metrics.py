@@ -38,8 +38,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from multinav.config import combination_counts
 from multinav.evaluation.closed_loop import Rollouts
+from multinav.world.combinations import combination_counts
 from multinav.world.dynamics import angle_error
 from multinav.world.geometry import Footprint
 from multinav.world.stopping import StopRule, step_motion
@@ -51,12 +51,19 @@ CHUNK = 256  # episodes per collision-check chunk: bounds the (E, T, pairs, 4, 2
 class Tolerances:
     """Goal tolerances of the success test."""
 
-    position: float = 1.25
-    angle: float = 0.2
+    position: float
+    angle: float
+
+    @classmethod
+    def default(cls) -> Tolerances:
+        """The tolerances of the ``evaluate`` block's defaults, stated there only."""
+        from multinav.params.evaluate import EvaluateParams
+
+        return cls.from_params(EvaluateParams())
 
     @classmethod
     def from_params(cls, evaluate) -> Tolerances:
-        """The tolerances of a :class:`multinav.config.EvaluateParams` block."""
+        """The tolerances of a :class:`multinav.params.EvaluateParams` block."""
         return cls(position=evaluate.position_tolerance, angle=evaluate.angle_tolerance)
 
 
@@ -206,9 +213,9 @@ def episode_metrics(
     stop: StopRule | None = None,
 ) -> EpisodeMetrics:
     """Per-episode metrics of ``rollouts`` (see the module docstring); defaults are the paper's."""
-    footprint = footprint or Footprint()
-    tolerances = tolerances or Tolerances()
-    stop = stop or StopRule()
+    footprint = footprint or Footprint.default()
+    tolerances = tolerances or Tolerances.default()
+    stop = stop or StopRule.default()
     scenes = rollouts.scenes
     mask = scenes.vehicle_mask
     e, n = mask.shape

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,7 +28,7 @@ class GoalSeekingPolicy:
     other, it also serves as its own vehicle-edges-removed variant for step efficiency.
     """
 
-    model: BicycleModel = BicycleModel()
+    model: BicycleModel = field(default_factory=BicycleModel.default)
     cruise_speed: float = 4.0
     speed_gain: float = 0.4
     steer_gain: float = 3.0

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
-from multinav.config import EvaluateParams, combination_counts
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.episodes import episodes_table
 from multinav.evaluation.metrics import EpisodeMetrics, Tolerances, episode_metrics, summarize
+from multinav.params import EvaluateParams
 from multinav.world.batch import SceneBatch
+from multinav.world.combinations import combination_counts
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario

@@ -99,11 +99,11 @@ def runtime_table(params, rows: Sequence, models_dir: Path, progress=lambda jobs
     the job list (a progress bar)."""
     import torch
 
-    from multinav.config import combination_counts
     from multinav.evaluation.runner import select_scenarios
     from multinav.expert.rollout import ExpertPolicy
     from multinav.models.policy import Policy
     from multinav.models.registry import ARCHITECTURES
+    from multinav.world.combinations import combination_counts
 
     cfg = params.runtime
     groups = select_scenarios(rows, per_combination=cfg.scenarios_per_combination)

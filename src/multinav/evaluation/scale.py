@@ -1,10 +1,10 @@
 """The scale grid in closed loop: 8 to 50 vehicles, beyond the paper's 6 (``scale@{arch}``).
 
-The grid (:class:`~multinav.config.ScaleParams`, drawn by ``sample_scale``) has two arenas: a
+The grid (:class:`~multinav.params.ScaleParams`, drawn by ``sample_scale``) has two arenas: a
 fixed 50 m start square at 8-20 vehicles, and an arena that grows with the count so the density
 stays that of the 6-vehicle test layouts, at 10-50 vehicles and 50 vehicles with 25 obstacles.
 Each combination runs with the ``evaluate`` block's settings except four: the arena's own step
-budget (:func:`~multinav.config.arena_max_steps`), ``scale.scenarios_per_combination`` scenarios,
+budget (:func:`~multinav.params.arena_max_steps`), ``scale.scenarios_per_combination`` scenarios,
 no step-efficiency rerun (50 single-vehicle reruns per scene would dominate the cost), and
 batches small enough that every one of ``evaluate.n_jobs`` workers gets one (a combination is
 evaluated alone, and a single batch would run in one process).
@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import math
 
-from multinav.config import EvaluateParams, ScaleParams, WorldParams, combination_counts, worker_count
 from multinav.data.scenarios import scenario_split
 from multinav.evaluation.controllers import evaluate_controller
 from multinav.evaluation.runner import select_scenarios
+from multinav.params import EvaluateParams, ScaleParams, WorldParams
+from multinav.threads import worker_count
+from multinav.world.combinations import combination_counts
 
 
 def arena_settings(scale: ScaleParams, evaluate: EvaluateParams) -> dict[str, dict[str, EvaluateParams]]:

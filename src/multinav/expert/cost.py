@@ -43,13 +43,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Literal
 
 import numpy as np
 
-from multinav.config import CostWeights, ExpertParams, WorldParams
+from multinav.params import CostWeights, ExpertParams, WorldParams
 from multinav.world.dynamics import BicycleModel, angle_error, wrap_angle
 
 OBSTACLE_EPS = 1e-8
@@ -65,7 +65,7 @@ PairCounting = Literal["ordered", "unordered"]
 class CostSpec:
     """Everything that defines J apart from the problem data."""
 
-    model: BicycleModel = BicycleModel()
+    model: BicycleModel = field(default_factory=BicycleModel.default)
     weights: CostWeights = CostWeights()
     smoothness_form: SmoothnessForm = "linear"
     pair_counting: PairCounting = "ordered"

@@ -17,7 +17,6 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.config import IPOPT_SOLVERS, SLSQP_SOLVERS, ExpertParams, Params, worker_count
 from multinav.data.labels import (
     ShardPlan,
     label_files,
@@ -32,8 +31,9 @@ from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory
 from multinav.expert.solvers import control_box, solver_from_params, solver_modules
 from multinav.expert.statuses import FAILURE_STATUSES
 from multinav.files import write_json
+from multinav.params import IPOPT_SOLVERS, SLSQP_SOLVERS, ExpertParams, Params
 from multinav.provenance import code_fingerprint
-from multinav.threads import single_thread
+from multinav.threads import single_thread, worker_count
 from multinav.world.scenarios import Scenario
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multinav.config import NoiseParams
+from multinav.params import NoiseParams
 
 
 def noise_scale(t: int, steps: int, base: float, noise_free_steps: int) -> float:

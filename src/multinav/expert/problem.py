@@ -11,9 +11,9 @@ from typing import Protocol
 
 import numpy as np
 
-from multinav.config import ExpertParams, WorldParams
 from multinav.expert.cost import CostSpec, check_problem, mpc_cost
 from multinav.expert.statuses import GOOD_STATUSES
+from multinav.params import ExpertParams, WorldParams
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from multinav.config import ExpertParams, LabelParams, WorldParams
 from multinav.expert.noise import StateNoise
 from multinav.expert.solvers import Problem, Solution, Solver, shift_and_hold, solver_from_params
+from multinav.params import ExpertParams, LabelParams, WorldParams
 from multinav.world.dynamics import angle_error, wrap_angle
 from multinav.world.scenarios import Scenario
 from multinav.world.stopping import StopRule, step_motion

@@ -41,7 +41,6 @@ import time
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
-from multinav.config import ExpertParams, IpoptParams, WorldParams
 from multinav.expert.compiled import loop_costs
 from multinav.expert.cost import CostSpec, mpc_cost, mpc_cost_loop
 from multinav.expert.problem import (  # noqa: F401 (re-exported: the solvers' interface)
@@ -52,6 +51,7 @@ from multinav.expert.problem import (  # noqa: F401 (re-exported: the solvers' i
     control_box,
     shift_and_hold,
 )
+from multinav.params import ExpertParams, IpoptParams, WorldParams
 
 SOLVERS = ("slsqp_fd", "slsqp", "legacy", "ipopt", "best", "policy")
 FD_STEP = float(np.sqrt(np.finfo(float).eps))

@@ -8,7 +8,7 @@ the right shape and nothing is left over, and returns the model in eval mode.
 
 Own checkpoints (:func:`save_checkpoint` / :func:`load_checkpoint`) are dicts of plain values
 and tensors, readable with ``torch.load(weights_only=True)``, that carry the architecture name,
-its :class:`~multinav.config.ModelParams` and the control bounds, so a model is rebuilt from the
+its :class:`~multinav.params.ModelParams` and the control bounds, so a model is rebuilt from the
 file alone.
 """
 
@@ -23,9 +23,9 @@ from typing import Any
 
 import torch
 
-from multinav.config import ModelParams
 from multinav.files import atomic_write
 from multinav.models.backbone import GraphController
+from multinav.params import ModelParams
 
 ORIGINAL_FILE = "original_IterGNN_UAttentionConv.pth"
 SNAPSHOTS = "snapshots"

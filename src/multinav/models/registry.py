@@ -21,9 +21,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from multinav.config import EDGE_GEOMETRY_ARCHITECTURES, TRAINABLE_ARCHITECTURES, ModelParams
 from multinav.models.backbone import ConvFactory, GraphController
 from multinav.models.layers import Norm
+from multinav.params import EDGE_GEOMETRY_ARCHITECTURES, TRAINABLE_ARCHITECTURES, ModelParams
 
 TRAINABLE: tuple[str, ...] = TRAINABLE_ARCHITECTURES  # the one list, kept in config.py
 PRETRAINED: tuple[str, ...] = ("original",)

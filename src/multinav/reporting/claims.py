@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from multinav.config import combination_counts, combination_order
 from multinav.reporting.paper import ABLATION_VARIANTS, DISPLAY, TABLE1_MODELS, paper_results
+from multinav.world.combinations import combination_counts, combination_order
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]
 

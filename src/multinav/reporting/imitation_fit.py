@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multinav.config import Params
+from multinav.params import Params
 from multinav.reporting.paper import DISPLAY
 from multinav.training.dataset import ImitationSet, nearest_obstacle_gap, nearest_vehicle_distance
 from multinav.training.labels import vehicle_controls

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from multinav.config import TRAINABLE_ARCHITECTURES, ModelParams, Params, TrainParams
 from multinav.evaluation.episodes import episode_states, read_episodes
 from multinav.files import write_json
+from multinav.params import TRAINABLE_ARCHITECTURES, ModelParams, Params, TrainParams
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode
 from multinav.reporting.claims import claims_section

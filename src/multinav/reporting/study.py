@@ -24,7 +24,7 @@ from pathlib import Path
 
 import yaml
 
-from multinav.config import combination_grid
+from multinav.params import combination_grid
 
 BASELINES = ("gain", "transformer", "edgeconv", "mlp")
 SEED_SD = 0.017

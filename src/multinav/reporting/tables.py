@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from multinav.config import combination_counts, combination_order
 from multinav.evaluation.metrics import headline
 from multinav.reporting.paper import DISPLAY, is_unseen, paper_results
+from multinav.world.combinations import combination_counts, combination_order
 
 Metrics = Mapping[str, Mapping[str, Mapping[str, float | None]]]  # arch -> combination -> metric -> value
 

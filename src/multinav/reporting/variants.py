@@ -25,9 +25,9 @@ from pathlib import Path
 
 import yaml
 
-from multinav.config import combination_counts
 from multinav.evaluation.metrics import headline
 from multinav.files import METRIC_DIGITS, atomic_write, write_json
+from multinav.world.combinations import combination_counts
 
 VARIANTS = Path("reports/variants")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")

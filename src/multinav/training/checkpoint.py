@@ -27,9 +27,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from multinav.config import ModelParams
 from multinav.models.backbone import GraphController
 from multinav.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from multinav.params import ModelParams
 
 __all__ = ["CheckpointError", "load_training_checkpoint", "save_training_checkpoint"]
 

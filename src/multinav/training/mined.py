@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from multinav.config import MineParams
 from multinav.files import write_json
+from multinav.params import MineParams
 
 if TYPE_CHECKING:
     from multinav.training.dataset import ImitationSet

@@ -27,15 +27,17 @@ from pathlib import Path
 
 import numpy as np
 
-from multinav.config import Combination, Params, combination_counts, worker_count
 from multinav.data.scenarios import draw_split
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
 from multinav.expert.rollout import ExpertTrajectory
 from multinav.files import atomic_write, write_json
+from multinav.params import Combination, Params
+from multinav.threads import worker_count
 from multinav.training.dataset import ImitationSet
 from multinav.training.mined import SUMMARY, combined_hash, mined_set, write_unmined
 from multinav.world.batch import SceneBatch
+from multinav.world.combinations import combination_counts
 from multinav.world.dynamics import BicycleModel
 from multinav.world.geometry import Footprint
 from multinav.world.scenarios import Scenario

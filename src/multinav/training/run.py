@@ -16,8 +16,8 @@ from pathlib import Path
 
 import torch
 
-from multinav.config import Params, TrainParams
 from multinav.files import atomic_write
+from multinav.params import Params, TrainParams
 from multinav.training import tracking
 from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.dataset import ImitationSet

@@ -43,16 +43,23 @@ def angle_error(a: Array, b: Array) -> Array:
 class BicycleModel:
     """Parameters of the kinematic bicycle model and its control bounds."""
 
-    dt: float = 0.2
-    velocity_decay: float = 0.99
-    pedal_gain: float = 1.0
-    wheelbase: float = 2.0
-    pedal_max: float = 1.0
-    steer_max: float = 0.8
+    dt: float
+    velocity_decay: float
+    pedal_gain: float
+    wheelbase: float
+    pedal_max: float
+    steer_max: float
+
+    @classmethod
+    def default(cls) -> BicycleModel:
+        """The model of the ``world`` block's defaults (the paper's), stated there only."""
+        from multinav.params.world import WorldParams
+
+        return cls.from_params(WorldParams())
 
     @classmethod
     def from_params(cls, world) -> BicycleModel:
-        """The model of a :class:`multinav.config.WorldParams` block."""
+        """The model of a :class:`multinav.params.WorldParams` block."""
         return cls(dt=world.dt, velocity_decay=world.velocity_decay, pedal_gain=world.pedal_gain,
                    wheelbase=world.wheelbase, pedal_max=world.pedal_max, steer_max=world.steer_max)
 

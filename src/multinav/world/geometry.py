@@ -23,12 +23,19 @@ import numpy as np
 class Footprint:
     """A vehicle's rectangle: ``length`` along the heading, ``width`` across it (metres)."""
 
-    length: float = 2.5
-    width: float = 1.0
+    length: float
+    width: float
+
+    @classmethod
+    def default(cls) -> Footprint:
+        """The footprint of the ``world`` block's defaults (the paper's), stated there only."""
+        from multinav.params.world import WorldParams
+
+        return cls.from_params(WorldParams())
 
     @classmethod
     def from_params(cls, world) -> Footprint:
-        """The footprint of a :class:`multinav.config.WorldParams` block."""
+        """The footprint of a :class:`multinav.params.WorldParams` block."""
         return cls(length=world.vehicle_length, width=world.vehicle_width)
 
     @property

@@ -39,7 +39,8 @@ from typing import Literal
 
 import numpy as np
 
-from multinav.config import LayoutParams, combination_key
+from multinav.params import LayoutParams
+from multinav.world.combinations import combination_key
 
 Placement = Literal["train", "test"]
 MAX_ROUNDS = 100_000

@@ -20,8 +20,15 @@ from multinav.world.dynamics import angle_error
 class StopRule:
     """The stillness test: over ``window`` states, path length < ``tolerance`` and turning < 2 tol."""
 
-    window: int = 10
-    tolerance: float = 0.05
+    window: int
+    tolerance: float
+
+    @classmethod
+    def default(cls) -> StopRule:
+        """The stop rule of the ``evaluate`` block's defaults (the paper's), stated there only."""
+        from multinav.params.evaluate import EvaluateParams
+
+        return cls.from_params(EvaluateParams())
 
     @classmethod
     def from_params(cls, evaluate) -> StopRule:

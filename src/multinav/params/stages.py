@@ -1,0 +1,116 @@
+"""The stage contract: the params keys each stage reads, and the view that lets it read no other.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+from multinav.params.base import Block, ConfigError
+from multinav.params.loading import load_params
+from multinav.params.model import ModelParams
+from multinav.params.root import Params
+
+BLOCKS = tuple(Params.model_fields)
+
+STAGE_PARAMS: dict[str, tuple[str, ...]] = {
+    "validate": BLOCKS,
+    "sample": ("sample",),
+    "label": ("world", "expert", "label"),
+    "mine": ("mine", "sample.seed", "sample.collision_mode", "sample.layout", "sample.train", "world", "expert",
+             "label", "train", "model", "architectures.{arch}", "evaluate.max_steps", "evaluate.stop_window",
+             "evaluate.stop_tolerance", "evaluate.batch_size", "evaluate.chunk_scenes", "scale.fixed",
+             "scale.growing"),
+    "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max", "mine.enabled",
+              "mine.architectures", "mine.samples_from.{arch}"),
+    "evaluate": ("evaluate", "world"),
+    "curve": ("evaluate", "world"),
+    "study": ("sample.train", "label.keep_every", "train"),
+    "headline": (),
+    "runtime": ("runtime", "expert", "world"),
+    "sample_scale": ("sample.seed", "sample.layout", "scale"),
+    "scale": ("scale", "evaluate", "world"),
+    "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",
+               "expert.horizon", "expert.solver", "evaluate.max_steps"),
+}  # fmt: skip
+"""The dotted params keys each stage reads: what dvc.yaml declares for it (a test compares the
+two), and all :func:`load_stage_params` lets it read."""
+
+
+class UndeclaredParamsError(AttributeError):
+    """A stage read a params key that dvc.yaml does not declare for it (a change would not rerun it)."""
+
+
+def _covered(key: str, declared: tuple[str, ...]) -> bool:
+    return any(key == d or key.startswith(d + ".") for d in declared)
+
+
+class StageParams:
+    """A read-only view of :class:`Params` through which a stage reads only its declared keys
+    (:data:`STAGE_PARAMS`): reading any other raises :class:`UndeclaredParamsError`, so a stage
+    cannot depend on a key whose change DVC would not see. A method of a block (``bicycle()``,
+    ``model_dump()``) counts as reading the whole block."""
+
+    def __init__(self, value: Block, stage: str, declared: tuple[str, ...], path: str = ""):
+        self._value, self._stage, self._declared, self._path = value, stage, declared, path
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        value = getattr(self._value, name)
+        key = f"{self._path}.{name}" if self._path else name
+        if _covered(key, self._declared):
+            return value
+        if isinstance(value, BaseModel | dict) and any(d.startswith(key + ".") for d in self._declared):
+            return StageParams(value, self._stage, self._declared, key)
+        raise UndeclaredParamsError(
+            f"stage {self._stage} reads params key {key}, which it does not declare "
+            f"(multinav.params.stages.STAGE_PARAMS and dvc.yaml: {', '.join(self._declared)})"
+        )
+
+    def __getitem__(self, name: str):
+        """An entry of a dict-valued key (``mine.samples_from.gain``), under the same rule."""
+        if not isinstance(self._value, dict):
+            raise TypeError(f"params key {self._path} is not a mapping")
+        key = f"{self._path}.{name}"
+        if not _covered(key, self._declared):
+            raise UndeclaredParamsError(f"stage {self._stage} reads params key {key}, which it does not declare")
+        return self._value[name]
+
+    # Params' own helpers, reading through the view (so the keys they read must be declared)
+    mine_expert = Params.mine_expert
+    mine_arena = Params.mine_arena
+    mine_layout = Params.mine_layout
+
+    def model_for(self, arch: str) -> ModelParams:
+        for key in ("model", f"architectures.{arch}"):
+            if not _covered(key, self._declared):
+                raise UndeclaredParamsError(f"stage {self._stage} reads params key {key}, which it does not declare")
+        return self._value.model_for(arch)
+
+    def model_copy(self, *, update: dict[str, Any]) -> StageParams:
+        """The view of a copy with the declared blocks in ``update`` replaced."""
+        for key in update:
+            if not _covered(f"{self._path}.{key}" if self._path else key, self._declared):
+                raise UndeclaredParamsError(f"stage {self._stage} replaces params key {key}, which it does not declare")
+        return StageParams(self._value.model_copy(update=update), self._stage, self._declared, self._path)
+
+
+def load_stage_params(path: str | Path, stage: str, **names: str) -> Params:
+    """:func:`load_params` for a stage entry point, seen through :class:`StageParams` (``names``
+    fill the templates of :data:`STAGE_PARAMS`, e.g. ``arch``): on bad params, one line on stderr
+    naming the stage and every problem, and exit code 2, before the stage touches anything. The
+    process then computes on ``OMP_NUM_THREADS`` threads, 1 unless set (:mod:`multinav.threads`)."""
+    from multinav.threads import hold_threads
+
+    try:
+        hold_threads()
+        params = load_params(path, complete=True)
+    except (ConfigError, ValueError) as err:
+        print(f"{stage}: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    declared = tuple(key.format(**names) for key in STAGE_PARAMS[stage])
+    return StageParams(params, stage, declared)  # type: ignore[return-value]
