@@ -94,8 +94,6 @@ stages:
         - evaluate.max_steps      # the mined episodes (not the workers or step efficiency)
         - evaluate.stop_window
         - evaluate.stop_tolerance
-        - evaluate.batch_size     # how they are stepped: a rerun resumes, nothing is redone
-        - evaluate.chunk_scenes
         - scale.fixed       # mine.arena's geometry
         - scale.growing
       outs:
@@ -166,7 +164,14 @@ stages:
         - ${item.model}
         - src/multinav/params
       params:
-        - evaluate
+        - evaluate.max_steps   # not n_jobs, batch_size, chunk_scenes: they change how, not what
+        - evaluate.stop_window
+        - evaluate.stop_tolerance
+        - evaluate.position_tolerance
+        - evaluate.angle_tolerance
+        - evaluate.combinations
+        - evaluate.scenarios_per_combination
+        - evaluate.step_efficiency
         - world
       outs:
         - data/eval/${key}
@@ -202,7 +207,14 @@ stages:
         - data/models/${item}
         - src/multinav/params
       params:
-        - evaluate
+        - evaluate.max_steps
+        - evaluate.stop_window
+        - evaluate.stop_tolerance
+        - evaluate.position_tolerance
+        - evaluate.angle_tolerance
+        - evaluate.combinations
+        - evaluate.scenarios_per_combination
+        - evaluate.step_efficiency
         - world
       outs:
         - reports/metrics/curve/${item}.json:
@@ -254,7 +266,10 @@ stages:
         - ${item.model}
       params:
         - scale
-        - evaluate
+        - evaluate.stop_window   # the grid sets the step budget, the scenes and batches itself
+        - evaluate.stop_tolerance
+        - evaluate.position_tolerance
+        - evaluate.angle_tolerance
         - world
       outs:
         - reports/metrics/scale/${key}.json:

@@ -7,6 +7,9 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import yaml
+from default_params import REPO, default_params_raw
+
 
 def git_dvc_repo(root: Path) -> tuple[Callable[..., str], str]:
     """Initialise git and DVC in ``root``; returns ``(sh, dvc)``: ``sh(*cmd)`` runs a command there
@@ -25,4 +28,25 @@ def git_dvc_repo(root: Path) -> tuple[Callable[..., str], str]:
     sh("git", "config", "user.email", "test@example.org")
     sh("git", "config", "user.name", "test")
     sh(dvc, "init", "-q")
+    return sh, dvc
+
+
+def pipeline_project(root: Path) -> tuple[Callable[..., str], str]:
+    """A repository holding the real pipeline (dvc.yaml, src/, pipeline/, profiles/) at tiny params."""
+    root.mkdir()
+    sh, dvc = git_dvc_repo(root)
+    for name in ("src", "pipeline", "profiles"):
+        shutil.copytree(REPO / name, root / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    for name in ("dvc.yaml", ".gitignore", ".dvcignore"):  # .dvcignore: bytecode leaves source hashes alone
+        shutil.copy(REPO / name, root / name)
+    raw = default_params_raw(root)
+    two = [{"vehicles": 1, "obstacles": 0, "scenarios": 2}, {"vehicles": 2, "obstacles": 1, "scenarios": 2}]
+    raw["sample"]["train"], raw["sample"]["test"] = two, two
+    raw["expert"].update(horizon=6)
+    raw["label"].update(steps=8, n_jobs=1)
+    raw["label"]["noise"]["noise_free_steps"] = 2
+    raw["train"].update(max_epochs=2, batch_size=8)
+    raw["evaluate"].update(max_steps=20, n_jobs=1, step_efficiency=False)
+    raw["report"].update(figure_combination="v2_o1", attention_combination="v2_o1")
+    (root / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     return sh, dvc

@@ -11,32 +11,11 @@ from pathlib import Path
 import pytest
 import yaml
 from default_params import REPO, default_params_raw
-from dvc_repo import git_dvc_repo
+from dvc_repo import git_dvc_repo, pipeline_project
 
 from multinav.params import ConfigError
 from multinav.runs import checkout
 from multinav.training.tracking import repository_root
-
-
-def _project(root):
-    """A repository holding the real pipeline (dvc.yaml, src/, pipeline/, profiles/) at tiny params."""
-    root.mkdir()
-    sh, dvc = git_dvc_repo(root)
-    for name in ("src", "pipeline", "profiles"):
-        shutil.copytree(REPO / name, root / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
-    for name in ("dvc.yaml", ".gitignore", ".dvcignore"):  # .dvcignore: bytecode leaves source hashes alone
-        shutil.copy(REPO / name, root / name)
-    raw = default_params_raw(root)
-    two = [{"vehicles": 1, "obstacles": 0, "scenarios": 2}, {"vehicles": 2, "obstacles": 1, "scenarios": 2}]
-    raw["sample"]["train"], raw["sample"]["test"] = two, two
-    raw["expert"].update(horizon=6)
-    raw["label"].update(steps=8, n_jobs=1)
-    raw["label"]["noise"]["noise_free_steps"] = 2
-    raw["train"].update(max_epochs=2, batch_size=8)
-    raw["evaluate"].update(max_steps=20, n_jobs=1, step_efficiency=False)
-    raw["report"].update(figure_combination="v2_o1", attention_combination="v2_o1")
-    (root / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
-    return sh, dvc
 
 
 def _outputs(lock_path):
@@ -48,7 +27,7 @@ def _outputs(lock_path):
 def test_two_runs_of_the_same_params_give_the_same_bytes_for_every_output(tmp_path):
     locks = []
     for name in ("one", "two"):
-        sh, dvc = _project(tmp_path / name)
+        sh, dvc = pipeline_project(tmp_path / name)
         sh(dvc, "repro", "-q", "evaluate@mlp")
         locks.append(_outputs(tmp_path / name / "dvc.lock"))
     assert {"label", "train@mlp", "evaluate@mlp"} <= set(locks[0])
