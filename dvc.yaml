@@ -29,7 +29,7 @@ stages:
       - data/params.valid
       - pipeline/sample.py
       - src/multinav/world/scenarios.py
-      - src/multinav/data/scenarios.py
+      - src/multinav/data/scenario_sets.py
       - src/multinav/params
       - src/multinav/world/arena.py
       - src/multinav/world/combinations.py
@@ -47,7 +47,7 @@ stages:
       - src/multinav/expert
       - src/multinav/models          # the policy expert (expert.solver policy) runs a controller
       - src/multinav/data/labels.py
-      - src/multinav/data/scenarios.py
+      - src/multinav/data/scenario_sets.py
       - src/multinav/world/batch.py
       - src/multinav/world/dynamics.py
       - src/multinav/world/scenarios.py
@@ -56,6 +56,7 @@ stages:
       - src/multinav/params
       - src/multinav/world/arena.py
       - src/multinav/world/combinations.py
+      - src/multinav/data/trajectories.py
     params:
       - world
       - expert
@@ -79,6 +80,7 @@ stages:
         - src/multinav/data
         - src/multinav/params   # the schema: mine.arena's layouts
         - data/labels
+        - src/multinav/mining.py
       params:
         - mine
         - sample.seed       # the mined scenes (not the test set: a new one keeps the rounds)
@@ -121,6 +123,7 @@ stages:
         - src/multinav/params
         - src/multinav/world/arena.py
         - src/multinav/world/combinations.py
+        - src/multinav/data/trajectories.py
       params:
         - train
         - model
@@ -159,7 +162,7 @@ stages:
         - src/multinav/evaluation
         - src/multinav/models
         - src/multinav/world
-        - src/multinav/data/scenarios.py
+        - src/multinav/data/scenario_sets.py
         - data/scenarios/test.parquet
         - ${item.model}
         - src/multinav/params
@@ -184,7 +187,7 @@ stages:
     cmd: PYTHONPATH=src python pipeline/headline.py --summary reports/summary --out reports/headline.json
     deps:
       - pipeline/headline.py
-      - src/multinav/reporting/headline.py
+      - src/multinav/reporting/dvc_metrics.py
       - reports/summary
     metrics:
       - reports/headline.json:
@@ -202,7 +205,7 @@ stages:
         - src/multinav/evaluation
         - src/multinav/models
         - src/multinav/world
-        - src/multinav/data/scenarios.py
+        - src/multinav/data/scenario_sets.py
         - data/scenarios/test.parquet
         - data/models/${item}
         - src/multinav/params
@@ -227,7 +230,7 @@ stages:
       - data/params.valid
       - pipeline/sample_scale.py
       - src/multinav/world/scenarios.py
-      - src/multinav/data/scenarios.py
+      - src/multinav/data/scenario_sets.py
       - src/multinav/params   # the schema: each arena's layout at each count
       - src/multinav/world/arena.py
       - src/multinav/world/combinations.py
@@ -260,7 +263,7 @@ stages:
         - src/multinav/evaluation
         - src/multinav/models
         - src/multinav/world
-        - src/multinav/data/scenarios.py
+        - src/multinav/data/scenario_sets.py
         - src/multinav/params   # the schema: each arena's step budget
         - data/scenarios/scale.parquet
         - ${item.model}
@@ -288,7 +291,7 @@ stages:
       - src/multinav/expert
       - src/multinav/models
       - src/multinav/world
-      - src/multinav/data/scenarios.py
+      - src/multinav/data/scenario_sets.py
       - data/scenarios/test.parquet
       - data/models/agnn
       - data/models/gain
@@ -298,6 +301,7 @@ stages:
       - data/models/agnn_no_concat
       - data/models/agnn_no_unet
       - src/multinav/params
+      - src/multinav/data/trajectories.py
     params:
       - runtime
       - expert
@@ -352,7 +356,7 @@ stages:
     cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:
       - pipeline/study.py
-      - src/multinav/reporting/study.py
+      - src/multinav/reporting/training_gap.py
       - reports/variants
       - reports/summary
       - src/multinav/params

@@ -1,6 +1,6 @@
-# multinav parameters: the embedded default profile (whole pipeline in minutes on 2 cores).
-# Profiles with the paper's numbers live in profiles/; see the README.
-# Every block is validated by src/multinav/config.py: unknown keys and bad values are errors.
+# multinav parameters of one run; `profile` names the scale profile last applied (profiles/, README).
+# At the repository root: the committed run. `make repro` applies a profile in runs/PROFILE/ instead.
+# Every block is validated by src/multinav/params/: unknown keys and bad values are errors.
 
 profile: medium   # the scale profile last applied (`multinav profile NAME`, see profiles/)
 
@@ -211,7 +211,7 @@ report:           # which test episodes the figures show
   attention_index: 0
   gif_every: 2
 
-scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale
+scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale_grid
   controllers: [original]   # which scale@{arch} evaluate; the others write {} (the edge-geometry A-GNN: reports/variants)
   scenarios_per_combination: 200
   fixed:          # a 50 m start square at every count, no scene shift

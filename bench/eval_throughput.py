@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from multinav.data.scenarios import draw_split
+from multinav.data.scenario_sets import draw_split
 from multinav.evaluation.closed_loop import rollout
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.runner import evaluate_policy

@@ -26,7 +26,7 @@ import torch
 
 from multinav.models.registry import build_model
 from multinav.params import TRAINABLE_ARCHITECTURES, load_params
-from multinav.training.labels import load_imitation_set
+from multinav.training.imitation_set import load_imitation_set
 from multinav.training.loop import adam, imitation_loss, pick_device
 
 PAPER_TRAIN_SAMPLES = 2_515_320 * 4 // 5

@@ -1,7 +1,7 @@
 """Stage `curve@{arch}`: closed-loop success of every training snapshot (train.snapshot_every).
 
 Evaluates data/models/{arch}/snapshots/epoch_*.pt on the test scenarios the evaluate block
-selects and writes reports/metrics/curve/{arch}.json (src/multinav/evaluation/curve.py); kept
+selects and writes reports/metrics/curve/{arch}.json (src/multinav/evaluation/snapshots.py); kept
 across runs, so a training that goes on adds only its new snapshots. One MLflow run per call.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.data.scenarios import read_scenarios
-from multinav.evaluation.curve import evaluate_snapshots, log_curve
+from multinav.data.scenario_sets import read_scenarios
+from multinav.evaluation.snapshots import evaluate_snapshots, log_curve
 from multinav.params import TRAINABLE_ARCHITECTURES, load_stage_params
 
 

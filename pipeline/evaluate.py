@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from multinav.data.scenarios import read_scenarios
+from multinav.data.scenario_sets import read_scenarios
 from multinav.evaluation.controllers import (
     controller_names,
     evaluate_controller,

@@ -1,5 +1,5 @@
 """Stage `headline`: every controller's mean success in one metrics file, reports/headline.json
-(multinav.reporting.headline), so `dvc exp show` names its columns agnn, gain, tconv, ...
+(multinav.reporting.dvc_metrics), so `dvc exp show` names its columns agnn, gain, tconv, ...
 """
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.reporting.headline import write_headline
+from multinav.reporting.dvc_metrics import write_headline
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 
 Writes data/mined/{arch}/: per round r{k}/samples.parquet (the label stage's schema) and
 r{k}/stats.json, the models the rounds mined with (r{k}/model/), settings.json and summary.json,
-which `train@{arch}` reads (multinav.training.mining). Finished steps survive a rerun (`persist`).
+which `train@{arch}` reads (multinav.mining). Finished steps survive a rerun (`persist`).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ def main() -> None:
         write_unmined(args.out)  # before torch is imported: a stage that is off costs its start-up alone
         print(f"mine {args.arch}: off (mine.enabled, mine.architectures)")
         return
-    from multinav.training.labels import teacher_set
-    from multinav.training.mining import mine_rounds
+    from multinav.mining import mine_rounds
+    from multinav.training.imitation_set import teacher_set
 
     bounds = (params.world.pedal_max, params.world.steer_max)
     data, data_hash = teacher_set(args.labels, params.train.seed, params.train.teacher, bounds)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from multinav.params import load_stage_params
-from multinav.reporting.report import build_report
+from multinav.reporting.document import build_report
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Stage `runtime`: per-step wall time of the MPC expert and of every model, in one run.
 
-Writes reports/timing/runtime.json (multinav.evaluation.runtime.runtime_table) and the table,
+Writes reports/timing/runtime.json (multinav.evaluation.timing.runtime_table) and the table,
 reports/timing/runtime.md: batch 1, CPU, the controller alone (graph building and forward pass, or
 one MPC solve), warm-up calls excluded. Neither is a DVC output: wall times differ from run to run,
 and every DVC output of the pipeline is the same bytes on every run of one machine.
@@ -14,8 +14,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.data.scenarios import read_scenarios
-from multinav.evaluation.runtime import runtime_table
+from multinav.data.scenario_sets import read_scenarios
+from multinav.evaluation.timing import runtime_table
 from multinav.params import load_stage_params
 from multinav.reporting.tables import runtime_page
 

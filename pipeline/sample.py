@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_split, scenarios_to_table, write_scenarios
 from multinav.params import load_stage_params
 
 

@@ -1,7 +1,7 @@
 """Stage `sample_scale`: the scale grid's layouts (8 to 50 vehicles) -> data/scenarios/scale.parquet.
 
 Two arenas (``scale.fixed``, ``scale.growing``), each its own seed stream (splits ``scale-fixed``
-and ``scale-growing``), disjoint from the training and test scenarios; see multinav.evaluation.scale.
+and ``scale-growing``), disjoint from the training and test scenarios; see multinav.evaluation.scale_grid.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multinav.data.scenarios import draw_scale, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_scale, scenarios_to_table, write_scenarios
 from multinav.params import load_stage_params
 from multinav.world.combinations import combination_counts
 

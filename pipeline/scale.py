@@ -1,7 +1,7 @@
 """Stage `scale@{arch}`: closed loop on the scale grid -> reports/metrics/scale/{arch}.json.
 
 The JSON holds ``{arena: {v{N}_o{M}: summary}}``, each summary with the Table I fields plus
-``arena``, ``start_half_width`` and ``max_steps`` (multinav.evaluation.scale); a controller not
+``arena``, ``start_half_width`` and ``max_steps`` (multinav.evaluation.scale_grid); a controller not
 in ``scale.controllers`` writes ``{}``. ``--filtered`` gets the same for the controller behind
 the run-time safety filter when ``scale.safety_filter.enabled`` (else ``{}``). Logs one MLflow
 run in the experiment ``evaluate``.
@@ -45,9 +45,9 @@ def main() -> None:
         return
     from tqdm import tqdm  # torch and the models only now: a controller that is off costs its start-up alone
 
-    from multinav.data.scenarios import read_scenarios
+    from multinav.data.scenario_sets import read_scenarios
     from multinav.evaluation.controllers import flat_metrics, log_evaluation, summary_lines
-    from multinav.evaluation.scale import evaluate_scale
+    from multinav.evaluation.scale_grid import evaluate_scale
 
     rows = read_scenarios(args.scenarios)
     metrics = {}

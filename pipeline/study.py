@@ -2,7 +2,7 @@
 
 Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json}, the committed run's
 reports/summary/ and its training grid and schedule (params.yaml); writes the study's markdown
-and figure (src/multinav/reporting/study.py).
+and figure (src/multinav/reporting/training_gap.py).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 
 from multinav.params import load_stage_params
-from multinav.reporting.study import CommittedRun, schedule_of, write_study
+from multinav.reporting.training_gap import CommittedRun, schedule_of, write_study
 
 
 def main() -> None:

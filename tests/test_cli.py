@@ -6,7 +6,7 @@ import sys
 import yaml
 from default_params import default_params_raw
 
-from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_split, scenarios_to_table, write_scenarios
 from multinav.params import Combination, LayoutParams
 
 
@@ -65,7 +65,7 @@ def test_multinav_evaluate_gates_the_graph_and_drives_through_the_safety_filter(
     import json
 
     from multinav.cli import main
-    from multinav.data.scenarios import read_scenarios
+    from multinav.data.scenario_sets import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller
     from multinav.files import METRIC_DIGITS, rounded
     from multinav.params import load_params

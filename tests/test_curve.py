@@ -12,7 +12,7 @@ import yaml
 from default_params import REPO, default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_split, scenarios_to_table, write_scenarios
 from multinav.evaluation.controllers import evaluate_controller
 from multinav.evaluation.metrics import headline
 from multinav.models.checkpoint import load_checkpoint
@@ -69,7 +69,7 @@ def test_the_curve_stage_evaluates_each_snapshot_once(trained, tmp_path):
     (entry,) = points.values()
     snapshot = tmp_path / "models" / "agnn" / "snapshots" / "epoch_0002.pt"
     params = parse_params(trained)
-    from multinav.data.scenarios import read_scenarios
+    from multinav.data.scenario_sets import read_scenarios
 
     direct = headline({r.key: r.summary for r in evaluate_controller(
         "agnn", snapshot, params.evaluate, params.world, read_scenarios(tmp_path / "test.parquet"))})  # fmt: skip

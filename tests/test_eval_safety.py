@@ -162,7 +162,7 @@ def test_the_speed_cap_keeps_every_next_speed_within_it():
 
 def test_the_filter_keys_reach_the_closed_loop():
     # scale.safety_filter.max_speed and goal_horizon through evaluate_controller, the stages' path
-    from multinav.data.scenarios import draw_split
+    from multinav.data.scenario_sets import draw_split
     from multinav.evaluation.controllers import evaluate_controller
     from multinav.params import Combination, EvaluateParams, LayoutParams, SafetyFilterParams, WorldParams
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from default_params import default_params_raw
 
-from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_split, scenarios_to_table, write_scenarios
 from multinav.evaluation.controllers import load_controller
 from multinav.evaluation.episodes import read_episodes
 from multinav.models.checkpoint import save_checkpoint
@@ -118,7 +118,7 @@ def test_an_evaluation_records_the_weights_and_labels_it_ran(tmp_path):
     from multinav.models.checkpoint import original_path
     from multinav.models.registry import build_model
     from multinav.params import ModelParams
-    from multinav.training.checkpoint import save_training_checkpoint
+    from multinav.training.resume import save_training_checkpoint
 
     save_training_checkpoint(tmp_path / "best.pt", build_model("mlp", ModelParams(hidden=8)), "mlp",
                              ModelParams(hidden=8), {"data_hash": "labels-abc"})  # fmt: skip

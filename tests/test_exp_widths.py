@@ -10,7 +10,7 @@ import yaml
 from default_params import REPO
 from dvc_repo import git_dvc_repo
 
-from multinav.reporting.headline import short_name
+from multinav.reporting.dvc_metrics import short_name
 
 MODELS = ("agnn", "gain", "transformer", "edgeconv", "mlp", "agnn_no_concat", "agnn_no_unet", "original", "pursuit")
 EVALUATE = f"""

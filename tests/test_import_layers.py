@@ -78,11 +78,32 @@ def test_no_import_circles():
     ("multinav.world", ("multinav.world", "multinav.params")),
     # threads: a leaf, for the stage entry; the domain rules the schema checks: leaves of world/
     ("multinav.params", ("multinav.params", "multinav.threads", "multinav.world.combinations", "multinav.world.arena")),
+    ("multinav.tracking", ("multinav.tracking", "multinav.params", "multinav.files")),  # below what it logs
+    ("multinav.training", ("multinav.training", "multinav.models", "multinav.data", "multinav.world",
+                           "multinav.expert.statuses", "multinav.params", "multinav.tracking", "multinav.files",
+                           "multinav.provenance", "multinav.threads")),  # not mining, evaluation or reporting
+    ("multinav.evaluation", ("multinav.evaluation", "multinav.models", "multinav.data", "multinav.world",
+                             "multinav.expert", "multinav.params", "multinav.tracking", "multinav.files",
+                             "multinav.threads")),  # the expert: the runtime stage times it
+    ("multinav.data", ("multinav.data", "multinav.world", "multinav.params", "multinav.files", "multinav.provenance",
+                       "multinav.expert.statuses")),  # below the expert that writes its records
     ("multinav.world.combinations", ()),
     ("multinav.world.arena", ()),
 ])
 def test_lower_layers_import_nothing_above_them(layer, allowed):
     graph = import_graph()
-    wrong = {m: sorted(t for t in targets if not (allowed and t.startswith(allowed)))
+    wrong = {m: sorted(t for t in targets - {"multinav"} if not (allowed and t.startswith(allowed)))
              for m, targets in graph.items() if m.startswith(layer)}  # fmt: skip
     assert {m: t for m, t in wrong.items() if t} == {}
+
+
+def test_no_two_modules_share_a_name():
+    """Within the package, and between it and the stage scripts of pipeline/: a name says which
+    module it is. A schema module of params/ is named after its block, which is its stage's name."""
+    names: dict[str, list[str]] = {}
+    for path in PACKAGE.rglob("*.py"):
+        if path.name != "__init__.py" and path.parent.name != "params":
+            names.setdefault(path.stem, []).append(str(path.relative_to(PACKAGE.parent)))
+    for path in (PACKAGE.parents[1] / "pipeline").glob("*.py"):
+        names.setdefault(path.stem, []).append(str(path.relative_to(PACKAGE.parents[1])))
+    assert {name: paths for name, paths in names.items() if len(paths) > 1} == {}

@@ -15,11 +15,11 @@ import yaml
 from default_params import default_params_raw
 
 from multinav.data.labels import LABEL_SCHEMA, label_files, labels_digest
-from multinav.data.scenarios import draw_split, read_scenarios, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_split, read_scenarios, scenarios_to_table, write_scenarios
 from multinav.expert import solvers
 from multinav.expert.labeling import LabelingError, run_labeling
 from multinav.params import Combination, ConfigError, LayoutParams, load_params
-from multinav.training.labels import load_imitation_set
+from multinav.training.imitation_set import load_imitation_set
 from multinav.world.dynamics import BicycleModel
 
 REPO = Path(__file__).resolve().parents[1]

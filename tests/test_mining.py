@@ -10,11 +10,10 @@ import pytest
 from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
-from multinav.data.scenarios import draw_split
+from multinav.data.scenario_sets import draw_split
 from multinav.evaluation.closed_loop import Rollouts
 from multinav.expert.rollout import ExpertPolicy
-from multinav.params import TRAINABLE_ARCHITECTURES, ConfigError, parse_params
-from multinav.training.mining import (
+from multinav.mining import (
     first_contact_steps,
     label_starts,
     mining_max_steps,
@@ -22,6 +21,7 @@ from multinav.training.mining import (
     mining_starts,
     run_policy,
 )
+from multinav.params import TRAINABLE_ARCHITECTURES, ConfigError, parse_params
 from multinav.training.run import run_training
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
@@ -207,8 +207,8 @@ def _mining_params(tmp_path, **mine):
 def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_path, monkeypatch):
     import hashlib
 
+    from multinav.mining import mine_rounds
     from multinav.training.mined import mined_samples
-    from multinav.training.mining import mine_rounds
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
@@ -232,7 +232,7 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
     files = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*") if p.is_file()}
     # train.teacher: original imitates the released checkpoint at the mined states too
     from multinav.models.checkpoint import load_original
-    from multinav.training.labels import vehicle_controls
+    from multinav.training.imitation_set import vehicle_controls
 
     distilled, same = mined_samples(out, seed=0, teacher="original", bounds=BOUNDS)
     assert same == digest and np.array_equal(distilled.states, extra.states)
@@ -259,8 +259,8 @@ def test_mine_rounds_resume_start_afresh_on_new_settings_and_feed_training(tmp_p
 def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
+    from multinav.mining import mine_rounds
     from multinav.params import STAGE_PARAMS, StageParams
-    from multinav.training.mining import mine_rounds
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
@@ -299,7 +299,7 @@ def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
         _ = view.mine.samples_from["mlp"]  # train@gain may read its own entry only
     with pytest.raises(ConfigError, match="samples_from must name every architecture"):
         _mining_params(tmp_path, samples_from={"agnn": "agnn"})
-    from multinav.training.mining import mining_settings
+    from multinav.mining import mining_settings
 
     own, pooled = _mining_params(tmp_path), _mining_params(tmp_path, **shared)
     assert mining_settings(own, "mlp") == mining_settings(pooled, "mlp")  # who trains on them: no restart
@@ -308,7 +308,7 @@ def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
 def test_the_rounds_restart_for_other_code_or_arena_geometry_and_the_stamp_round_trips(tmp_path, monkeypatch):
     import json
 
-    from multinav.training.mining import mining_settings
+    from multinav.mining import mining_settings
 
     params = _mining_params(tmp_path, combinations=["v10_o0"], arena="growing")
     settings = mining_settings(params, "agnn")

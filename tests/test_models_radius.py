@@ -8,9 +8,9 @@ from multinav.evaluation.controllers import load_controller
 from multinav.models.graph import graph_from_batch
 from multinav.models.registry import build_model
 from multinav.params import ModelParams, WorldParams
-from multinav.training.checkpoint import save_training_checkpoint
-from multinav.training.labels import vehicle_controls
+from multinav.training.imitation_set import vehicle_controls
 from multinav.training.loop import imitation_loss
+from multinav.training.resume import save_training_checkpoint
 
 GATE = 4.0
 

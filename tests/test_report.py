@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from multinav.evaluation.policies import GoalSeekingPolicy
-from multinav.evaluation.runtime import batch_policy_controller, time_closed_loop
+from multinav.evaluation.timing import batch_policy_controller, time_closed_loop
 from multinav.params import LayoutParams
 from multinav.reporting import figures, tables
 from multinav.reporting.attention import attention_over_episode

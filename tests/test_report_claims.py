@@ -121,7 +121,7 @@ def test_validation_losses_reproduce_the_checkpoints_own(tmp_path, repo_root, mo
     # a committed variant's losses on its own labels, as one more column
     (tmp_path / "variants" / "old").mkdir(parents=True)
     (tmp_path / "variants" / "old" / "imitation.json").write_text(json.dumps({"losses": {"original": 0.4078}}))
-    from multinav.reporting.report import variant_imitation
+    from multinav.reporting.document import variant_imitation
 
     table = fit_table(losses, {"mlp": history}, variant_imitation(tmp_path / "variants"), batches)
     assert table.splitlines()[0].endswith("| best epoch | training batches | old (its labels) |")
@@ -167,7 +167,7 @@ def test_report_from_metrics_alone_has_the_claims_and_tables(tmp_path, repo_root
     import json
 
     from multinav.params import load_stage_params
-    from multinav.reporting.report import build_report
+    from multinav.reporting.document import build_report
 
     metrics = tmp_path / "metrics"
     metrics.mkdir()
@@ -299,7 +299,7 @@ def test_interaction_response_is_zero_without_vehicle_edges_to_remove():
 
 def test_report_names_each_changed_option_and_the_models_it_applies_to(tmp_path):
     from multinav.params import load_params
-    from multinav.reporting.report import deviations
+    from multinav.reporting.document import deviations
 
     raw = default_params_raw(tmp_path)
     assert deviations(load_params(default_params_file(tmp_path))) == (
@@ -338,11 +338,11 @@ def test_the_figure_selectors_pick_the_scenarios_the_report_draws(tmp_path):
     # attention_combination / attention_index the attention figure's
     import json
 
-    from multinav.data.scenarios import draw_split
+    from multinav.data.scenario_sets import draw_split
     from multinav.evaluation.controllers import evaluate_controller
     from multinav.evaluation.episodes import write_episodes
     from multinav.params import Combination, EvaluateParams, LayoutParams, parse_params
-    from multinav.reporting.report import build_report
+    from multinav.reporting.document import build_report
 
     rows = list(draw_split("test", [Combination(vehicles=v, obstacles=1, scenarios=3) for v in (2, 3)], 0,
                            LayoutParams()))  # fmt: skip

@@ -15,7 +15,7 @@ from dvc_repo import git_dvc_repo, pipeline_project
 
 from multinav.params import ConfigError
 from multinav.runs import checkout
-from multinav.training.tracking import repository_root
+from multinav.tracking import repository_root
 
 
 def _outputs(lock_path):

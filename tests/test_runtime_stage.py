@@ -4,12 +4,12 @@ import torch
 import yaml
 from default_params import default_params_raw
 
-import multinav.evaluation.runtime as runtime
-from multinav.data.scenarios import draw_split
-from multinav.evaluation.runtime import runtime_table
+import multinav.evaluation.timing as runtime
+from multinav.data.scenario_sets import draw_split
+from multinav.evaluation.timing import runtime_table
 from multinav.models.registry import build_model
 from multinav.params import Combination, LayoutParams, ModelParams, load_stage_params
-from multinav.training.checkpoint import save_training_checkpoint
+from multinav.training.resume import save_training_checkpoint
 
 
 def test_runtime_table_times_the_expert_the_release_and_every_trained_model(tmp_path, monkeypatch):

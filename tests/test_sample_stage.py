@@ -9,7 +9,7 @@ import pytest
 import yaml
 from default_params import default_params_raw
 
-from multinav.data.scenarios import (
+from multinav.data.scenario_sets import (
     SCENARIO_SCHEMA,
     draw_split,
     read_scenarios,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from default_params import default_params_raw
 
-from multinav.data.scenarios import draw_scale, scenario_seed, scenario_split, scenarios_to_table
+from multinav.data.scenario_sets import draw_scale, scenario_seed, scenario_split, scenarios_to_table
 from multinav.params import ConfigError, parse_params
 from multinav.world.arena import arena_max_steps
 from multinav.world.combinations import combination_counts
@@ -75,7 +75,7 @@ def test_scale_scenarios_have_their_own_streams_and_arena_geometry(tmp_path):
 
 
 def test_evaluate_scale_runs_each_arena_at_its_budget_and_names_missing_scenarios(tmp_path):
-    from multinav.evaluation.scale import evaluate_scale
+    from multinav.evaluation.scale_grid import evaluate_scale
 
     params = tiny(tmp_path)
     rows = list(draw_scale(params.scale, params.sample.seed, params.sample.layout))
@@ -91,7 +91,7 @@ def test_evaluate_scale_runs_each_arena_at_its_budget_and_names_missing_scenario
 
 
 def test_each_combination_is_split_over_the_workers_with_the_same_result(tmp_path):
-    from multinav.evaluation.scale import arena_settings, evaluate_scale
+    from multinav.evaluation.scale_grid import arena_settings, evaluate_scale
 
     params = tiny(tmp_path)
     rows = list(draw_scale(params.scale, params.sample.seed, params.sample.layout))
@@ -111,7 +111,7 @@ def test_the_stage_writes_nested_metrics_and_an_empty_file_for_others(tmp_path, 
     params = tiny(tmp_path)
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params.model_dump(mode="json")))
     table = scenarios_to_table(None, draw_scale(params.scale, params.sample.seed, params.sample.layout))
-    from multinav.data.scenarios import write_scenarios
+    from multinav.data.scenario_sets import write_scenarios
 
     write_scenarios(table, tmp_path / "scale.parquet")
 

@@ -11,10 +11,10 @@ from default_params import default_params_raw
 from synthetic_labels import synthetic_set
 
 from multinav.cli import main
-from multinav.data.scenarios import draw_split, scenarios_to_table, write_scenarios
+from multinav.data.scenario_sets import draw_split, scenarios_to_table, write_scenarios
 from multinav.models.checkpoint import SHIPPED_EXTRA, CheckpointError, load_checkpoint, ship_checkpoint
 from multinav.params import Combination, LayoutParams, load_params, parse_params
-from multinav.reporting.report import ship_models
+from multinav.reporting.document import ship_models
 from multinav.reporting.variants import save_variant
 
 REPO = Path(__file__).resolve().parents[1]

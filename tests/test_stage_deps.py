@@ -39,15 +39,15 @@ def undeclared(script: Path, deps: list[str]) -> list[str]:
 def test_the_closure_follows_imports_inside_functions_and_skips_type_checking_blocks():
     train = import_closure([REPO / "pipeline" / "train.py"], follow_registries=True)
     assert "multinav.models.u_attention" in train  # imported inside registry's factories only
-    assert "multinav.expert.rollout" not in train  # data/labels.py names it for type checking only
-    assert "multinav.training.mining" not in train  # train reads mined samples through training/mined.py
+    assert "multinav.expert.rollout" not in train  # labels hold the expert's records (data/trajectories.py), not its code
+    assert "multinav.mining" not in train  # train reads mined samples through training/mined.py
 
 
 def test_a_missing_dependency_is_named(tmp_path):
     script = tmp_path / "stage.py"
     script.write_text("def main():\n    from multinav.training.mined import mined_samples\n")
-    missing = undeclared(script, ["src/multinav/training/labels.py"])
-    assert "src/multinav/training/mined.py" in missing and "src/multinav/training/labels.py" not in missing
+    missing = undeclared(script, ["src/multinav/training/imitation_set.py"])
+    assert "src/multinav/training/mined.py" in missing and "src/multinav/training/imitation_set.py" not in missing
     assert "src/multinav/files.py" not in missing  # not computation
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import yaml
 
-from multinav.reporting.study import comparisons, references, study_points, write_study
+from multinav.reporting.training_gap import comparisons, references, study_points, write_study
 
 REPO_PARAMS = {"expert": {"solver": "policy", "policy": "original"}, "label": {"keep_every": 1},
                "train": {"teacher": "expert", "init": None}, "architectures": {"agnn": {}},
@@ -81,7 +81,7 @@ def test_the_same_scenes_driven_by_teacher_or_expert_tell_the_state_distribution
 
 
 def test_teacher_labels_trained_like_the_committed_run_tell_labels_from_training(tmp_path):
-    from multinav.reporting.study import CommittedRun, schedule_of
+    from multinav.reporting.training_gap import CommittedRun, schedule_of
 
     variant(tmp_path, "teacher", 0.43, 250_000, 2_096)
     variant(tmp_path, "teacher_other_schedule", 0.43, 250_000, 2_096)
@@ -129,7 +129,7 @@ def test_the_stage_writes_the_table_and_the_figure(tmp_path):
 
 
 def test_a_training_that_kept_snapshots_adds_its_budget_curve(tmp_path):
-    from multinav.reporting.study import RELEASED_SAMPLE_PASSES
+    from multinav.reporting.training_gap import RELEASED_SAMPLE_PASSES
 
     variant(tmp_path / "v", "long", 0.50, 250_000, 2_096, epochs=30)
     curve = {f"epoch_{e:03d}": {"epoch": e, "sample_passes": e * 200_000, "val_loss": 0.3 - e / 1000,

@@ -12,8 +12,8 @@ from synthetic_labels import synthetic_set
 from multinav.expert.rollout import ExpertPolicy
 from multinav.models.registry import build_model
 from multinav.params import ModelParams, TrainParams, parse_params
-from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.loop import train_model
+from multinav.training.resume import load_training_checkpoint
 from multinav.world.dynamics import BicycleModel, angle_error
 from multinav.world.scenarios import pairwise_distances
 

@@ -8,9 +8,9 @@ from synthetic_labels import synthetic_set
 
 from multinav.models.registry import TRAINABLE, build_model
 from multinav.params import ModelParams, TrainParams
-from multinav.training.checkpoint import CheckpointError, load_training_checkpoint
 from multinav.training.dataset import ImitationSet
 from multinav.training.loop import evaluate_loss, pick_device, train_model
+from multinav.training.resume import CheckpointError, load_training_checkpoint
 
 SMALL = ModelParams(hidden=16)
 
@@ -223,7 +223,7 @@ def test_proximity_weight_is_a_weighted_mean_of_the_vehicle_errors():
 def test_the_distillation_teacher_makes_the_released_checkpoints_controls_the_targets():
     from multinav.models.checkpoint import load_original
     from multinav.reporting.imitation_fit import control_errors
-    from multinav.training.labels import with_teacher
+    from multinav.training.imitation_set import with_teacher
 
     data = synthetic_set(n_trajectories=9, steps=3)
     assert with_teacher(data, "expert", (1.0, 0.8)) is data

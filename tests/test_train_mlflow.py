@@ -13,8 +13,8 @@ from default_params import default_params_raw
 from dvc_repo import git_dvc_repo
 from synthetic_labels import synthetic_set
 
+from multinav import tracking
 from multinav.params import STAGE_PARAMS, StageParams, parse_params
-from multinav.training import tracking
 from multinav.training.run import run_training
 
 
@@ -107,7 +107,7 @@ def test_the_store_belongs_to_the_repository_not_the_working_directory(tmp_path,
 
 LOG_RUN = """
 import sys, mlflow
-from multinav.training import tracking
+from multinav import tracking
 tracking.open_experiment(mlflow, "probe")
 with mlflow.start_run(run_name=sys.argv[1]) as run:
     mlflow.log_artifact(sys.argv[2])
@@ -213,7 +213,7 @@ def test_a_training_killed_by_sigterm_ends_its_mlflow_run_as_killed(tmp_path):
 
 PROBE_STAGE = """
 import mlflow, yaml
-from multinav.training import tracking
+from multinav import tracking
 tracking.open_experiment(mlflow, "probe")
 a = yaml.safe_load(open("params.yaml"))["a"]
 where = tracking.experiment_tags()
@@ -258,7 +258,7 @@ def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
     # An exit raised inside a SQLite write left the database locked and the run RUNNING.
     import signal as signals
 
-    from multinav.training.tracking import in_store, tracked_run_status
+    from multinav.tracking import in_store, tracked_run_status
 
     store = {}
     exec(compile("import os, signal, sys, time\n"

@@ -55,7 +55,7 @@ def test_a_variant_keeps_params_metrics_and_the_means_over_the_rows(run):
 
 
 def test_a_variant_keeps_the_scale_grid_it_ran_and_the_report_names_its_column(run):
-    from multinav.reporting.report import _gate_note
+    from multinav.reporting.document import _gate_note
     from multinav.reporting.tables import scale_table
 
     row = {"success_to_goal": 0.9, "all_success_share": 0.4, "collision_rate": 0.001, "start_half_width": 25.0,

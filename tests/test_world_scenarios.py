@@ -236,7 +236,7 @@ def test_test_obstacles_redraw_at_once_exactly_as_one_at_a_time(n, m):
 
 
 def test_the_root_seed_and_the_lateral_spread_of_the_targets_act():
-    from multinav.data.scenarios import draw_split
+    from multinav.data.scenario_sets import draw_split
     from multinav.params import Combination
 
     combos = [Combination(vehicles=3, obstacles=0, scenarios=4)]

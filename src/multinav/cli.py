@@ -74,7 +74,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from multinav.data.scenarios import read_scenarios
+    from multinav.data.scenario_sets import read_scenarios
     from multinav.evaluation.controllers import evaluate_controller, summary_lines
     from multinav.evaluation.metrics import headline
     from multinav.evaluation.runner import select_scenarios
@@ -212,7 +212,7 @@ def label_command(args: argparse.Namespace) -> int:
 
 def _scenario(path: Path, scenario_id: str):
     """The ``(id, seed, Scenario)`` row of ``scenario_id`` in a scenario table; ValueError if absent."""
-    from multinav.data.scenarios import read_scenarios
+    from multinav.data.scenario_sets import read_scenarios
 
     found = next((row for row in read_scenarios(path) if row[0] == scenario_id), None)
     if found is None:
@@ -252,7 +252,7 @@ def render_command(args: argparse.Namespace) -> int:
         return 2
     if controller is None:  # the expert's own closed loop, without the label stage's state noise
         from multinav.expert.labeling import label_one
-        from multinav.training.mining import mined_label_params
+        from multinav.mining import mined_label_params
 
         traj = label_one(mined_label_params(params, params.evaluate.max_steps), sid, seed, scenario)
         states = np.concatenate([traj.states, traj.final_state[None]])

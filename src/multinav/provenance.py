@@ -30,7 +30,7 @@ PACKAGE = Path(__file__).resolve().parent
 NOT_COMPUTATION = {
     "multinav": "the version string",
     "multinav.files": "atomic writes: where bytes land, not what they are",
-    "multinav.training.tracking": "MLflow logging, outside every output",
+    "multinav.tracking": "MLflow logging, outside every output",
     "multinav.provenance": "this module: it names the code, it computes nothing",
     "multinav.threads": "the thread count: the machine's share, like the library versions",
 }

@@ -7,7 +7,7 @@ profile in ``runs/{profile}/``, a git worktree that the repository ignores:
 - it holds the current commit and the work tree's changes to tracked files (``git stash create``),
   with the profile applied to its ``params.yaml``;
 - its DVC cache is the root's, and its MLflow runs go to the root's store
-  (:func:`multinav.training.tracking.repository_root` looks through ``runs/``);
+  (:func:`multinav.tracking.repository_root` looks through ``runs/``);
 - the profile's ``params.yaml`` is committed there, on its detached HEAD (no branch moves), and
   ``make repro`` commits the run's results on top (``multinav repro --commit``): experiments
   run there (``dvc exp run``) compare against that run, their params diff is the keys they set;
@@ -29,7 +29,7 @@ from pathlib import Path
 
 from multinav.params import ConfigError
 from multinav.profiles import apply_profile
-from multinav.training.tracking import RUNS
+from multinav.tracking import RUNS
 
 
 def _git(root: Path, *args: str) -> str:
@@ -189,7 +189,7 @@ def _open_store(path: Path) -> None:
     """Create the MLflow store and the trainings' experiment, from ``path``'s point of view."""
     import mlflow
 
-    from multinav.training import tracking
+    from multinav import tracking
     from multinav.training.run import EXPERIMENT
 
     here = Path.cwd()

@@ -207,7 +207,7 @@ report:           # which test episodes the figures show
   attention_index: 0
   gif_every: 2
 
-scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale
+scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale_grid
   controllers: [agnn]   # which scale@{arch} evaluate; the others write {}
   scenarios_per_combination: 200
   fixed:          # a 50 m start square at every count, no scene shift

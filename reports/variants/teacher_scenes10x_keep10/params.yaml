@@ -289,7 +289,7 @@ report:           # which test episodes the figures show
   attention_index: 0
   gif_every: 2
 
-scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale
+scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale_grid
   controllers:              # which scale@{arch} evaluate; the others write {} (the edge-geometry A-GNN: reports/variants)
   - original
   scenarios_per_combination: 200

@@ -47,18 +47,15 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from multinav.data.trajectories import ExpertTrajectory
 from multinav.files import atomic_write
 from multinav.world.scenarios import Scenario
-
-if TYPE_CHECKING:  # the writer's input type only: reading labels needs no expert
-    from multinav.expert.rollout import ExpertTrajectory
 
 LABEL_SCHEMA = pa.schema(
     [

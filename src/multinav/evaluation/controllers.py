@@ -119,7 +119,7 @@ def log_evaluation(run_name: str, name: str, checkpoint, logged: dict, metrics: 
     ``logged`` params, ``metrics`` (flat names) and the metrics file ``artifact``."""
     import mlflow
 
-    from multinav.training import tracking
+    from multinav import tracking
 
     tracking.open_experiment(mlflow, "evaluate")
     where = tracking.experiment_tags()

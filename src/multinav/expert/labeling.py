@@ -26,8 +26,9 @@ from multinav.data.labels import (
     timing_summary,
     write_shard,
 )
-from multinav.data.scenarios import read_scenarios
-from multinav.expert.rollout import ExpertTrajectory, rollout_expert, trajectory_rng
+from multinav.data.scenario_sets import read_scenarios
+from multinav.data.trajectories import ExpertTrajectory
+from multinav.expert.rollout import rollout_expert, trajectory_rng
 from multinav.expert.solvers import control_box, solver_from_params, solver_modules
 from multinav.expert.statuses import FAILURE_STATUSES
 from multinav.files import write_json

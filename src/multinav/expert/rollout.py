@@ -19,12 +19,11 @@ succeeds when every vehicle ends within ``position_tolerance`` of its target pos
 
 from __future__ import annotations
 
-import dataclasses
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from multinav.data.trajectories import ExpertTrajectory
 from multinav.expert.noise import StateNoise
 from multinav.expert.solvers import Problem, Solution, Solver, shift_and_hold, solver_from_params
 from multinav.params import ExpertParams, LabelParams, WorldParams
@@ -37,49 +36,6 @@ def trajectory_rng(label_seed: int, scenario_seed: int) -> np.random.Generator:
     """The generator of one trajectory: a function of the stage seed and the scenario's seed
     only, so results do not depend on which worker runs which trajectory, or in what order."""
     return np.random.default_rng(np.random.SeedSequence([label_seed, int(scenario_seed)]))
-
-
-@dataclass
-class ExpertTrajectory:
-    """One closed-loop expert run over S samples."""
-
-    scenario_id: str
-    targets: np.ndarray
-    """(N, 3)"""
-    obstacles: np.ndarray
-    """(M, 3)"""
-    states: np.ndarray
-    """(S, N, 4): the state each plan was computed at."""
-    controls: np.ndarray
-    """(S, H, N, 2): the whole plan of every sample."""
-    status: list[str]
-    iterations: np.ndarray
-    """(S,) int"""
-    cost: np.ndarray
-    """(S,) J of each stored plan."""
-    seconds: np.ndarray
-    """(S,) wall time of each solve (not part of the dataset: it varies run to run)."""
-    final_state: np.ndarray
-    """(N, 4) the state after the last step."""
-    success: bool
-    stopped_early: bool
-    messages: list[str] = field(default_factory=list)
-    stride: int = 1
-    """Samples are the states of steps 0, stride, 2 stride, ... (:meth:`every`)."""
-
-    @property
-    def n_samples(self) -> int:
-        return self.states.shape[0]
-
-    def every(self, k: int) -> ExpertTrajectory:
-        """The same run with only the samples of steps 0, k, 2k, ... (``label.keep_every``)."""
-        if k == 1:
-            return self
-        keep = slice(None, None, k)
-        return dataclasses.replace(
-            self, states=self.states[keep], controls=self.controls[keep], status=self.status[keep],
-            iterations=self.iterations[keep], cost=self.cost[keep], seconds=self.seconds[keep],
-            stride=self.stride * k)
 
 
 def reached_goal(states: np.ndarray, targets: np.ndarray, label: LabelParams) -> bool:

@@ -25,7 +25,7 @@ from multinav.models.backbone import ConvFactory, GraphController
 from multinav.models.layers import Norm
 from multinav.params import EDGE_GEOMETRY_ARCHITECTURES, TRAINABLE_ARCHITECTURES, ModelParams
 
-TRAINABLE: tuple[str, ...] = TRAINABLE_ARCHITECTURES  # the one list, kept in config.py
+TRAINABLE: tuple[str, ...] = TRAINABLE_ARCHITECTURES  # the one list, kept in params/model.py
 PRETRAINED: tuple[str, ...] = ("original",)
 ARCHITECTURES: tuple[str, ...] = TRAINABLE + PRETRAINED
 ORIGINAL_PARAMS = ModelParams(hidden=80, blocks=2, latent=None, norm="batch")

@@ -22,7 +22,7 @@ class MineExpertParams(Block):
 
 class MineParams(Block):
     """The ``mine@{arch}`` stage: collision mining, rounds of DAgger restricted to contacts (a
-    deviation, off by default; :mod:`multinav.training.mining`)."""
+    deviation, off by default; :mod:`multinav.mining`)."""
 
     enabled: bool = False
     """``train@{arch}`` also trains on the samples ``mine@{arch}`` found, for the architectures below."""

@@ -91,7 +91,8 @@ class StageParams:
             raise AttributeError(name)
         value = getattr(self._value, name)
         key = f"{self._path}.{name}" if self._path else name
-        if self._readable(key) or (isinstance(value, BaseModel) and _whole(value, key, self._declared + EXECUTION_KEYS)):
+        whole = isinstance(value, BaseModel) and _whole(value, key, self._declared + EXECUTION_KEYS)
+        if self._readable(key) or whole:
             return value
         if isinstance(value, BaseModel | dict) and any(d.startswith(key + ".") for d in self._declared):
             return StageParams(value, self._stage, self._declared, key)

@@ -18,7 +18,7 @@ import torch
 from multinav.params import Params
 from multinav.reporting.paper import DISPLAY
 from multinav.training.dataset import ImitationSet, nearest_obstacle_gap, nearest_vehicle_distance
-from multinav.training.labels import vehicle_controls
+from multinav.training.imitation_set import vehicle_controls
 from multinav.training.loop import evaluate_loss
 
 PROXIMITY_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, np.inf))

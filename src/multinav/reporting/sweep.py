@@ -27,7 +27,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from multinav.reporting.headline import HEADLINE, controller_of
+from multinav.reporting.dvc_metrics import HEADLINE, controller_of
 
 SUMMARY_DIR = "reports/summary/"
 """Where the evaluate stage writes each controller's summary, ``{arch}.json``: metrics files

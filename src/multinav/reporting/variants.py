@@ -126,9 +126,9 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
     validation loss, and the wall time and run id of its MLflow run (where the store holds it)."""
     import mlflow
 
+    from multinav import tracking
     from multinav.models.checkpoint import load_checkpoint
-    from multinav.training import tracking
-    from multinav.training.checkpoint import read_run_id
+    from multinav.training.resume import read_run_id
 
     client = mlflow.MlflowClient(tracking_uri=tracking.tracking_uri())
     budget: dict = {}

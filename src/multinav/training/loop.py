@@ -38,8 +38,8 @@ from multinav.models.backbone import GraphController
 from multinav.models.checkpoint import SNAPSHOTS
 from multinav.models.graph import graph_from_batch
 from multinav.params import ModelParams, TrainParams
-from multinav.training.checkpoint import load_training_checkpoint, read_run_id, save_training_checkpoint, write_run_id
 from multinav.training.dataset import ImitationSet, nearest_vehicle_distance
+from multinav.training.resume import load_training_checkpoint, read_run_id, save_training_checkpoint, write_run_id
 
 
 def pick_device(name: str) -> torch.device:

@@ -1,6 +1,6 @@
 """The mined samples as training data: what ``train@{arch}`` reads of ``mine@{source}``'s folder.
 
-Kept apart from :mod:`multinav.training.mining`, which runs the rounds (closed loop, expert): the
+Kept apart from :mod:`multinav.mining`, which runs the rounds (closed loop, expert): the
 ``train`` stages depend on this module and not on the code that produced the samples.
 """
 
@@ -46,11 +46,11 @@ def mined_set(files: list[Path], seed: int, *, teacher: str, bounds: tuple[float
               ) -> tuple[ImitationSet | None, str]:  # fmt: skip
     """The samples of the round files ``files`` as one imitation set, and their content hash.
 
-    Their targets are ``teacher``'s (``train.teacher``, :func:`~multinav.training.labels.with_teacher`),
+    Their targets are ``teacher``'s (``train.teacher``, :func:`~multinav.training.imitation_set.with_teacher`),
     as the labels' are: with ``original`` the mined states, too, are imitated with the released
     checkpoint's controls (the distillation test at the states near the learner's own contacts).
     The hash is the files'; the teacher is in the labels' hash it is joined with."""
-    from multinav.training.labels import imitation_set_from_table, with_teacher
+    from multinav.training.imitation_set import imitation_set_from_table, with_teacher
 
     if not files:
         return None, ""

@@ -16,18 +16,18 @@ from pathlib import Path
 
 import torch
 
+from multinav import tracking
 from multinav.files import atomic_write
 from multinav.params import Params, TrainParams
-from multinav.training import tracking
-from multinav.training.checkpoint import load_training_checkpoint
 from multinav.training.dataset import ImitationSet
 from multinav.training.loop import TrainState, train_model
 from multinav.training.plots import plot_loss_curve
+from multinav.training.resume import load_training_checkpoint
 
 EXPERIMENT = "multinav-train"
 
 
-TRAINING_MODULES = ("multinav.training.run", "multinav.training.labels", "multinav.training.mined")
+TRAINING_MODULES = ("multinav.training.run", "multinav.training.imitation_set", "multinav.training.mined")
 """The entry modules of training from labels (with the architecture's own, :func:`training_code`)."""
 
 
@@ -44,7 +44,7 @@ def training_inputs(params: Params, arch: str, labels_dir: str | Path, mined_dir
                     ) -> tuple[ImitationSet, str, ImitationSet | None]:  # fmt: skip
     """What ``train@{arch}`` trains on: the teacher's set of the labels, its hash, and the mined
     samples of ``mine.samples_from.{arch}`` when ``mine.enabled`` (their hash joined in)."""
-    from multinav.training.labels import teacher_set
+    from multinav.training.imitation_set import teacher_set
     from multinav.training.mined import combined_hash, mined_samples, mined_source
 
     bounds = (params.world.pedal_max, params.world.steer_max)
@@ -140,7 +140,7 @@ def run_training(
     """Split ``data`` by trajectory, train ``arch`` and track it; writes best.pt, last.pt,
     loss_curve.png and history.json into ``out_dir``.
 
-    ``extra`` samples (collision mining's, :mod:`multinav.training.mining`) join the training
+    ``extra`` samples (collision mining's, :mod:`multinav.mining`) join the training
     side after the split and the data share; the validation split stays that of ``data``."""
     import mlflow
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from multinav.data.scenarios import scenario_split
+from multinav.data.scenario_sets import scenario_split
 from multinav.evaluation.controllers import evaluate_controller
 from multinav.evaluation.runner import select_scenarios
 from multinav.params import EvaluateParams, ScaleParams, WorldParams

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from multinav.data.scenarios import draw_split
+from multinav.data.scenario_sets import draw_split
+from multinav.data.trajectories import ExpertTrajectory
 from multinav.evaluation.closed_loop import Policy, Rollouts, chunked, rollout
 from multinav.evaluation.metrics import collision_flags
-from multinav.expert.rollout import ExpertTrajectory
 from multinav.files import atomic_write, write_json
 from multinav.params import Combination, Params
 from multinav.threads import worker_count

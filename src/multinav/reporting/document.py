@@ -190,7 +190,7 @@ def build_report(
         ]
     losses, proximity, near_obstacles = {}, {}, {}
     if labels and any(models_dir.glob("*/best.pt")):
-        from multinav.training.labels import load_imitation_set
+        from multinav.training.imitation_set import load_imitation_set
 
         data, labels_hash = load_imitation_set(labels_dir, seed=params.train.seed)
         losses = validation_losses(params, data, models_dir)

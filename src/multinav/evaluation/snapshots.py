@@ -63,7 +63,7 @@ def log_curve(arch: str, models_dir: Path, points: dict[str, dict]) -> None:
     success, collisions per m and losses at its epoch (MLflow's step), for the chart of a metric."""
     import mlflow
 
-    from multinav.training import tracking
+    from multinav import tracking
 
     tracking.open_experiment(mlflow, "evaluate")
     where = tracking.experiment_tags()
