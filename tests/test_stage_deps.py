@@ -39,7 +39,7 @@ def undeclared(script: Path, deps: list[str]) -> list[str]:
 def test_the_closure_follows_imports_inside_functions_and_skips_type_checking_blocks():
     train = import_closure([REPO / "pipeline" / "train.py"], follow_registries=True)
     assert "multinav.models.u_attention" in train  # imported inside registry's factories only
-    assert "multinav.expert.rollout" not in train  # labels hold the expert's records (data/trajectories.py), not its code
+    assert "multinav.expert.rollout" not in train  # labels hold the expert's record (data/trajectories.py)
     assert "multinav.mining" not in train  # train reads mined samples through training/mined.py
 
 
