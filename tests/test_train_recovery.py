@@ -5,9 +5,8 @@ import shlex
 import subprocess
 
 import yaml
-from dvc_repo import git_dvc_repo
+from dvc_repo import git_dvc_repo, pipeline_project
 from test_label_stage import REPO, make_inputs
-from test_runs import _project
 
 from multinav.expert.labeling import run_labeling
 from multinav.models.checkpoint import load_checkpoint
@@ -46,7 +45,7 @@ def test_a_corrupt_best_checkpoint_names_a_remedy_that_works(tmp_path):
 
 
 def test_a_corrupt_label_shard_names_a_remedy_that_works(tmp_path):
-    sh, dvc = _project(tmp_path / "p")
+    sh, dvc = pipeline_project(tmp_path / "p")
     root = tmp_path / "p"
     sh(dvc, "repro", "-q", "train@mlp")
     shard = sorted((root / "data" / "labels").glob("v*_o*-*.parquet"))[0]

@@ -121,6 +121,78 @@ class TrainState:
 EpochHook = Callable[[TrainState], None]
 
 
+def _resume(
+    model: GraphController, optimizer, scheduler, out_dir: Path, arch: str, model_params: ModelParams,
+    identity: dict, log: Callable[[str], None],
+) -> TrainState:
+    """The state of the run in ``out_dir/last.pt`` with its weights, optimiser and schedule loaded
+    into the given ones, if it is this run (architecture, model params and ``identity``); else a
+    fresh state, with a message naming what differs. A corrupt checkpoint is an error."""
+    last, best = out_dir / "last.pt", out_dir / "best.pt"
+    if not last.exists():
+        return TrainState()
+    saved, meta = load_training_checkpoint(last, arch=arch)
+    extra = meta["extra"]
+    stale = [k for k, v in identity.items() if extra.get(k) != v]
+    if meta["model_params"] != model_params:
+        stale.insert(0, "model params")
+    if best.exists():
+        load_training_checkpoint(best, arch=arch)  # a corrupt best.pt stops here, naming the remedy
+    elif extra["epoch"] > 0 and not stale:
+        stale = ["best.pt missing"]  # the best weights are gone: they cannot be resumed
+    if stale:
+        log(f"{last}: different {', '.join(stale)}; starting afresh")
+        return TrainState()
+    model.load_state_dict(saved.state_dict())
+    optimizer.load_state_dict(extra["optimizer_state"])
+    scheduler.load_state_dict(extra["scheduler_state"])
+    log(f"resuming {arch} from {last} at epoch {extra['epoch']}")
+    return TrainState(
+        epoch=extra["epoch"], best_val_loss=extra["best_val_loss"], best_epoch=extra["best_epoch"],
+        epochs_since_best=extra["epochs_since_best"], finished=extra["finished"],
+        history={k: list(v) for k, v in extra["history"].items()}, mlflow_run_id=read_run_id(out_dir, extra),
+    )  # fmt: skip
+
+
+def _train_epoch(model: GraphController, train_set: ImitationSet, cfg: TrainParams, epoch: int, optimizer,
+                 device: torch.device, proximity: tuple[float, float] | None) -> float:  # fmt: skip
+    """One pass over ``train_set`` in epoch ``epoch``'s order (and rigid motions, with
+    ``cfg.augment``), both from the seed and the epoch alone, so a resumed run repeats them;
+    returns the mean training loss."""
+    model.train()
+    order = np.random.default_rng([cfg.seed, epoch]).permutation(len(train_set))
+    moves = np.random.default_rng([cfg.seed, epoch, 0xA6])
+    total, weight = 0.0, 0
+    for start in range(0, len(order), cfg.batch_size):
+        index = np.sort(order[start : start + cfg.batch_size])
+        if len(index) < 2:  # BatchNorm cannot normalise a single sample
+            continue
+        batch = train_set
+        if cfg.augment:  # the rigid motions of epoch e come from their own generator: resumable
+            batch, index = train_set.subset(index).augmented(moves), np.arange(len(index))
+        loss, n = imitation_loss(model, batch, index, cfg.obstacle_weight, device, proximity)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        total, weight = total + loss.item() * n, weight + n
+    return total / max(weight, 1)
+
+
+def _record_epoch(state: TrainState, cfg: TrainParams, train_loss: float, val_loss: float, lr: float) -> bool:
+    """Count the epoch into ``state`` (history, best, early stop); returns whether it improved."""
+    state.epoch += 1
+    state.history["train_loss"].append(train_loss)
+    state.history["val_loss"].append(val_loss)
+    state.history["lr"].append(lr)
+    improved = val_loss < state.best_val_loss
+    if improved:
+        state.best_val_loss, state.best_epoch, state.epochs_since_best = val_loss, state.epoch, 0
+    else:
+        state.epochs_since_best += 1
+    state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
+    return improved
+
+
 def train_model(
     model: GraphController,
     train_set: ImitationSet,
@@ -153,97 +225,36 @@ def train_model(
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
     )
-    state = TrainState()
     identity = {"train_config": cfg.model_dump(mode="json", exclude={"snapshot_every"}), "data_hash": data_hash,
                 "code": code}  # fmt: skip
     if init:  # the starting weights of a fine-tuning (their sha256): a resume needs the same
         identity["init_sha256"] = init
-
-    last, best = out_dir / "last.pt", out_dir / "best.pt"
-    if last.exists():
-        saved, meta = load_training_checkpoint(last, arch=arch)
-        extra = meta["extra"]
-        stale = [k for k, v in identity.items() if extra.get(k) != v]
-        if meta["model_params"] != model_params:
-            stale.insert(0, "model params")
-        if best.exists():
-            load_training_checkpoint(best, arch=arch)  # a corrupt best.pt stops here, naming the remedy
-        elif extra["epoch"] > 0 and not stale:
-            stale = ["best.pt missing"]  # the best weights are gone: they cannot be resumed
-        if stale:
-            log(f"{last}: different {', '.join(stale)}; starting afresh")
-        else:
-            model.load_state_dict(saved.state_dict())
-            optimizer.load_state_dict(extra["optimizer_state"])
-            scheduler.load_state_dict(extra["scheduler_state"])
-            state = TrainState(
-                epoch=extra["epoch"],
-                best_val_loss=extra["best_val_loss"],
-                best_epoch=extra["best_epoch"],
-                epochs_since_best=extra["epochs_since_best"],
-                finished=extra["finished"],
-                history={k: list(v) for k, v in extra["history"].items()},
-                mlflow_run_id=read_run_id(out_dir, extra),
-            )
-            log(f"resuming {arch} from {last} at epoch {state.epoch}")
+    state = _resume(model, optimizer, scheduler, out_dir, arch, model_params, identity, log)
     if on_start:
         on_start(state)
 
     def save(path: Path, val_loss: float) -> None:
         extra = {
-            **identity,
-            "epoch": state.epoch,
-            "optimizer_state": optimizer.state_dict(),
-            "scheduler_state": scheduler.state_dict(),
-            "val_loss": val_loss,
-            "best_val_loss": state.best_val_loss,
-            "best_epoch": state.best_epoch,
-            "epochs_since_best": state.epochs_since_best,
-            "history": state.history,
+            **identity, "epoch": state.epoch, "optimizer_state": optimizer.state_dict(),
+            "scheduler_state": scheduler.state_dict(), "val_loss": val_loss, "best_val_loss": state.best_val_loss,
+            "best_epoch": state.best_epoch, "epochs_since_best": state.epochs_since_best, "history": state.history,
             "finished": state.finished,
-        }
+        }  # fmt: skip
         save_training_checkpoint(path, model, arch, model_params, extra)
         if state.mlflow_run_id:
             write_run_id(out_dir, state.mlflow_run_id)
 
     proximity = (cfg.proximity_weight, cfg.proximity_radius) if cfg.proximity_weight else None
+    last, best = out_dir / "last.pt", out_dir / "best.pt"
     while not state.finished:
         tic = time.perf_counter()
-        model.train()
-        order = np.random.default_rng([cfg.seed, state.epoch]).permutation(len(train_set))
-        moves = np.random.default_rng([cfg.seed, state.epoch, 0xA6])
-        total, weight = 0.0, 0
-        for start in range(0, len(order), cfg.batch_size):
-            index = np.sort(order[start : start + cfg.batch_size])
-            if len(index) < 2:  # BatchNorm cannot normalise a single sample
-                continue
-            batch = train_set
-            if cfg.augment:  # the rigid motions of epoch e come from their own generator: resumable
-                batch, index = train_set.subset(index).augmented(moves), np.arange(len(index))
-            loss, n = imitation_loss(model, batch, index, cfg.obstacle_weight, device, proximity)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            total, weight = total + loss.item() * n, weight + n
-        train_loss = total / max(weight, 1)
+        train_loss = _train_epoch(model, train_set, cfg, state.epoch, optimizer, device, proximity)
         val_loss = evaluate_loss(model, val_set, cfg, device)
         if not math.isfinite(val_loss) or not math.isfinite(train_loss):
-            raise FloatingPointError(
-                f"{arch}: loss became {train_loss} / {val_loss} at epoch {state.epoch + 1}"
-            )
+            raise FloatingPointError(f"{arch}: loss became {train_loss} / {val_loss} at epoch {state.epoch + 1}")
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step(val_loss)
-
-        state.epoch += 1
-        state.history["train_loss"].append(train_loss)
-        state.history["val_loss"].append(val_loss)
-        state.history["lr"].append(lr)
-        improved = val_loss < state.best_val_loss
-        if improved:
-            state.best_val_loss, state.best_epoch, state.epochs_since_best = val_loss, state.epoch, 0
-        else:
-            state.epochs_since_best += 1
-        state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
+        improved = _record_epoch(state, cfg, train_loss, val_loss, lr)
         if cfg.snapshot_every and state.epoch % cfg.snapshot_every == 0:  # before last.pt: a resume redoes it
             save_training_checkpoint(  # the weights alone (no optimiser state): `multinav evaluate` reads it
                 out_dir / SNAPSHOTS / f"epoch_{state.epoch:04d}.pt", model, arch, model_params,
@@ -254,11 +265,9 @@ def train_model(
             atomic_write(last, lambda tmp: shutil.copyfile(best, tmp))  # same payload
         else:
             save(last, val_loss)
-        log(
-            f"{arch} epoch {state.epoch:4d}/{cfg.max_epochs}  train {train_loss:.5f}  val {val_loss:.5f}  "
+        log(f"{arch} epoch {state.epoch:4d}/{cfg.max_epochs}  train {train_loss:.5f}  val {val_loss:.5f}  "
             f"lr {lr:.1e}  best {state.best_val_loss:.5f} @ {state.best_epoch}  "
-            f"{time.perf_counter() - tic:.1f} s"
-        )
+            f"{time.perf_counter() - tic:.1f} s")  # fmt: skip
         if on_epoch:
             on_epoch(state)
     return state

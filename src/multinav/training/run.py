@@ -20,7 +20,7 @@ from multinav import tracking
 from multinav.files import atomic_write
 from multinav.params import Params, TrainParams
 from multinav.training.dataset import ImitationSet
-from multinav.training.loop import TrainState, train_model
+from multinav.training.loop import EpochHook, TrainState, train_model
 from multinav.training.plots import plot_loss_curve
 from multinav.training.resume import load_training_checkpoint
 
@@ -125,6 +125,60 @@ def files_hash(paths: list[Path]) -> str:
     return digest.hexdigest()
 
 
+def training_split(
+    data: ImitationSet, cfg: TrainParams, extra: ImitationSet | None = None
+) -> tuple[ImitationSet, ImitationSet, int]:
+    """``(training, validation, extra samples)``: ``data`` split (``cfg.split``), the training side
+    cut to ``cfg.data_fraction`` of its trajectories, then ``extra`` samples joined to it as
+    trajectories of their own; the validation side is that of ``data`` alone."""
+    train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
+    train_set = train_set.keep_trajectories(cfg.data_fraction, cfg.seed)
+    if extra is None or not len(extra):
+        return train_set, val_set, 0
+    offset = int(train_set.trajectory.max()) + 1 if len(train_set) else 0
+    extra = dataclasses.replace(extra, trajectory=extra.trajectory + offset)
+    return ImitationSet.concatenate([train_set, extra]), val_set, len(extra)
+
+
+def _mlflow_hooks(mlflow, arch: str, log, run_params: dict, tags: dict) -> tuple[EpochHook, EpochHook]:
+    """``(on_start, on_epoch)`` of a training: open (or reopen, on resume) its MLflow run with
+    ``run_params`` and ``tags``, then log each epoch's losses and learning rate."""
+
+    def on_start(state: TrainState) -> None:
+        if state.finished:  # resumed from a finished run: nothing to train, no run to open
+            log(f"{arch}: training had finished at epoch {state.epoch}; MLflow run left as it was")
+            return
+        if state.mlflow_run_id and tracking.run_exists(mlflow, state.mlflow_run_id):
+            mlflow.start_run(run_id=state.mlflow_run_id)
+            return
+        where = tracking.experiment_tags()
+        run = mlflow.start_run(run_name=tracking.run_name(arch, where))
+        state.mlflow_run_id = run.info.run_id
+        tracking.log_params(mlflow, run_params)
+        mlflow.set_tags({"arch": arch, **where, **tags})
+
+    def on_epoch(state: TrainState) -> None:
+        last = {"losses/train": "train_loss", "losses/val": "val_loss", "lr": "lr"}
+        mlflow.log_metrics({name: state.history[key][-1] for name, key in last.items()}, step=state.epoch)
+
+    return on_start, on_epoch
+
+
+def _write_records(mlflow, arch: str, state: TrainState, out_dir: Path) -> None:
+    """history.json, losses.csv and loss_curve.png of a finished training, and its best weights
+    and curve in its MLflow run."""
+    best = load_training_checkpoint(out_dir / "best.pt", arch=arch)[1]["extra"]
+    (out_dir / "history.json").write_text(
+        json.dumps({**state.history, "best_epoch": best["best_epoch"], "best_val_loss": best["val_loss"]})
+    )
+    write_losses(state.history, out_dir / "losses.csv")
+    curve = plot_loss_curve(state.history, f"{arch}: imitation loss", out_dir / "loss_curve.png")
+    if mlflow.active_run():
+        mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
+        mlflow.log_artifact(str(curve))
+        mlflow.log_artifact(str(out_dir / "best.pt"), artifact_path="checkpoint")
+
+
 def run_training(
     arch: str,
     params: Params,
@@ -148,18 +202,10 @@ def run_training(
 
     cfg, model_cfg = schedule_at_share(params.train), params.model_for(arch)
     out_dir = Path(out_dir)
-    train_set, val_set = data.split(cfg.val_fraction, cfg.seed, by=cfg.split)
-    train_set = train_set.keep_trajectories(cfg.data_fraction, cfg.seed)
-    extra_samples = 0
-    if extra is not None and len(extra):
-        offset = int(train_set.trajectory.max()) + 1 if len(train_set) else 0
-        extra = dataclasses.replace(extra, trajectory=extra.trajectory + offset)
-        train_set, extra_samples = ImitationSet.concatenate([train_set, extra]), len(extra)
-    log(
-        f"{arch}: {len(train_set)} training samples from {train_set.n_trajectories} trajectories, "
+    train_set, val_set, extra_samples = training_split(data, cfg, extra)
+    log(f"{arch}: {len(train_set)} training samples from {train_set.n_trajectories} trajectories, "
         f"{len(val_set)} validation samples from {val_set.n_trajectories}"
-        + (f" ({extra_samples} of the training samples are extra)" if extra_samples else "")
-    )
+        + (f" ({extra_samples} of the training samples are extra)" if extra_samples else ""))  # fmt: skip
     torch.manual_seed(cfg.seed)
     bounds = (params.world.pedal_max, params.world.steer_max)
     model = build_model(arch, model_cfg, bounds=bounds)
@@ -168,78 +214,16 @@ def run_training(
         log(f"{arch}: starting from the weights of {cfg.init} (sha256 {init['init_sha256'][:12]})")
 
     tracking.open_experiment(mlflow, experiment)
-
-    def on_start(state: TrainState) -> None:
-        if state.finished:  # resumed from a finished run: nothing to train, no run to open
-            log(f"{arch}: training had finished at epoch {state.epoch}; MLflow run left as it was")
-            return
-        if state.mlflow_run_id and tracking.run_exists(mlflow, state.mlflow_run_id):
-            mlflow.start_run(run_id=state.mlflow_run_id)
-            return
-        where = tracking.experiment_tags()
-        run = mlflow.start_run(run_name=tracking.run_name(arch, where))
-        state.mlflow_run_id = run.info.run_id
-        tracking.log_params(
-            mlflow,
-            {
-                "arch": arch,
-                "train": cfg.model_dump(mode="json"),
-                "model": model_cfg.model_dump(mode="json"),
-                "data": {
-                    "samples_train": len(train_set),
-                    "samples_extra": extra_samples,
-                    "samples_val": len(val_set),
-                    "trajectories_train": train_set.n_trajectories,
-                    "trajectories_val": val_set.n_trajectories,
-                },
-            },
-        )
-        mlflow.set_tags(
-            {
-                "arch": arch,
-                **where,
-                "labels_sha256": data_hash,
-                "labels_dvc_md5": tracking.dvc_out_hash(labels_path),
-                "parameters": str(model.num_parameters()),
-                **init,
-            }
-        )
-
-    def on_epoch(state: TrainState) -> None:
-        epoch = state.epoch
-        mlflow.log_metrics(
-            {
-                "losses/train": state.history["train_loss"][-1],
-                "losses/val": state.history["val_loss"][-1],
-                "lr": state.history["lr"][-1],
-            },
-            step=epoch,
-        )
-
+    data_params = {"samples_train": len(train_set), "samples_extra": extra_samples, "samples_val": len(val_set),
+                   "trajectories_train": train_set.n_trajectories, "trajectories_val": val_set.n_trajectories}
+    run_params = {"arch": arch, "train": cfg.model_dump(mode="json"), "model": model_cfg.model_dump(mode="json"),
+                  "data": data_params}  # fmt: skip
+    tags = {"labels_sha256": data_hash, "labels_dvc_md5": tracking.dvc_out_hash(labels_path),
+            "parameters": str(model.num_parameters()), **init}  # fmt: skip
+    on_start, on_epoch = _mlflow_hooks(mlflow, arch, log, run_params, tags)
     with tracking.tracked_run_status(mlflow):
-        state = train_model(
-            model,
-            train_set,
-            val_set,
-            cfg,
-            out_dir,
-            arch=arch,
-            model_params=model_cfg,
-            data_hash=data_hash,
-            code=training_code(arch),
-            init=init.get("init_sha256", ""),
-            on_start=on_start,
-            on_epoch=on_epoch,
-            log=log,
-        )
-        best = load_training_checkpoint(out_dir / "best.pt", arch=arch)[1]["extra"]
-        (out_dir / "history.json").write_text(
-            json.dumps({**state.history, "best_epoch": best["best_epoch"], "best_val_loss": best["val_loss"]})
-        )
-        write_losses(state.history, out_dir / "losses.csv")
-        curve = plot_loss_curve(state.history, f"{arch}: imitation loss", out_dir / "loss_curve.png")
-        if mlflow.active_run():
-            mlflow.log_metrics({"best/val_loss": best["val_loss"], "best/epoch": best["best_epoch"]})
-            mlflow.log_artifact(str(curve))
-            mlflow.log_artifact(str(out_dir / "best.pt"), artifact_path="checkpoint")
+        state = train_model(model, train_set, val_set, cfg, out_dir, arch=arch, model_params=model_cfg,
+                            data_hash=data_hash, code=training_code(arch), init=init.get("init_sha256", ""),
+                            on_start=on_start, on_epoch=on_epoch, log=log)  # fmt: skip
+        _write_records(mlflow, arch, state, out_dir)
     return state
