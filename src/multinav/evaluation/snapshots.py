@@ -19,8 +19,9 @@ from multinav.evaluation.metrics import headline
 from multinav.files import METRIC_DIGITS, write_json
 from multinav.models.checkpoint import SNAPSHOTS, load_checkpoint, sha256
 from multinav.params import EvaluateParams, WorldParams
+from multinav.params.stages import EXECUTION_KEYS
 
-UNREAD = {"n_jobs", "batch_size", "chunk_scenes"}
+UNREAD = {key.removeprefix("evaluate.") for key in EXECUTION_KEYS if key.startswith("evaluate.")}
 """Evaluation keys that change how the scenes are stepped, not a result."""
 
 
