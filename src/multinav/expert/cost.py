@@ -162,6 +162,68 @@ def _pair_penalty(px, py, margin: float, scale: float, slope: float, mask, grad:
     return value, (coef * px).sum(-1), (coef * py).sum(-1)
 
 
+def _pair_terms(spec: CostSpec, x: np.ndarray, y: np.ndarray, neighbours: np.ndarray | None) -> list[tuple]:
+    """The vehicle-pair penalties of J as ``(offsets, scale, slope, mask)`` for
+    :func:`_pair_penalty`: the planned vehicles among themselves, then each against the fixed
+    ``neighbours``."""
+    w, n = spec.weights, x.shape[1]
+    terms = []
+    if w.vehicle > 0 and n > 1:
+        # the full off-diagonal sum counts each pair twice: halve it for unordered counting; each
+        # unordered pair appears twice in the matrix, both times with the same factor
+        scale = w.vehicle * spec.pair_multiplier / 2.0
+        offsets = (x[..., :, None] - x[..., None, :], y[..., :, None] - y[..., None, :])  # (H, N, N)
+        terms.append((offsets, scale, 2.0 * scale, ~np.eye(n, dtype=bool)))
+    if neighbours is not None and w.vehicle > 0 and neighbours.shape[1] > 0:
+        scale = w.vehicle * spec.pair_multiplier
+        offsets = (x[..., None] - neighbours[:, None, :, 0], y[..., None] - neighbours[:, None, :, 1])  # (H, N, K)
+        terms.append((offsets, scale, scale, None))
+    return terms
+
+
+def _adjoint(model: BicycleModel, controls: np.ndarray, v: np.ndarray, trig: tuple, gx: np.ndarray,
+             gy: np.ndarray, gpsi: np.ndarray) -> np.ndarray:  # fmt: skip
+    """dJ/du (H, N, 2) of the state terms, from their partial derivatives g^x_k, g^y_k, g^psi_k
+    at steps k = 1..H (the adjoint of the forward cumulative sums). For j = 0..H-1:
+
+        R^x_j = sum_{k>j} g^x_k,  R^y_j likewise
+        lambda_k = g^psi_k + dt v_k (-sin psi_k R^x_k + cos psi_k R^y_k)        (k = 1..H)
+        R^psi_j = sum_{k>j} lambda_k
+        dJ/d delta_j = R^psi_j v_j dt / (L cos^2 delta_j)
+        mu_j = dt (cos psi_j R^x_j + sin psi_j R^y_j) + R^psi_j dt tan(delta_j) / L     (= dJ/dv_j)
+        dJ/da = gamma dt B^T mu
+    """
+    cos, sin, tan = trig
+    dt, wheelbase = model.dt, model.wheelbase
+    rx, ry = _revcumsum(gx), _revcumsum(gy)  # rx[j] = sum over steps k >= j+1 of g^x_k
+    lam = gpsi.copy()  # lam[m] is dJ/dpsi_{m+1}, through the cost and through later positions
+    lam[:-1] += dt * v[1:] * (-sin[1:] * rx[1:] + cos[1:] * ry[1:])
+    rpsi = _revcumsum(lam)
+    g = np.empty_like(controls)
+    g[..., 1] = rpsi * v * dt / (wheelbase * np.cos(controls[..., 1]) ** 2)
+    mu = dt * (cos * rx + sin * ry) + rpsi * dt * tan / wheelbase
+    _, lower = _decay_matrix(controls.shape[0], model.velocity_decay)
+    g[..., 0] = (model.pedal_gain * dt) * (lower.T @ mu)
+    return g
+
+
+def _smoothness(spec: CostSpec, controls: np.ndarray, g: np.ndarray | None = None) -> float:
+    """The smoothness term of J; with ``g``, its derivative is added to ``g`` in place."""
+    w = spec.weights.smoothness
+    if not (w > 0 and controls.shape[0] > 1):
+        return 0.0
+    if spec.smoothness_form == "linear":
+        if g is not None:
+            g[-1] += w
+            g[0] -= w
+        return w * (controls[-1] - controls[0]).sum()
+    diff = np.diff(controls, axis=0)
+    if g is not None:
+        g[1:] += 2 * w * diff
+        g[:-1] -= 2 * w * diff
+    return w * (diff**2).sum()
+
+
 def mpc_cost(
     spec: CostSpec,
     state: np.ndarray,
@@ -171,7 +233,8 @@ def mpc_cost(
     grad: bool = False,
     neighbours: np.ndarray | None = None,
 ) -> float | tuple[float, np.ndarray]:
-    """J of a plan ``controls`` (H, N, 2) from ``state`` (N, 4); with ``grad`` also dJ/du (H, N, 2).
+    """J of a plan ``controls`` (H, N, 2) from ``state`` (N, 4); with ``grad`` also dJ/du (H, N, 2)
+    (:func:`_adjoint`, plus the smoothness term's own derivative).
 
     ``targets`` (N, 3) = [x*, y*, psi*], ``obstacles`` (M, 3) = [x, y, r] (M may be 0).
 
@@ -182,22 +245,11 @@ def mpc_cost(
     one vehicle's plan then differs from the whole scene's J by a constant: it is that vehicle's
     block of the scene's problem (:mod:`multinav.expert.local`).
 
-    Gradient (adjoint of the forward cumulative sums). Let g^x_k, g^y_k, g^psi_k be the partial
-    derivatives of the per-step terms at step k = 1..H. Then, for j = 0..H-1:
-
-        R^x_j = sum_{k>j} g^x_k,  R^y_j likewise
-        lambda_k = g^psi_k + dt v_k (-sin psi_k R^x_k + cos psi_k R^y_k)        (k = 1..H)
-        R^psi_j = sum_{k>j} lambda_k
-        dJ/d delta_j = R^psi_j v_j dt / (L cos^2 delta_j)
-        mu_j = dt (cos psi_j R^x_j + sin psi_j R^y_j) + R^psi_j dt tan(delta_j) / L     (= dJ/dv_j)
-        dJ/da = gamma dt B^T mu
-
-    plus the smoothness term's own derivative. The kinks (|.| at zero, the hinges at the margins,
-    the norm at the target) take the one-sided value numpy's ``sign`` and the indicator give.
+    The kinks (|.| at zero, the hinges at the margins, the norm at the target) take the one-sided
+    value numpy's ``sign`` and the indicator give.
     """
     model, w = spec.model, spec.weights
-    x, y, psi, v, (cos, sin, tan) = _forward(model, state, controls)
-    horizon, n = x.shape
+    x, y, psi, v, trig = _forward(model, state, controls)
 
     dx, dy = x - targets[None, :, 0], y - targets[None, :, 1]
     dist = np.hypot(dx, dy)
@@ -223,54 +275,17 @@ def mpc_cost(
             gx += (coef * ox).sum(-1)
             gy += (coef * oy).sum(-1)
 
-    pair_terms = []
-    if w.vehicle > 0 and n > 1:
-        # the full off-diagonal sum counts each pair twice: halve it for unordered counting; each
-        # unordered pair appears twice in the matrix, both times with the same factor
-        scale = w.vehicle * spec.pair_multiplier / 2.0
-        offsets = (x[..., :, None] - x[..., None, :], y[..., :, None] - y[..., None, :])  # (H, N, N)
-        pair_terms.append((offsets, scale, 2.0 * scale, ~np.eye(n, dtype=bool)))
-    if neighbours is not None and w.vehicle > 0 and neighbours.shape[1] > 0:
-        scale = w.vehicle * spec.pair_multiplier
-        offsets = (x[..., None] - neighbours[:, None, :, 0], y[..., None] - neighbours[:, None, :, 1])  # (H, N, K)
-        pair_terms.append((offsets, scale, scale, None))
-    for (px, py), scale, slope, mask in pair_terms:
+    for (px, py), scale, slope, mask in _pair_terms(spec, x, y, neighbours):
         value, pgx, pgy = _pair_penalty(px, py, w.vehicle_margin, scale, slope, mask, grad)
         total += value
         if grad:
             gx += pgx
             gy += pgy
 
-    if w.smoothness > 0 and horizon > 1:
-        if spec.smoothness_form == "linear":
-            total += w.smoothness * (controls[-1] - controls[0]).sum()
-        else:
-            diff = np.diff(controls, axis=0)
-            total += w.smoothness * (diff**2).sum()
-
     if not grad:
-        return float(total)
-
-    dt, wheelbase = model.dt, model.wheelbase
-    rx, ry = _revcumsum(gx), _revcumsum(gy)  # rx[j] = sum over steps k >= j+1 of g^x_k
-    lam = gpsi.copy()  # lam[m] is dJ/dpsi_{m+1}, through the cost and through later positions
-    lam[:-1] += dt * v[1:] * (-sin[1:] * rx[1:] + cos[1:] * ry[1:])
-    rpsi = _revcumsum(lam)
-    g = np.empty_like(controls)
-    g[..., 1] = rpsi * v * dt / (wheelbase * np.cos(controls[..., 1]) ** 2)
-    mu = dt * (cos * rx + sin * ry) + rpsi * dt * tan / wheelbase
-    _, lower = _decay_matrix(horizon, model.velocity_decay)
-    g[..., 0] = (model.pedal_gain * dt) * (lower.T @ mu)
-
-    if w.smoothness > 0 and horizon > 1:
-        if spec.smoothness_form == "linear":
-            g[-1] += w.smoothness
-            g[0] -= w.smoothness
-        else:
-            diff = np.diff(controls, axis=0)
-            g[1:] += 2 * w.smoothness * diff
-            g[:-1] -= 2 * w.smoothness * diff
-    return float(total), g
+        return float(total + _smoothness(spec, controls))
+    g = _adjoint(model, controls, v, trig, gx, gy, gpsi)
+    return float(total + _smoothness(spec, controls, g)), g
 
 
 def mpc_cost_loop(
