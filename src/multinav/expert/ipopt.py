@@ -113,6 +113,29 @@ class _Layout:
         return (self.h, *(self.var_shapes.get(key) or self.con_shapes[key]))
 
 
+def _collision_terms(spec: CostSpec, lay: _Layout, co, cv, cur, obs, groups: dict, objective):
+    """One step's obstacle and vehicle-pair rows: each slack (``co`` per vehicle and obstacle,
+    ``cv`` per pair) bounds the continued penalty from above; returns ``objective`` with their
+    weighted sums added, obstacles first."""
+    w = spec.weights
+    if co is not None:
+        cols = []
+        for o in range(obs.shape[0]):
+            h, dh, d2h = _obstacle_h(obs[o, 2])
+            q0 = (obs[o, 2] + NEAR) ** 2
+            q = (cur[:, 0] - obs[o, 0]) ** 2 + (cur[:, 1] - obs[o, 1]) ** 2
+            cols.append(co[:, o] - (_taylor_continued(q, q0, h, dh, d2h) - 1.0 / w.obstacle_margin))
+        groups["obs"].append(ca.reshape(ca.horzcat(*cols).T, -1, 1))
+        objective += w.obstacle * ca.sum1(ca.sum2(co))
+    if cv is not None:
+        h, dh, d2h = _pair_h()
+        for p, (i, j) in enumerate(lay.pairs):
+            q = (cur[i, 0] - cur[j, 0]) ** 2 + (cur[i, 1] - cur[j, 1]) ** 2
+            groups["veh"].append(cv[p] - (_taylor_continued(q, NEAR**2, h, dh, d2h) - 1.0 / w.vehicle_margin))
+        objective += w.vehicle * spec.pair_multiplier * ca.sum1(cv)
+    return objective
+
+
 def _build(spec: CostSpec, n: int, m: int, horizon: int, heading: str, velocity: str,
            options: tuple):
     """CasADi NLP (solver, layout, constraint bounds) for N vehicles, M obstacles, horizon H."""
@@ -166,25 +189,8 @@ def _build(spec: CostSpec, n: int, m: int, horizon: int, heading: str, velocity:
             s = block("s", k)
             groups["head"].append(ca.vertcat(s - err, s + err))
             objective += w.heading * ca.sum1(s)
-        if m:
-            co = block("co", k)
-            cols = []
-            for o in range(m):
-                h, dh, d2h = _obstacle_h(obs[o, 2])
-                q0 = (obs[o, 2] + NEAR) ** 2
-                q = (cur[:, 0] - obs[o, 0]) ** 2 + (cur[:, 1] - obs[o, 1]) ** 2
-                cols.append(co[:, o] - (_taylor_continued(q, q0, h, dh, d2h)
-                                        - 1.0 / w.obstacle_margin))
-            groups["obs"].append(ca.reshape(ca.horzcat(*cols).T, -1, 1))
-            objective += w.obstacle * ca.sum1(ca.sum2(co))
-        if lay.pairs:
-            cv = block("cv", k)
-            h, dh, d2h = _pair_h()
-            for p, (i, j) in enumerate(lay.pairs):
-                q = (cur[i, 0] - cur[j, 0]) ** 2 + (cur[i, 1] - cur[j, 1]) ** 2
-                groups["veh"].append(cv[p] - (_taylor_continued(q, NEAR**2, h, dh, d2h)
-                                              - 1.0 / w.vehicle_margin))
-            objective += w.vehicle * spec.pair_multiplier * ca.sum1(cv)
+        objective = _collision_terms(spec, lay, block("co", k) if m else None, block("cv", k) if lay.pairs else None,
+                                     cur, obs, groups, objective)  # fmt: skip
     if w.smoothness > 0 and horizon > 1:
         us = [block("u", k) for k in range(horizon)]
         if spec.smoothness_form == "linear":

@@ -240,27 +240,25 @@ def build_graph(
     if radius is None:
         edge_index = dense_edge_index(nv, no, vehicle_edges=vehicle_edges)
     else:
-        edge_index = _dense_edges(nv, no, vehicle_edges)
-        pos, reach = features[order, :2], np.where(order < states.shape[0], 0.0, features[order, 7])
-        src, dst = edge_index
-        gap = np.linalg.norm(pos[src] - pos[dst], axis=1) - reach[src]
-        edge_index = torch.from_numpy(np.ascontiguousarray(edge_index[:, gap <= radius]))
-
+        reach = np.where(order < states.shape[0], 0.0, features[order, 7])
+        edge_index = _gated_edges(_dense_edges(nv, no, vehicle_edges), features[order, :2], reach, radius)
     if vehicle_slot is None:
         slots = int(nv.max(initial=0))
         rank = np.arange(nv.sum()) - np.repeat(np.cumsum(nv) - nv, nv)
         vehicle_slot = np.repeat(np.arange(n_scenes), nv) * slots + rank
     elif slots is None:
         raise ValueError("slots is required with vehicle_slot")
-    return SceneGraph(
-        x=x,
-        edge_index=edge_index,
-        is_vehicle=is_vehicle,
-        batch=batch,
-        vehicle_slot=torch.from_numpy(np.asarray(vehicle_slot, np.int64)),
-        num_scenes=n_scenes,
-        slots=int(slots),
-    )
+    return SceneGraph(x=x, edge_index=edge_index, is_vehicle=is_vehicle, batch=batch,
+                      vehicle_slot=torch.from_numpy(np.asarray(vehicle_slot, np.int64)), num_scenes=n_scenes,
+                      slots=int(slots))  # fmt: skip
+
+
+def _gated_edges(edge_index: np.ndarray, pos: np.ndarray, reach: np.ndarray, radius: float) -> torch.Tensor:
+    """The edges j -> i of ``edge_index`` with ||p_j - p_i|| - r_j <= ``radius`` (``reach`` r: an
+    obstacle's radius, 0 for a vehicle)."""
+    src, dst = edge_index
+    gap = np.linalg.norm(pos[src] - pos[dst], axis=1) - reach[src]
+    return torch.from_numpy(np.ascontiguousarray(edge_index[:, gap <= radius]))
 
 
 def graph_from_batch(
