@@ -132,3 +132,24 @@ def test_a_metrics_list_that_is_not_last_is_refused(tmp_path):
     with pytest.raises(ValueError, match="must come last"):
         register(dvc_yaml, "b/summary")
     assert register(dvc_yaml, "a/summary") is False  # listed already: nothing to do
+
+
+def test_the_readme_is_generated_from_the_variant_files_and_names_the_experiment_that_reruns_it(run):
+    train = "train:\n  lr: 0.01\n  max_epochs: 25\n"
+    (run / "base.yaml").write_text(f"profile: medium\n{train}  seed: 0\nexpert:\n  solver: slsqp_fd\n")
+    (run / "run" / "params.yaml").write_text(f"profile: x\n{train}  seed: 3\nexpert:\n  solver: policy\n")
+    (run / "run" / "aids.yaml").write_text("train:\n  seed: 4\n")
+    out = save_variant("teacher", run / "run" / "params.yaml", run / "run" / "metrics", root=run,
+                       alternates={"aids": run / "run" / "aids.yaml"}, baseline=run / "base.yaml")  # fmt: skip
+    text = (out / "README.md").read_text()
+    assert "| `train.seed` | `3` | `0` |" in text and "| `expert.solver` | `\"policy\"` | `\"slsqp_fd\"` |" in text
+    assert "`dvc exp run -S 'expert.solver=\"policy\"' -S 'train.seed=3'`" in text
+    assert "profile" not in text.split("committed run's")[1] and "train.lr" not in text  # unchanged keys
+    assert "| agnn | 3 | 0.567 | 0.350 | 0.417 | 3.00e-02 |" in text  # summary/agnn.json, rounded
+    assert "`params_aids.yaml`" in text and (out / "params_aids.yaml").read_text() == "train:\n  seed: 4\n"
+    first = text
+    save_variant("teacher", out / "params.yaml", out / "metrics", root=run,
+                 alternates={"aids": out / "params_aids.yaml"}, baseline=run / "base.yaml")  # from its own files
+    assert (out / "README.md").read_text() == first
+    with pytest.raises(ValueError, match="an alternate is a lower-case label and a params file"):
+        save_variant("teacher", out / "params.yaml", out / "metrics", root=run, alternates={"aids": run / "nope"})

@@ -173,8 +173,11 @@ def variant_command(args: argparse.Namespace) -> int:
         if args.imitation is not None and not args.imitation.is_file():
             raise ValueError(f"{args.imitation}: no such file")
         imitation = args.imitation
+        alternates = dict(a.split("=", 1) for a in args.alternate if "=" in a)
+        if len(alternates) != len(args.alternate):
+            raise ValueError(f"--alternate takes LABEL=PARAMS, got {args.alternate}")
         out = save_variant(args.name, args.params, args.metrics, imitation=imitation, models=args.models,
-                           labels=args.labels)
+                           labels=args.labels, alternates={k: Path(v) for k, v in alternates.items()})
     except (ValueError, OSError) as err:
         print(f"multinav variant: {err}", file=sys.stderr)
         return 2
@@ -358,6 +361,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="its training folders ({arch}/best.pt, e.g. data/models): weights shipped to the variant")
     p.add_argument("--labels", type=Path, default=None,
                    help="its label folder (data/labels): the label set's size goes into training.json")
+    p.add_argument("--alternate", action="append", default=[], metavar="LABEL=PARAMS",
+                   help="another params file of the same weights, kept as params_LABEL.yaml (repeatable)")
     p = sub.add_parser("evaluate", help=evaluate_command.__doc__)
     p.add_argument("controller", help="a checkpoint file or folder (data/models/agnn), original or pursuit")
     p.add_argument("--params", default="params.yaml", help="its evaluate and world blocks are used")

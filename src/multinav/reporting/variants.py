@@ -11,6 +11,8 @@ labels) is a run of another configuration whose results are kept beside it:
     reports/variants/{name}/summary/{arch}.json  the means over the rows, as reports/summary/
     reports/variants/{name}/imitation.json       its validation losses, as reports/imitation.json
     reports/variants/{name}/models/{arch}.pt     its weights, as reports/models (when given)
+    reports/variants/{name}/params_{label}.yaml  an alternate params file of the same weights (when given)
+    reports/variants/{name}/README.md            what it is and how to rerun it, generated from the above
 
 Each ``summary`` folder is listed among dvc.yaml's top-level ``metrics``, so ``dvc metrics show``,
 ``dvc metrics diff`` and ``dvc exp show`` put every variant beside the main run.
@@ -27,7 +29,7 @@ import yaml
 
 from multinav.evaluation.metrics import headline
 from multinav.files import METRIC_DIGITS, atomic_write, write_json
-from multinav.world.combinations import combination_counts
+from multinav.world.combinations import combination_counts, combination_key
 
 VARIANTS = Path("reports/variants")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
@@ -75,7 +77,8 @@ def register(dvc_yaml: Path, entry: str) -> bool:
 
 def save_variant(
     name: str, params_file: Path, metrics_dir: Path, root: Path = Path("."), imitation: Path | None = None,
-    models: Path | None = None, labels: Path | None = None,
+    models: Path | None = None, labels: Path | None = None, alternates: dict[str, Path] | None = None,
+    baseline: Path | None = Path("params.yaml"),
 ) -> Path:
     """Copy a run's params and per-combination metrics into ``reports/variants/{name}/``, write
     each controller's summary (:func:`multinav.evaluation.metrics.headline`), copy its
@@ -84,8 +87,9 @@ def save_variant(
     ``metrics_dir/scale/`` that hold results and the training curves of ``metrics_dir/curve/``
     (the ``curve`` stage's snapshots, when it evaluated any), and list the summary folder in dvc.yaml. With
     ``models``, ``training.json`` records what each training cost (:func:`training_budget`, the
-    label set's size from ``labels``' summary). A ``ValueError`` names bad input before anything
-    is written."""
+    label set's size from ``labels``' summary). ``alternates`` (label: params file) are kept as
+    ``params_{label}.yaml``. ``README.md`` is generated last (:func:`variant_readme`, its params
+    against ``baseline``'s). A ``ValueError`` names bad input before anything is written."""
     if not NAME.match(name):
         raise ValueError(f"{name!r}: a variant's name is lower-case letters, digits and underscores")
     if not Path(params_file).is_file():
@@ -101,6 +105,9 @@ def save_variant(
         raise ValueError(f"{models}: no trained models ({{arch}}/best.pt)")
     if labels is not None and not (Path(labels) / "summary.json").is_file():
         raise ValueError(f"{labels}: no label summary (summary.json)")
+    for label, path in (alternates or {}).items():
+        if not NAME.match(label) or not Path(path).is_file():
+            raise ValueError(f"{label}={path}: an alternate is a lower-case label and a params file")
     out = root / VARIANTS / name
     atomic_write(out / "params.yaml", lambda tmp: shutil.copyfile(params_file, tmp))
     if imitation is not None:
@@ -115,8 +122,89 @@ def save_variant(
     if models is not None:
         ship_models(Path(models), out / "models")
         write_json(out / "training.json", training_budget(Path(models), labels), METRIC_DIGITS)
+    for label, path in (alternates or {}).items():
+        if Path(path).resolve() != (out / f"params_{label}.yaml").resolve():
+            atomic_write(out / f"params_{label}.yaml", lambda tmp, path=path: shutil.copyfile(path, tmp))
     register(root / "dvc.yaml", str(VARIANTS / name / "summary"))
+    base = yaml.safe_load(Path(baseline).read_text()) if baseline and Path(baseline).is_file() else None
+    atomic_write(out / "README.md", lambda tmp: tmp.write_text(variant_readme(out, base)))
     return out
+
+
+def _grid(value: object) -> object:
+    """A combination grid as params spell it today (``{v{N}_o{M}: count}``), from the older list of
+    ``{vehicles, obstacles, scenarios}``; anything else unchanged."""
+    if isinstance(value, list) and value and all(isinstance(c, dict) and "scenarios" in c for c in value):
+        return {combination_key(c["vehicles"], c["obstacles"]): c["scenarios"] for c in value}
+    return value
+
+
+def _leaves(tree: dict, path: str = "") -> dict[str, object]:
+    """``{dotted key: value}`` of every leaf of a params mapping (an empty mapping has none)."""
+    found = {}
+    for key, value in tree.items():
+        dotted, value = f"{path}.{key}" if path else str(key), _grid(value)
+        found |= _leaves(value, dotted) if isinstance(value, dict) else {dotted: value}
+    return found
+
+
+def params_changes(params: dict, baseline: dict) -> dict[str, tuple[object, object]]:
+    """``{dotted key: (this value, the baseline's)}`` for the keys these params state with another
+    value than the baseline, or that only they state (``profile``, a note, left out). A key only
+    the baseline states is left out: a variant saved before the key existed ran without it."""
+    mine, theirs = _leaves(params), _leaves(baseline)
+    return {k: (mine[k], theirs.get(k)) for k in sorted(mine) if k != "profile" and mine[k] != theirs.get(k, object())}
+
+
+def variant_readme(folder: Path, baseline: dict | None = None) -> str:
+    """A variant's README from its own files: what it ran, its params against ``baseline`` (the
+    committed run's) as the ``dvc exp run`` that reruns it, its summaries, its training record,
+    and the files it holds."""
+    folder = Path(folder)
+    name, params = folder.name, yaml.safe_load((folder / "params.yaml").read_text())
+    lines = [f"# Variant `{name}`", "",
+             "Generated by `multinav variant` from this folder's files (edit those, or rerun the command).", ""]
+    if {"expert", "train"} <= set(params):
+        lines += [f"What it ran: {describe_run(params)}.", ""]
+    if baseline is not None:
+        changes = params_changes(params, baseline)
+        if changes:
+            sets = " ".join(f"-S '{k}={json.dumps(v)}'" for k, (v, _) in changes.items() if v is not None)
+            lines += ["Its params against the committed run's (`params.yaml` at the root):", "",
+                      "| key | here | committed run |", "|---|---|---|",
+                      *[f"| `{k}` | `{json.dumps(v)}` | {'–' if b is None else f'`{json.dumps(b)}`'} |"
+                        for k, (v, b) in changes.items()], "",
+                      f"Rerun as a DVC experiment: `dvc exp run {sets}`.", ""]  # fmt: skip
+    summaries = {p.stem: json.loads(p.read_text()) for p in sorted((folder / "summary").glob("*.json"))}
+    if summaries:
+        lines += ["| controller | rows | success | success 3+ | all succeed | collisions per m |",
+                  "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for arch, m in summaries.items():
+            cells = [f"{m[k]:.3f}" if m.get(k) is not None else "–"
+                     for k in ("success", "success_3plus", "all_success")]  # fmt: skip
+            rate = "–" if m.get("collisions_per_m") is None else f"{m['collisions_per_m']:.2e}"
+            lines.append(f"| {arch} | {m.get('rows', '–')} | {' | '.join(cells)} | {rate} |")
+        lines.append("")
+    record = folder / "training.json"
+    if record.is_file():
+        budget = json.loads(record.read_text())
+        labels = budget.get("labels", {})
+        if labels:
+            lines += [f"Labels: {labels['samples']:,} samples from {labels['trajectories']:,} trajectories.", ""]
+        for arch, run in budget.get("architectures", {}).items():
+            passes = f", {run['sample_passes']:,} sample passes" if run.get("sample_passes") else ""
+            wall = f", {run['seconds'] / 60:.0f} min" if run.get("seconds") else ""
+            lines.append(f"- `{arch}`: {run['epochs']} epochs (best {run['best_epoch']}, validation loss "
+                         f"{run['best_val_loss']:.4f}){passes}{wall}.")
+        lines.append("")
+    held = [f"`{p.relative_to(folder)}`" for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != "README.md"]  # fmt: skip
+    lines += ["Files: " + ", ".join(held) + ".", ""]
+    models = sorted((folder / "models").glob("*.pt"))
+    if models:
+        lines += [f"Evaluate its weights: `multinav evaluate {VARIANTS / name / 'models' / models[0].name} "
+                  f"--params {VARIANTS / name / 'params.yaml'}`.", ""]
+    return "\n".join(lines)
 
 
 def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
