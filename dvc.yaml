@@ -66,9 +66,9 @@ stages:
           persist: true
 
   mine:           # collision mining rounds, off unless mine.enabled: `dvc repro mine@agnn`
-    foreach: [agnn, gain, transformer, edgeconv, mlp, agnn_no_concat, agnn_no_unet]
+    foreach: ${architectures}   # the architectures params.yaml lists (every trainable one: validate)
     do:
-      cmd: PYTHONPATH=src python pipeline/mine.py --arch ${item} --params params.yaml --labels data/labels --out data/mined/${item}
+      cmd: PYTHONPATH=src python pipeline/mine.py --arch ${key} --params params.yaml --labels data/labels --out data/mined/${key}
       deps:
         - data/params.valid
         - pipeline/mine.py
@@ -92,14 +92,14 @@ stages:
         - label
         - train
         - model
-        - architectures.${item}
+        - architectures.${key}
         - evaluate.max_steps      # the mined episodes (not the workers or step efficiency)
         - evaluate.stop_window
         - evaluate.stop_tolerance
         - scale.fixed       # mine.arena's geometry
         - scale.growing
       outs:
-        - data/mined/${item}:
+        - data/mined/${key}:
             persist: true   # finished rounds survive a kill and a rerun
 
   train:          # one stage per architecture (`dvc repro train@agnn`), each with its mined samples' source

@@ -382,3 +382,20 @@ def test_the_controller_names_of_the_params_are_the_registry_s_and_pursuit():
     from multinav.params import CONTROLLER_NAMES
 
     assert sorted(CONTROLLER_NAMES) == sorted(controller_names())
+
+
+def test_every_per_architecture_stage_follows_the_one_list(repo_root):
+    """params/model.py's TRAINABLE_ARCHITECTURES is the list: the registry builds those, params.yaml
+    states one entry each (validate refuses a missing one), mine@ and train@ iterate over params.yaml's
+    maps, and the closed-loop stages add the two controllers that are not trained."""
+    from multinav.models.registry import TRAINABLE
+    from multinav.params import CONTROLLER_NAMES, TRAINABLE_ARCHITECTURES
+
+    stages = yaml.safe_load((repo_root / "dvc.yaml").read_text())["stages"]
+    raw = yaml.safe_load((repo_root / "params.yaml").read_text())
+    assert TRAINABLE == TRAINABLE_ARCHITECTURES
+    assert stages["mine"]["foreach"] == "${architectures}" and list(raw["architectures"]) == list(TRAINABLE)
+    assert stages["train"]["foreach"] == "${mine.samples_from}" and list(raw["mine"]["samples_from"]) == list(TRAINABLE)
+    assert set(CONTROLLER_NAMES) == {*TRAINABLE, "original", "pursuit"}
+    for name in ("evaluate", "scale"):
+        assert set(stages[name]["foreach"]) == set(CONTROLLER_NAMES), name
