@@ -1,4 +1,5 @@
-"""The remedy a corrupt checkpoint names works when followed literally, through the real ``dvc`` CLI."""
+"""The remedy a corrupt checkpoint, a corrupt label shard or a stale DVC lock names works when
+followed literally, through the real ``dvc`` CLI."""
 
 import re
 import shlex
@@ -64,3 +65,33 @@ def test_a_corrupt_label_shard_names_a_remedy_that_works(tmp_path):
     assert shard.read_bytes() == good
     sh(dvc, "repro", "-q", "--single-item", "--force", "train@mlp")
     assert "Running stage" not in sh(dvc, "repro", "train@mlp")
+
+
+def test_a_stale_dvc_lock_clears_itself_and_a_live_one_names_a_remedy_that_works(tmp_path):
+    """A run killed mid-stage (a lane of ``multinav repro``) leaves its pid in DVC's lock file:
+    DVC drops a pid that no longer runs. A pid that runs but is not DVC's (reused) blocks, and
+    the remedy DVC names, removing the lock file, works."""
+    import json
+    import os
+
+    sh, dvc = git_dvc_repo(tmp_path)
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump({"stages": {"a": {"cmd": "echo a > out.txt",
+                                                                         "outs": ["out.txt"]}}}))  # fmt: skip
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "one stage")
+    rwlock = tmp_path / ".dvc" / "tmp" / "rwlock"
+    finished = subprocess.Popen(["true"])
+    finished.wait()
+    dead = finished.pid  # a process that ran and ended
+    for pid, cmd in ((dead, "dvc repro a"), (os.getpid(), "dvc repro a")):  # killed, then live but not DVC
+        rwlock.write_text(json.dumps({"read": {}, "write": {str(tmp_path / "out.txt"): {"pid": pid, "cmd": cmd}}}))
+        out = subprocess.run([dvc, "repro", "-f", "a"], cwd=tmp_path, capture_output=True, text=True)
+        if pid == dead:
+            assert out.returncode == 0 and "Auto removed it from the lock file" in out.stdout + out.stderr
+            continue
+        assert out.returncode != 0
+        remedy = re.search(r"manually remove '([^']+)' and try again", out.stdout + out.stderr)
+        assert remedy, out.stdout + out.stderr
+        (tmp_path / remedy.group(1)).unlink()  # the remedy, literally
+        assert subprocess.run([dvc, "repro", "-f", "a"], cwd=tmp_path, capture_output=True).returncode == 0
+    assert (tmp_path / "out.txt").read_text() == "a\n"
