@@ -3,6 +3,7 @@
 nothing but the domain rules it checks (combination keys, arena rules: leaves of ``world/``)."""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -107,3 +108,23 @@ def test_no_two_modules_share_a_name():
     for path in (PACKAGE.parents[1] / "pipeline").glob("*.py"):
         names.setdefault(path.stem, []).append(str(path.relative_to(PACKAGE.parents[1])))
     assert {name: paths for name, paths in names.items() if len(paths) > 1} == {}
+
+
+def test_no_module_over_400_lines_and_no_function_over_80():
+    long = {}
+    for path in PACKAGE.rglob("*.py"):
+        source = path.read_text()
+        if len(source.splitlines()) > 400:
+            long[module_name(path)] = len(source.splitlines())
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.end_lineno - node.lineno >= 80:
+                long[f"{module_name(path)}.{node.name}"] = node.end_lineno - node.lineno + 1
+    assert long == {}
+
+
+def test_one_place_spells_and_parses_a_combination_key():
+    """Only world/combinations.py builds ``v{N}_o{M}`` from counts or splits one into them."""
+    spelled = re.compile(r'f"v\{[^}]+\}_o\{|split\("_o"\)|\[1:\]\) for part in \w+\.split\("_"\)')
+    found = [str(p.relative_to(PACKAGE.parents[1])) for root in (PACKAGE, PACKAGE.parents[1] / "bench",
+             PACKAGE.parents[1] / "pipeline") for p in root.rglob("*.py") if spelled.search(p.read_text())]  # fmt: skip
+    assert found == ["src/multinav/world/combinations.py"]

@@ -172,12 +172,11 @@ def variant_command(args: argparse.Namespace) -> int:
     try:
         if args.imitation is not None and not args.imitation.is_file():
             raise ValueError(f"{args.imitation}: no such file")
-        imitation = args.imitation
-        alternates = dict(a.split("=", 1) for a in args.alternate if "=" in a)
-        if len(alternates) != len(args.alternate):
-            raise ValueError(f"--alternate takes LABEL=PARAMS, got {args.alternate}")
-        out = save_variant(args.name, args.params, args.metrics, imitation=imitation, models=args.models,
-                           labels=args.labels, alternates={k: Path(v) for k, v in alternates.items()})
+        alternates = {a.split("=", 1)[0]: Path(a.split("=", 1)[-1]) for a in args.alternate}
+        if len(alternates) != len(args.alternate) or not all("=" in a for a in args.alternate):
+            raise ValueError(f"--alternate takes distinct LABEL=PARAMS, got {args.alternate}")
+        out = save_variant(args.name, args.params, args.metrics, imitation=args.imitation, models=args.models,
+                           labels=args.labels, alternates=alternates)
     except (ValueError, OSError) as err:
         print(f"multinav variant: {err}", file=sys.stderr)
         return 2
