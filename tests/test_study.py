@@ -150,3 +150,21 @@ def test_a_training_that_kept_snapshots_adds_its_budget_curve(tmp_path):
     text = write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md", tmp_path / "r" / "gap.png")
     assert "## Success along a training" in text and "| `long` | 20 | 4.00 M | " in text
     assert "`short` | 10" not in text
+
+
+def test_the_same_data_under_another_schedule_is_a_pair_naming_the_keys_that_differ(tmp_path):
+    variant(tmp_path, "short", 0.42, 250_000, 2_096, epochs=20)
+    variant(tmp_path, "long", 0.43, 250_000, 2_096, epochs=60)
+    raw = yaml.safe_load((tmp_path / "long" / "params.yaml").read_text())
+    raw["train"].update(split="step", lr_patience=10)
+    (tmp_path / "long" / "params.yaml").write_text(yaml.safe_dump(raw))
+    raw = yaml.safe_load((tmp_path / "short" / "params.yaml").read_text())
+    raw["train"].update(split="trajectory", lr_patience=3)
+    (tmp_path / "short" / "params.yaml").write_text(yaml.safe_dump(raw))
+    variant(tmp_path, "other_scenes", 0.30, 250_000, 1_000, epochs=60)  # other scenes: no pair
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    lines = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "the schedule of" in ln]
+    assert len(lines) == 1 and "`long`" in lines[0] and "`short`" in lines[0]
+    assert "`lr_patience` 3 → 10, `split` trajectory → step; 60 epochs" in lines[0]
+    assert "0.430 (3+ rows 0.330) against 0.420 (0.320)" in lines[0] and "within seed noise" in lines[0]

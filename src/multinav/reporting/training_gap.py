@@ -200,6 +200,31 @@ def curve_table(points: list[Point]) -> str:
                       "success 3+ |", "|---|---:|---:|---:|---:|---:|---:|", *lines])  # fmt: skip
 
 
+def schedule_findings(points: list[Point]) -> list[str]:
+    """Pairs on the same labels, scenes and kept states from the same start that differ only in
+    the training schedule: what the other schedule gives, with the keys that differ."""
+    found = []
+    for i, a in enumerate(points):
+        for b in points[i + 1:]:
+            if (a.labels, a.scenes, a.samples, a.keep_every, a.start) != (b.labels, b.scenes, b.samples, b.keep_every,
+                                                                          b.start) or a.schedule == b.schedule:
+                continue  # fmt: skip
+            if (b.sample_passes or 0) < (a.sample_passes or 0):
+                a, b = b, a
+            ours, theirs = dict(a.schedule), dict(b.schedule)
+            keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in sorted(set(ours) | set(theirs))
+                             if ours.get(k) != theirs.get(k))  # fmt: skip
+            delta = b.success - a.success
+            verdict = ("within seed noise: the schedule does not separate here" if abs(delta) < SEED_SD
+                       else f"a change of {delta:+.3f}")  # fmt: skip
+            found.append(f"On the same {_count(a.scenes)} scenes and labels ({a.labels}), the schedule of `{b.name}` "
+                         f"({keys}; {b.epochs or '–'} epochs, {_count(b.sample_passes)} sample passes) gives mean "
+                         f"success {b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
+                         f"({a.success_3plus:.3f}) for `{a.name}` ({a.epochs or '–'} epochs, "
+                         f"{_count(a.sample_passes)}): {verdict}.")  # fmt: skip
+    return found
+
+
 def curve_findings(points: list[Point]) -> list[str]:
     """For every point with two or more snapshots: how its success moved along the training, and
     how far the training got toward the released checkpoint's budget."""
@@ -277,6 +302,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                              f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {ours['success']:.3f} "
                              f"({ours['success_3plus']:.3f}) for the committed A-GNN on the expert's labels: "
                              f"{verdict}.")  # fmt: skip
+    found.extend(schedule_findings(points))
     found.extend(curve_findings(points))
     if points and "original" in refs:
         best = max(points, key=lambda p: p.success)
