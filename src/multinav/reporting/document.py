@@ -264,10 +264,11 @@ def _scale_section(metrics_dir: Path, variants_dir: Path) -> list[str]:
     return [
         "\n## Beyond the paper: 8 to 50 vehicles\n",
         "The scale grid (`sample_scale`, `scale@{arch}`): the collision-prone placement without a "
-        "scene shift in a fixed 50 m start square at 8-20 vehicles, and in an arena that grows with "
-        "the count (start half-width 15 m · √(N/6), target reach 20 m · √(N/6): the density of the "
-        "6-vehicle test layouts) at 10-50 vehicles; the step budget is 100 · ⌈1 + L / 30 m⌉ for a "
-        "start square of side L. Per controller: success-to-goal / share of episodes where every "
+        "scene shift in a start square of the same size at every count (`scale.fixed`), and in an "
+        "arena whose lengths grow with √(N / N0), the density N0 vehicles have at its base lengths "
+        "(`scale.growing`); the table gives each row's start square and step budget "
+        "(`multinav.world.arena`: 100 · ⌈1 + L / 30 m⌉ for a square of side L). "
+        "Per controller: success-to-goal / share of episodes where every "
         "vehicle succeeds / collisions per metre. A column '+ safety filter' is the same controller "
         "behind the run-time safety filter (`scale.safety_filter`: each vehicle's control held "
         "and looked ahead, replaced where it would lose clearance); the controller alone keeps its "
