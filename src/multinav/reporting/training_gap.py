@@ -161,6 +161,11 @@ def references(summary_dir: Path) -> dict[str, dict]:
     return found
 
 
+def _verdict(delta: float, same: str) -> str:
+    """``same`` for a difference below :data:`SEED_SD` (no separation), else the change itself."""
+    return same if abs(delta) < SEED_SD else f"a change of {delta:+.3f}"
+
+
 def _count(value: float | None) -> str:
     if value is None:
         return "–"
@@ -215,8 +220,7 @@ def schedule_findings(points: list[Point]) -> list[str]:
             keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in sorted(set(ours) | set(theirs))
                              if ours.get(k) != theirs.get(k))  # fmt: skip
             delta = b.success - a.success
-            verdict = ("within seed noise: the schedule does not separate here" if abs(delta) < SEED_SD
-                       else f"a change of {delta:+.3f}")  # fmt: skip
+            verdict = _verdict(delta, "within seed noise: the schedule does not separate here")
             found.append(f"On the same {_count(a.scenes)} scenes and labels ({a.labels}), the schedule of `{b.name}` "
                          f"({keys}; {b.epochs or '–'} epochs, {_count(b.sample_passes)} sample passes) gives mean "
                          f"success {b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
@@ -257,8 +261,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
             if (a.labels == b.labels and a.start == b.start and a.samples and b.samples and a.scenes and b.scenes
                     and abs(a.samples - b.samples) <= 0.1 * a.samples and b.scenes >= 3 * a.scenes):  # fmt: skip
                 delta = b.success - a.success
-                verdict = ("within seed noise: distinct scenes do not separate at this budget"
-                           if abs(delta) < SEED_SD else f"a change of {delta:+.3f}")
+                verdict = _verdict(delta, "within seed noise: distinct scenes do not separate at this budget")
                 found.append(f"At about {_count(a.samples)} samples from {a.labels}, {b.scenes / a.scenes:.0f}x the "
                              f"distinct scenes (`{b.name}` against `{a.name}`) gives mean success {b.success:.3f} "
                              f"against {a.success:.3f} (3+ rows {b.success_3plus:.3f} against {a.success_3plus:.3f}): "
@@ -268,7 +271,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
             if (a is not b and released_targets(a) and released_targets(b) and a.labels != b.labels
                     and a.scenes and b.scenes and b.scenes >= 3 * a.scenes and a.start == b.start):  # fmt: skip
                 delta = b.success - a.success
-                verdict = ("within seed noise" if abs(delta) < SEED_SD else f"a change of {delta:+.3f}")
+                verdict = _verdict(delta, "within seed noise")
                 found.append(f"With the released checkpoint's controls as targets in both, `{b.name}` ({b.labels}, "
                              f"{_count(b.scenes)} scenes, {_count(b.samples)} samples) reaches {b.success:.3f} "
                              f"(3+ rows {b.success_3plus:.3f}) against {a.success:.3f} ({a.success_3plus:.3f}) for "
@@ -280,8 +283,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
             if (released_targets(a) and released_targets(b) and teacher_driven(b) and not teacher_driven(a)
                     and a.scenes == b.scenes and a.keep_every == b.keep_every and a.start == b.start):  # fmt: skip
                 delta = b.success - a.success
-                verdict = ("within seed noise: who drove the states does not matter here" if abs(delta) < SEED_SD
-                           else f"a change of {delta:+.3f}")  # fmt: skip
+                verdict = _verdict(delta, "within seed noise: who drove the states does not matter here")
                 found.append(f"On the same {_count(a.scenes)} scenes with the released checkpoint's controls as "
                              f"targets in both, the states the teacher drove itself (`{b.name}`) give mean success "
                              f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
@@ -293,10 +295,10 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
             if (released_targets(b) and teacher_driven(b) and b.start == "scratch" and b.scenes == committed.scenes
                     and b.keep_every == committed.keep_every and b.schedule == committed.schedule):  # fmt: skip
                 delta = b.success - ours["success"]
-                verdict = ("within seed noise: at this volume and budget the training reaches the same level "
-                           "whichever labels it imitates, the released function's own among them: the gap is not in "
-                           "the labels but in the training, its volume, budget or recipe" if abs(delta) < SEED_SD
-                           else f"a change of {delta:+.3f}")  # fmt: skip
+                verdict = _verdict(delta, "within seed noise: at this volume and budget the training reaches the "
+                                   "same level whichever labels it imitates, the released function's own among "
+                                   "them: the gap is not in the labels but in the training, its volume, budget "
+                                   "or recipe")
                 found.append(f"On the committed run's {_count(committed.scenes)} scenes with its schedule, the "
                              f"released checkpoint's own rollouts as labels (`{b.name}`) give mean success "
                              f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {ours['success']:.3f} "
