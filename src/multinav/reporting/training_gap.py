@@ -166,6 +166,13 @@ def _verdict(delta: float, same: str) -> str:
     return same if abs(delta) < SEED_SD else f"a change of {delta:+.3f}"
 
 
+def _against(b, a) -> str:
+    """``b``'s mean success (and on the 3+ rows) against ``a``'s: points or summaries alike."""
+    get = (lambda x, k: x[k]) if isinstance(a, dict) else getattr
+    return (f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {get(a, 'success'):.3f} "
+            f"({get(a, 'success_3plus'):.3f})")  # fmt: skip
+
+
 def _count(value: float | None) -> str:
     if value is None:
         return "–"
@@ -223,8 +230,7 @@ def schedule_findings(points: list[Point]) -> list[str]:
             verdict = _verdict(delta, "within seed noise: the schedule does not separate here")
             found.append(f"On the same {_count(a.scenes)} scenes and labels ({a.labels}), the schedule of `{b.name}` "
                          f"({keys}; {b.epochs or '–'} epochs, {_count(b.sample_passes)} sample passes) gives mean "
-                         f"success {b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
-                         f"({a.success_3plus:.3f}) for `{a.name}` ({a.epochs or '–'} epochs, "
+                         f"success {_against(b, a)} for `{a.name}` ({a.epochs or '–'} epochs, "
                          f"{_count(a.sample_passes)}): {verdict}.")  # fmt: skip
     return found
 
@@ -273,10 +279,9 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                 delta = b.success - a.success
                 verdict = _verdict(delta, "within seed noise")
                 found.append(f"With the released checkpoint's controls as targets in both, `{b.name}` ({b.labels}, "
-                             f"{_count(b.scenes)} scenes, {_count(b.samples)} samples) reaches {b.success:.3f} "
-                             f"(3+ rows {b.success_3plus:.3f}) against {a.success:.3f} ({a.success_3plus:.3f}) for "
-                             f"`{a.name}` ({a.labels}, {_count(a.scenes)} scenes): {verdict}. The two also differ "
-                             "in who drove the states (the teacher, or the expert), so this pair alone does not "
+                             f"{_count(b.scenes)} scenes, {_count(b.samples)} samples) reaches "
+                             f"{_against(b, a)} for `{a.name}` ({a.labels}, {_count(a.scenes)} scenes): {verdict}. "
+                             "The two also differ in who drove the states (the teacher, or the expert), so this pair alone does not "
                              "tell scenes from state distribution apart.")  # fmt: skip
     for a in points:
         for b in points:
@@ -286,8 +291,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                 verdict = _verdict(delta, "within seed noise: who drove the states does not matter here")
                 found.append(f"On the same {_count(a.scenes)} scenes with the released checkpoint's controls as "
                              f"targets in both, the states the teacher drove itself (`{b.name}`) give mean success "
-                             f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {a.success:.3f} "
-                             f"({a.success_3plus:.3f}) for the states the expert drove (`{a.name}`): {verdict}. "
+                             f"{_against(b, a)} for the states the expert drove (`{a.name}`): {verdict}. "
                              "The pair differs in the state distribution alone.")  # fmt: skip
     if committed is not None and "agnn" in refs:
         ours = refs["agnn"]
@@ -301,8 +305,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                                    "or recipe")
                 found.append(f"On the committed run's {_count(committed.scenes)} scenes with its schedule, the "
                              f"released checkpoint's own rollouts as labels (`{b.name}`) give mean success "
-                             f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {ours['success']:.3f} "
-                             f"({ours['success_3plus']:.3f}) for the committed A-GNN on the expert's labels: "
+                             f"{_against(b, ours)} for the committed A-GNN on the expert's labels: "
                              f"{verdict}.")  # fmt: skip
     found.extend(schedule_findings(points))
     found.extend(curve_findings(points))
