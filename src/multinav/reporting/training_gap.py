@@ -281,8 +281,8 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                 found.append(f"With the released checkpoint's controls as targets in both, `{b.name}` ({b.labels}, "
                              f"{_count(b.scenes)} scenes, {_count(b.samples)} samples) reaches "
                              f"{_against(b, a)} for `{a.name}` ({a.labels}, {_count(a.scenes)} scenes): {verdict}. "
-                             "The two also differ in who drove the states (the teacher, or the expert), so this pair alone does not "
-                             "tell scenes from state distribution apart.")  # fmt: skip
+                             "The two also differ in who drove the states (the teacher, or the expert), so this "
+                             "pair alone does not tell scenes from state distribution apart.")  # fmt: skip
     for a in points:
         for b in points:
             if (released_targets(a) and released_targets(b) and teacher_driven(b) and not teacher_driven(a)
