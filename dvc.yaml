@@ -394,3 +394,4 @@ metrics:   # committed variants (multinav variant), beside the main run in `dvc 
   - reports/variants/slsqp_fd_edge_geometry_crowd/summary
   - reports/variants/teacher_scenes10x_keep10/summary
   - reports/variants/teacher_scenes1x/summary
+  - reports/variants/teacher_scenes1x_paper_schedule/summary

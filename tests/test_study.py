@@ -168,3 +168,11 @@ def test_the_same_data_under_another_schedule_is_a_pair_naming_the_keys_that_dif
     assert len(lines) == 1 and "`long`" in lines[0] and "`short`" in lines[0]
     assert "`lr_patience` 3 → 10, `split` trajectory → step; 60 epochs" in lines[0]
     assert "0.430 (3+ rows 0.330) against 0.420 (0.320)" in lines[0] and "within seed noise" in lines[0]
+
+    (tmp_path / "long" / "training.json").unlink()  # no training record: its params' scenes pair it,
+    (tmp_path / "long" / "metrics" / "curve").mkdir(parents=True)  # its snapshots bound its budget
+    snapshot = {"epoch": 40, "sample_passes": 8_000_000, "success": 0.43, "success_3plus": 0.33, "val_loss": 0.2}
+    (tmp_path / "long" / "metrics" / "curve" / "agnn.json").write_text(json.dumps({"epoch_0040": snapshot}))
+    lines = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "the schedule of" in ln]
+    assert len(lines) == 1 and "the schedule of `long`" in lines[0] and "for `short` (20 epochs, 4.00 M)" in lines[0]
+    assert "; – epochs, at least 8.00 M (its last snapshot) sample passes)" in lines[0]

@@ -153,3 +153,14 @@ def test_the_readme_is_generated_from_the_variant_files_and_names_the_experiment
     assert (out / "README.md").read_text() == first
     with pytest.raises(ValueError, match="an alternate is a lower-case label and a params file"):
         save_variant("teacher", out / "params.yaml", out / "metrics", root=run, alternates={"aids": run / "nope"})
+
+
+def test_a_variants_readme_lists_the_keys_that_change_results_and_no_worker_count(run):
+    (run / "baseline.yaml").write_text("train:\n  seed: 0\nevaluate:\n  n_jobs: -1\n  max_steps: 200\n")
+    (run / "run" / "params.yaml").write_text("train:\n  seed: 3\nevaluate:\n  n_jobs: 1\n  max_steps: 200\n")
+    out = save_variant("seeded", run / "run" / "params.yaml", run / "run" / "metrics", root=run,
+                       baseline=run / "baseline.yaml")  # fmt: skip
+    readme = (out / "README.md").read_text()
+    assert "| `train.seed` | `3` | `0` |" in readme
+    assert "Rerun as a DVC experiment: `dvc exp run -S 'train.seed=3'`." in readme  # n_jobs changes no result
+    assert "n_jobs" not in readme and "max_steps" not in readme

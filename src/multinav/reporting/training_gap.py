@@ -212,16 +212,30 @@ def curve_table(points: list[Point]) -> str:
                       "success 3+ |", "|---|---:|---:|---:|---:|---:|---:|", *lines])  # fmt: skip
 
 
+def _passes_at_least(point: Point) -> int:
+    """A point's sample passes: its training record's, else its last snapshot's (a lower bound), else 0."""
+    return point.sample_passes or (point.curve[-1].sample_passes if point.curve else 0)
+
+
+def _passes(point: Point) -> str:
+    """A point's sample passes in words, "at least" those of its last snapshot where it kept no record."""
+    if point.sample_passes or not point.curve:
+        return _count(point.sample_passes)
+    return f"at least {_count(point.curve[-1].sample_passes)} (its last snapshot)"
+
+
 def schedule_findings(points: list[Point]) -> list[str]:
     """Pairs on the same labels, scenes and kept states from the same start that differ only in
-    the training schedule: what the other schedule gives, with the keys that differ."""
+    the training schedule: what the other schedule gives, with the keys that differ. A point
+    without a training record (its sample count unknown) pairs on its scenes and kept states."""
     found = []
     for i, a in enumerate(points):
         for b in points[i + 1:]:
-            if (a.labels, a.scenes, a.samples, a.keep_every, a.start) != (b.labels, b.scenes, b.samples, b.keep_every,
-                                                                          b.start) or a.schedule == b.schedule:
+            same_samples = None in (a.samples, b.samples) or a.samples == b.samples  # unknown: its scenes tell
+            if (a.labels, a.scenes, a.keep_every, a.start) != (b.labels, b.scenes, b.keep_every, b.start) \
+                    or not same_samples or a.schedule == b.schedule:
                 continue  # fmt: skip
-            if (b.sample_passes or 0) < (a.sample_passes or 0):
+            if _passes_at_least(b) < _passes_at_least(a):
                 a, b = b, a
             ours, theirs = dict(a.schedule), dict(b.schedule)
             keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in sorted(set(ours) | set(theirs))
@@ -229,9 +243,9 @@ def schedule_findings(points: list[Point]) -> list[str]:
             delta = b.success - a.success
             verdict = _verdict(delta, "within seed noise: the schedule does not separate here")
             found.append(f"On the same {_count(a.scenes)} scenes and labels ({a.labels}), the schedule of `{b.name}` "
-                         f"({keys}; {b.epochs or '–'} epochs, {_count(b.sample_passes)} sample passes) gives mean "
+                         f"({keys}; {b.epochs or '–'} epochs, {_passes(b)} sample passes) gives mean "
                          f"success {_against(b, a)} for `{a.name}` ({a.epochs or '–'} epochs, "
-                         f"{_count(a.sample_passes)}): {verdict}.")  # fmt: skip
+                         f"{_passes(a)}): {verdict}.")  # fmt: skip
     return found
 
 
@@ -245,8 +259,8 @@ def curve_findings(points: list[Point]) -> list[str]:
         first, last = p.curve[0], p.curve[-1]
         peak = max(p.curve, key=lambda s: s.success)
         moved = peak.success - first.success
-        verdict = ("within seed noise: success does not move with budget over this range" if abs(moved) < SEED_SD
-                   else f"a rise of {moved:+.3f} to its peak" if moved > 0 else f"a fall of {moved:+.3f}")
+        verdict = ("within seed noise: success does not move with budget over this range" if moved < SEED_SD
+                   else f"a rise of {moved:+.3f} to its peak (two seeds differ by {SEED_SD})")
         found.append(f"Along `{p.name}`'s training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
                      f"{_count(first.sample_passes)} to {_count(last.sample_passes)} sample passes, "
                      f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget of "

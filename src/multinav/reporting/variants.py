@@ -29,6 +29,7 @@ import yaml
 
 from multinav.evaluation.metrics import headline
 from multinav.files import METRIC_DIGITS, atomic_write, write_json
+from multinav.params.stages import EXECUTION_KEYS
 from multinav.world.combinations import combination_counts, combination_key
 
 VARIANTS = Path("reports/variants")
@@ -150,10 +151,13 @@ def _leaves(tree: dict, path: str = "") -> dict[str, object]:
 
 def params_changes(params: dict, baseline: dict) -> dict[str, tuple[object, object]]:
     """``{dotted key: (this value, the baseline's)}`` for the keys these params state with another
-    value than the baseline, or that only they state (``profile``, a note, left out). A key only
+    value than the baseline, or that only they state (``profile``, a note, and the
+    :data:`~multinav.params.stages.EXECUTION_KEYS`, which change no result, left out). A key only
     the baseline states is left out: a variant saved before the key existed ran without it."""
     mine, theirs = _leaves(params), _leaves(baseline)
-    return {k: (mine[k], theirs.get(k)) for k in sorted(mine) if k != "profile" and mine[k] != theirs.get(k, object())}
+    ignored = {"profile", *EXECUTION_KEYS}
+    return {k: (mine[k], theirs.get(k)) for k in sorted(mine)
+            if k not in ignored and mine[k] != theirs.get(k, object())}  # fmt: skip
 
 
 def variant_readme(folder: Path, baseline: dict | None = None) -> str:
