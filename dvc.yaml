@@ -102,12 +102,12 @@ stages:
         - data/mined/${key}:
             persist: true   # finished rounds survive a kill and a rerun
 
-  train:          # one stage per architecture (`dvc repro train@agnn`), each with its mined samples' source
-    foreach: ${mine.samples_from}
+  train:          # one stage per architecture (`dvc repro train@agnn`), with its own mined samples
+    foreach: ${architectures}
     do:
       cmd: >-
         PYTHONPATH=src python pipeline/train.py --arch ${key} --params params.yaml --labels data/labels
-        --mined data/mined/${item} --out data/models/${key}
+        --mined data/mined/${key} --out data/models/${key}
       deps:
         - data/params.valid
         - pipeline/train.py
@@ -119,7 +119,7 @@ stages:
         - src/multinav/world/dynamics.py
         - src/multinav/world/scenarios.py
         - data/labels
-        - data/mined/${item}
+        - data/mined/${key}
         - src/multinav/params
         - src/multinav/world/arena.py
         - src/multinav/world/combinations.py
@@ -132,24 +132,51 @@ stages:
         - world.steer_max
         - mine.enabled
         - mine.architectures
-        - mine.samples_from.${key}
       outs:
         - data/models/${key}:
             persist: true   # last.pt lets an interrupted run resume
 
-  evaluate:       # one stage per controller: `dvc repro evaluate@original`
+  evaluate:       # one stage per trained architecture: `dvc repro evaluate@agnn`
+    foreach: ${architectures}
+    do:
+      cmd: >-
+        PYTHONPATH=src python pipeline/evaluate.py --arch ${key} --params params.yaml
+        --scenarios data/scenarios/test.parquet --model data/models/${key}
+        --out data/eval/${key} --metrics reports/metrics/${key}.json
+        --summary reports/summary/${key}.json
+      deps:
+        - data/params.valid
+        - pipeline/evaluate.py
+        - src/multinav/evaluation
+        - src/multinav/models
+        - src/multinav/world
+        - src/multinav/data/scenario_sets.py
+        - data/scenarios/test.parquet
+        - data/models/${key}
+        - src/multinav/params
+      params:
+        - evaluate.max_steps   # not n_jobs, batch_size, chunk_scenes: they change how, not what
+        - evaluate.stop_window
+        - evaluate.stop_tolerance
+        - evaluate.position_tolerance
+        - evaluate.angle_tolerance
+        - evaluate.combinations
+        - evaluate.scenarios_per_combination
+        - evaluate.step_efficiency
+        - world
+      outs:
+        - data/eval/${key}
+        - reports/metrics/${key}.json:   # one entry per combination, for the report
+            cache: false
+        - reports/summary/${key}.json:   # the means over the rows (stage headline gathers them)
+            cache: false
+
+  evaluate_reference:   # the two controllers that are not trained: `dvc repro evaluate_reference@original`
     foreach:
       original:   # the authors' released checkpoint, evaluated, never trained
         model: src/multinav/models/weights/original_IterGNN_UAttentionConv.pth
       pursuit:    # analytic goal-seeking baseline: no weights, its "model" is its code
         model: src/multinav/evaluation/policies.py
-      agnn: {model: data/models/agnn}
-      gain: {model: data/models/gain}
-      transformer: {model: data/models/transformer}
-      edgeconv: {model: data/models/edgeconv}
-      mlp: {model: data/models/mlp}
-      agnn_no_concat: {model: data/models/agnn_no_concat}
-      agnn_no_unet: {model: data/models/agnn_no_unet}
     do:
       cmd: >-
         PYTHONPATH=src python pipeline/evaluate.py --arch ${key} --params params.yaml
@@ -194,11 +221,11 @@ stages:
           cache: false
 
   curve:          # closed-loop success of every training snapshot (train.snapshot_every; none: {})
-    foreach: [agnn]
+    foreach: ${architectures}
     do:
       cmd: >-
-        PYTHONPATH=src python pipeline/curve.py --arch ${item} --params params.yaml
-        --scenarios data/scenarios/test.parquet --models data/models/${item} --out reports/metrics/curve/${item}.json
+        PYTHONPATH=src python pipeline/curve.py --arch ${key} --params params.yaml
+        --scenarios data/scenarios/test.parquet --models data/models/${key} --out reports/metrics/curve/${key}.json
       deps:
         - data/params.valid
         - pipeline/curve.py
@@ -207,7 +234,7 @@ stages:
         - src/multinav/world
         - src/multinav/data/scenario_sets.py
         - data/scenarios/test.parquet
-        - data/models/${item}
+        - data/models/${key}
         - src/multinav/params
       params:
         - evaluate.max_steps
@@ -220,7 +247,7 @@ stages:
         - evaluate.step_efficiency
         - world
       outs:
-        - reports/metrics/curve/${item}.json:
+        - reports/metrics/curve/${key}.json:
             cache: false
             persist: true   # evaluated snapshots are kept: a training that goes on adds its new ones
 
@@ -241,17 +268,40 @@ stages:
     outs:
       - data/scenarios/scale.parquet
 
-  scale:          # the scale grid in closed loop, for the controllers in scale.controllers
+  scale:          # the scale grid in closed loop, for the architectures in scale.controllers
+    foreach: ${architectures}
+    do:
+      cmd: >-
+        PYTHONPATH=src python pipeline/scale.py --arch ${key} --params params.yaml
+        --scenarios data/scenarios/scale.parquet --model data/models/${key} --metrics reports/metrics/scale/${key}.json
+        --filtered reports/metrics/scale/${key}_filtered.json
+      deps:
+        - data/params.valid
+        - pipeline/scale.py
+        - src/multinav/evaluation
+        - src/multinav/models
+        - src/multinav/world
+        - src/multinav/data/scenario_sets.py
+        - src/multinav/params   # the schema: each arena's step budget
+        - data/scenarios/scale.parquet
+        - data/models/${key}
+      params:
+        - scale
+        - evaluate.stop_window   # the grid sets the step budget, the scenes and batches itself
+        - evaluate.stop_tolerance
+        - evaluate.position_tolerance
+        - evaluate.angle_tolerance
+        - world
+      outs:
+        - reports/metrics/scale/${key}.json:
+            cache: false
+        - reports/metrics/scale/${key}_filtered.json:   # behind the safety filter ({} unless scale.safety_filter.enabled)
+            cache: false
+
+  scale_reference:   # the same for the released checkpoint and pursuit
     foreach:
       original: {model: src/multinav/models/weights/original_IterGNN_UAttentionConv.pth}
       pursuit: {model: src/multinav/evaluation/policies.py}
-      agnn: {model: data/models/agnn}
-      gain: {model: data/models/gain}
-      transformer: {model: data/models/transformer}
-      edgeconv: {model: data/models/edgeconv}
-      mlp: {model: data/models/mlp}
-      agnn_no_concat: {model: data/models/agnn_no_concat}
-      agnn_no_unet: {model: data/models/agnn_no_unet}
     do:
       cmd: >-
         PYTHONPATH=src python pipeline/scale.py --arch ${key} --params params.yaml
@@ -293,13 +343,7 @@ stages:
       - src/multinav/world
       - src/multinav/data/scenario_sets.py
       - data/scenarios/test.parquet
-      - data/models/agnn
-      - data/models/gain
-      - data/models/transformer
-      - data/models/edgeconv
-      - data/models/mlp
-      - data/models/agnn_no_concat
-      - data/models/agnn_no_unet
+      - data/models   # every trained architecture's (train@{arch})
       - src/multinav/params
       - src/multinav/data/trajectories.py
     params:

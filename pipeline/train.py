@@ -1,9 +1,8 @@
 """Stage `train@{arch}`: imitation training of one architecture on the expert labels.
 
 Writes data/models/{arch}/best.pt, last.pt, loss_curve.png and history.json, and logs one MLflow
-run. With ``mine.enabled`` (a deviation) the mined samples of ``mine@{source}`` join the training
-side, the source being ``mine.samples_from.{arch}`` (the architecture itself by default). An
-interrupted run resumes from last.pt (the output is declared `persist: true`).
+run. With ``mine.enabled`` (a deviation) the mined samples of ``mine@{arch}`` join the training
+side. An interrupted run resumes from last.pt (the output is declared `persist: true`).
 """
 
 from __future__ import annotations

@@ -385,17 +385,24 @@ def test_the_controller_names_of_the_params_are_the_registry_s_and_pursuit():
 
 
 def test_every_per_architecture_stage_follows_the_one_list(repo_root):
-    """params/model.py's TRAINABLE_ARCHITECTURES is the list: the registry builds those, params.yaml
-    states one entry each (validate refuses a missing one), mine@ and train@ iterate over params.yaml's
-    maps, and the closed-loop stages add the two controllers that are not trained."""
+    """params/model.py's TRAINABLE_ARCHITECTURES names what the registry builds; params.yaml's
+    `architectures` (one entry each, the committed run trains them all) is what every
+    per-architecture stage iterates over; the closed-loop stages' reference groups hold the two
+    controllers that are not trained, and nothing else lists an architecture."""
     from multinav.models.registry import TRAINABLE
     from multinav.params import CONTROLLER_NAMES, TRAINABLE_ARCHITECTURES
 
     stages = yaml.safe_load((repo_root / "dvc.yaml").read_text())["stages"]
     raw = yaml.safe_load((repo_root / "params.yaml").read_text())
-    assert TRAINABLE == TRAINABLE_ARCHITECTURES
-    assert stages["mine"]["foreach"] == "${architectures}" and list(raw["architectures"]) == list(TRAINABLE)
-    assert stages["train"]["foreach"] == "${mine.samples_from}" and list(raw["mine"]["samples_from"]) == list(TRAINABLE)
+    assert TRAINABLE == TRAINABLE_ARCHITECTURES and list(raw["architectures"]) == list(TRAINABLE)
+    for name in ("mine", "train", "evaluate", "curve", "scale"):
+        assert stages[name]["foreach"] == "${architectures}", name
+    for name in ("evaluate_reference", "scale_reference"):
+        assert set(stages[name]["foreach"]) == {"original", "pursuit"}, name
     assert set(CONTROLLER_NAMES) == {*TRAINABLE, "original", "pursuit"}
-    for name in ("evaluate", "scale"):
-        assert set(stages[name]["foreach"]) == set(CONTROLLER_NAMES), name
+    # DVC does not template top-level plots: the loss-curve plot names each, from the same list
+    (curves,) = yaml.safe_load((repo_root / "dvc.yaml").read_text())["plots"]
+    assert list(curves["training loss"]["y"]) == [f"data/models/{arch}/losses.csv" for arch in raw["architectures"]]
+    stage_text = (repo_root / "dvc.yaml").read_text().split("\nplots:")[0]
+    text = "\n".join(line.split("#")[0] for line in stage_text.splitlines())  # examples in comments aside
+    assert not [arch for arch in TRAINABLE if f"/{arch}" in text or f"{arch}:" in text]

@@ -21,7 +21,7 @@ from multinav.mining import (
     mining_starts,
     run_policy,
 )
-from multinav.params import TRAINABLE_ARCHITECTURES, ConfigError, parse_params
+from multinav.params import ConfigError, parse_params
 from multinav.training.run import run_training
 from multinav.world.batch import SceneBatch
 from multinav.world.dynamics import BicycleModel
@@ -281,8 +281,8 @@ def test_a_crowd_round_mines_the_arenas_scenes_with_the_local_expert(tmp_path, m
     np.testing.assert_allclose(np.array(first["controls"]), plan.controls, atol=1e-9)
 
 
-def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
-    from multinav.params import STAGE_PARAMS, StageParams, UndeclaredParamsError
+def test_each_architecture_trains_on_its_own_rounds_when_it_mines(tmp_path):
+    from multinav.params import STAGE_PARAMS, StageParams
     from multinav.training.mined import mined_source
 
     def source(arch, **mine):
@@ -290,19 +290,8 @@ def test_each_architecture_trains_on_the_rounds_of_its_source(tmp_path):
         return mined_source(StageParams(_mining_params(tmp_path, **mine), "train", declared).mine, arch)
 
     assert source("mlp") == "mlp" and source("gain") is None  # own rounds; gain does not mine
-    shared = {"samples_from": {arch: "mlp" for arch in TRAINABLE_ARCHITECTURES}}
-    assert source("gain", **shared) == "mlp" and source("mlp", **shared) == "mlp"
-    assert source("gain", enabled=False, **shared) is None
-    declared = tuple(key.format(arch="gain") for key in STAGE_PARAMS["train"])
-    view = StageParams(_mining_params(tmp_path), "train", declared)
-    with pytest.raises(UndeclaredParamsError, match="mine.samples_from.mlp"):
-        _ = view.mine.samples_from["mlp"]  # train@gain may read its own entry only
-    with pytest.raises(ConfigError, match="samples_from must name every architecture"):
-        _mining_params(tmp_path, samples_from={"agnn": "agnn"})
-    from multinav.mining import mining_settings
-
-    own, pooled = _mining_params(tmp_path), _mining_params(tmp_path, **shared)
-    assert mining_settings(own, "mlp") == mining_settings(pooled, "mlp")  # who trains on them: no restart
+    assert source("mlp", enabled=False) is None
+    assert source("gain", architectures=["agnn", "gain"]) == "gain"
 
 
 def test_the_rounds_restart_for_other_code_or_arena_geometry_and_the_stamp_round_trips(tmp_path, monkeypatch):
@@ -328,7 +317,9 @@ def test_the_rounds_restart_for_other_code_or_arena_geometry_and_the_stamp_round
     assert mining_settings(params, "agnn") == {**settings, "code": "edited code"}
 
 
-def test_dvc_builds_each_train_stage_on_its_sources_folder(tmp_path, repo_root):
+def test_dvc_builds_a_train_and_evaluate_stage_per_listed_architecture_on_its_own_folders(tmp_path, repo_root):
+    """params.yaml's `architectures` is the one list dvc.yaml's per-architecture stages follow: an
+    architecture left out has no stages; the two controllers that are not trained keep theirs."""
     import shutil
     import subprocess
 
@@ -336,13 +327,15 @@ def test_dvc_builds_each_train_stage_on_its_sources_folder(tmp_path, repo_root):
     from dvc.repo import Repo
 
     raw = yaml.safe_load((repo_root / "params.yaml").read_text())
-    raw["mine"]["samples_from"]["gain"] = "agnn"
+    del raw["architectures"]["gain"]
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
     shutil.copy(repo_root / "dvc.yaml", tmp_path / "dvc.yaml")
     subprocess.run([sys.executable, "-m", "dvc", "init", "--no-scm", "-q"], cwd=tmp_path, check=True)
     with Repo(str(tmp_path)) as repo:
         stages = {s.name: s for s in repo.index.stages}
-        deps = {name: {d.def_path for d in stages[name].deps} for name in ("train@gain", "train@mlp")}
-        assert "data/mined/agnn" in deps["train@gain"] and "data/mined/gain" not in deps["train@gain"]
-        assert "data/mined/mlp" in deps["train@mlp"]
-        assert "--mined data/mined/agnn --out data/models/gain" in stages["train@gain"].cmd
+        deps = {d.def_path for d in stages["train@mlp"].deps}
+        assert "data/mined/mlp" in deps and "--mined data/mined/mlp --out data/models/mlp" in stages["train@mlp"].cmd
+        assert "data/models/mlp" in {d.def_path for d in stages["evaluate@mlp"].deps}
+        assert not [name for name in stages if name.endswith("@gain")]
+        assert {"evaluate_reference@original", "evaluate_reference@pursuit", "scale_reference@original"} <= set(stages)
+        assert "data/models" in {d.def_path for d in stages["runtime"].deps}

@@ -45,7 +45,8 @@ def test_bad_params_leave_every_output_byte_identical(repo_root, tmp_path):
     good["sample"]["layout"]["widening_batch"] = 200  # a small reference batch: the draws are tested elsewhere
     params_path.write_text(yaml.safe_dump(good, sort_keys=False))
     # a cheap but real run: the scenarios and the pursuit baseline's episodes and metrics
-    run = subprocess.run([dvc, "repro", "evaluate@pursuit"], cwd=clone, env=env, capture_output=True, text=True)
+    stage = "evaluate_reference@pursuit"
+    run = subprocess.run([dvc, "repro", stage], cwd=clone, env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
     before = _digests(clone)
     assert {"data/scenarios/test.parquet", "data/params.valid", "reports/metrics/pursuit.json",
@@ -67,7 +68,7 @@ def test_bad_params_leave_every_output_byte_identical(repo_root, tmp_path):
         assert _digests(clone) == before, f"{group}: an output changed or vanished"
 
     params_path.write_text(yaml.safe_dump(good, sort_keys=False))
-    again = subprocess.run([dvc, "repro", "evaluate@pursuit"], cwd=clone, env=env, capture_output=True, text=True)
+    again = subprocess.run([dvc, "repro", stage], cwd=clone, env=env, capture_output=True, text=True)
     assert again.returncode == 0, again.stdout + again.stderr
     assert "Running stage 'sample'" not in again.stdout and "Running stage 'evaluate" not in again.stdout
     assert _digests(clone) == before

@@ -159,7 +159,7 @@ def mining_settings(params: Params, arch: str) -> dict:
     from multinav.provenance import code_fingerprint
     from multinav.training.run import TRAINING_MODULES
 
-    mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "samples_from", "n_jobs"})
+    mine = params.mine.model_dump(mode="json", exclude={"enabled", "architectures", "n_jobs"})
     blocks = {name: getattr(params, name).model_dump(mode="json") for name in ("world", "expert", "train")}
     sample, evaluate = params.sample, params.evaluate
     blocks["sample"] = {"seed": sample.seed, "collision_mode": sample.collision_mode,

@@ -164,14 +164,6 @@ model:            # graph controllers; `original` (the released checkpoint) keep
 mine:             # collision mining (mine@{arch}); a deviation, off: the paper trains on the expert's runs only
   enabled: false  # true: train@{arch} also trains on the samples mine@{arch} found, for the architectures below
   architectures: [agnn]
-  samples_from:   # whose mined samples train@{arch} adds (all agnn: one mined set for every model)
-    agnn: agnn
-    gain: gain
-    transformer: transformer
-    edgeconv: edgeconv
-    mlp: mlp
-    agnn_no_concat: agnn_no_concat
-    agnn_no_unet: agnn_no_unet
   rounds: 1                     # round r mines with the model of the labels + rounds 1..r-1
   scenarios_per_combination: 300   # fresh scenarios per training combination and round (split `mine`)
   steps_before_contact: 10      # a new start is the scene this many steps before the first contact

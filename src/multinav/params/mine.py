@@ -5,11 +5,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import model_validator
-
 from multinav.params.base import Block, CombinationKey, NonNegInt, PositiveInt, Workers
 from multinav.params.expert import LocalExpertParams, Solver
-from multinav.params.model import TRAINABLE_ARCHITECTURES, ArchName
+from multinav.params.model import ArchName
 
 
 class MineExpertParams(Block):
@@ -28,10 +26,6 @@ class MineParams(Block):
     """``train@{arch}`` also trains on the samples ``mine@{arch}`` found, for the architectures below."""
     architectures: list[ArchName] = ["agnn"]
     """Which architectures mine (``mine@{arch}`` of the others writes nothing)."""
-    samples_from: dict[ArchName, ArchName] = {arch: arch for arch in TRAINABLE_ARCHITECTURES}
-    """Whose mined samples ``train@{arch}`` adds, per architecture: its own by default; every
-    entry ``agnn`` trains all of them on the A-GNN's rounds (one data set for every model, as the
-    paper compares them). dvc.yaml's train stages come from this map, so it names every one."""
     rounds: PositiveInt = 1
     """Round r mines with the model trained on the labels and rounds 1..r-1."""
     scenarios_per_combination: PositiveInt = 300
@@ -49,10 +43,3 @@ class MineParams(Block):
     """Overrides of ``expert`` for the mined labels."""
     n_jobs: Workers = -1
     """Expert worker processes (-1: every CPU)."""
-
-    @model_validator(mode="after")
-    def _every_architecture_has_a_source(self) -> MineParams:
-        missing = [arch for arch in TRAINABLE_ARCHITECTURES if arch not in self.samples_from]
-        if missing:
-            raise ValueError(f"samples_from must name every architecture (dvc.yaml's train stages); missing {missing}")
-        return self

@@ -36,14 +36,16 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
              "label", "train", "model", "architectures.{arch}", "evaluate.max_steps", "evaluate.stop_window",
              "evaluate.stop_tolerance", "scale.fixed", "scale.growing"),
     "train": ("train", "model", "architectures.{arch}", "world.pedal_max", "world.steer_max", "mine.enabled",
-              "mine.architectures", "mine.samples_from.{arch}"),
+              "mine.architectures"),
     "evaluate": (*EVALUATION, *SELECTION, "world"),
+    "evaluate_reference": (*EVALUATION, *SELECTION, "world"),  # the same script for the released checkpoint and pursuit
     "curve": (*EVALUATION, *SELECTION, "world"),
     "study": ("sample.train", "label.keep_every", "train"),
     "headline": (),
     "runtime": ("runtime", "expert", "world"),
     "sample_scale": ("sample.seed", "sample.layout", "scale"),
     "scale": ("scale", *EVALUATION[1:], "world"),  # the grid sets the step budget and the selection itself
+    "scale_reference": ("scale", *EVALUATION[1:], "world"),
     "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",
                "expert.horizon", "expert.solver", "evaluate.max_steps"),
 }  # fmt: skip
@@ -99,7 +101,7 @@ class StageParams:
         raise self._undeclared(key)
 
     def __getitem__(self, name: str):
-        """An entry of a dict-valued key (``mine.samples_from.gain``), under the same rule."""
+        """An entry of a dict-valued key (``architectures.gain``), under the same rule."""
         if not isinstance(self._value, dict):
             raise TypeError(f"params key {self._path} is not a mapping")
         key = f"{self._path}.{name}"

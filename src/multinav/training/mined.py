@@ -63,10 +63,9 @@ def mined_set(files: list[Path], seed: int, *, teacher: str, bounds: tuple[float
 
 
 def mined_source(mine: MineParams, arch: str) -> str | None:
-    """The architecture whose mined samples ``train@{arch}`` adds (``mine.samples_from``), or
-    None: mining is off, or that architecture does not mine."""
-    source = mine.samples_from[arch]
-    return source if mine.enabled and source in mine.architectures else None
+    """The architecture whose mined samples ``train@{arch}`` adds: its own, or None when mining is
+    off or that architecture does not mine (``mine.architectures``)."""
+    return arch if mine.enabled and arch in mine.architectures else None
 
 
 def combined_hash(data_hash: str, mined_hash: str) -> str:

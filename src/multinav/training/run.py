@@ -43,7 +43,7 @@ def training_code(arch: str) -> str:
 def training_inputs(params: Params, arch: str, labels_dir: str | Path, mined_dir: str | Path | None
                     ) -> tuple[ImitationSet, str, ImitationSet | None]:  # fmt: skip
     """What ``train@{arch}`` trains on: the teacher's set of the labels, its hash, and the mined
-    samples of ``mine.samples_from.{arch}`` when ``mine.enabled`` (their hash joined in)."""
+    samples of ``mine@{arch}`` when ``mine.enabled`` (their hash joined in)."""
     from multinav.training.imitation_set import teacher_set
     from multinav.training.mined import combined_hash, mined_samples, mined_source
 
