@@ -401,6 +401,8 @@ stages:
     deps:
       - pipeline/study.py
       - src/multinav/reporting/training_gap.py
+      - src/multinav/reporting/gap_points.py
+      - src/multinav/reporting/gap_findings.py
       - reports/variants
       - reports/summary
       - src/multinav/params

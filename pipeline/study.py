@@ -2,7 +2,8 @@
 
 Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json}, the committed run's
 reports/summary/ and its training grid and schedule (params.yaml); writes the study's markdown
-and figure (src/multinav/reporting/training_gap.py).
+and figure (src/multinav/reporting/training_gap.py, its points gap_points.py, its findings
+gap_findings.py).
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ import argparse
 from pathlib import Path
 
 from multinav.params import load_stage_params
-from multinav.reporting.training_gap import CommittedRun, schedule_of, write_study
+from multinav.reporting.gap_points import CommittedRun, schedule_of
+from multinav.reporting.training_gap import write_study
 
 
 def main() -> None:

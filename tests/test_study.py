@@ -7,7 +7,9 @@ from pathlib import Path
 
 import yaml
 
-from multinav.reporting.training_gap import comparisons, references, study_points, write_study
+from multinav.reporting.gap_findings import comparisons
+from multinav.reporting.gap_points import references, study_points
+from multinav.reporting.training_gap import write_study
 
 REPO_PARAMS = {"expert": {"solver": "policy", "policy": "original"}, "label": {"keep_every": 1},
                "train": {"teacher": "expert", "init": None}, "architectures": {"agnn": {}},
@@ -81,7 +83,7 @@ def test_the_same_scenes_driven_by_teacher_or_expert_tell_the_state_distribution
 
 
 def test_teacher_labels_trained_like_the_committed_run_tell_labels_from_training(tmp_path):
-    from multinav.reporting.training_gap import CommittedRun, schedule_of
+    from multinav.reporting.gap_points import CommittedRun, schedule_of
 
     variant(tmp_path, "teacher", 0.43, 250_000, 2_096)
     variant(tmp_path, "teacher_other_schedule", 0.43, 250_000, 2_096)
@@ -129,7 +131,7 @@ def test_the_stage_writes_the_table_and_the_figure(tmp_path):
 
 
 def test_a_training_that_kept_snapshots_adds_its_budget_curve(tmp_path):
-    from multinav.reporting.training_gap import RELEASED_SAMPLE_PASSES
+    from multinav.reporting.gap_points import RELEASED_SAMPLE_PASSES
 
     variant(tmp_path / "v", "long", 0.50, 250_000, 2_096, epochs=30)
     curve = {f"epoch_{e:03d}": {"epoch": e, "sample_passes": e * 200_000, "val_loss": 0.3 - e / 1000,
@@ -176,3 +178,28 @@ def test_the_same_data_under_another_schedule_is_a_pair_naming_the_keys_that_dif
     lines = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "the schedule of" in ln]
     assert len(lines) == 1 and "the schedule of `long`" in lines[0] and "for `short` (20 epochs, 4.00 M)" in lines[0]
     assert "; – epochs, at least 8.00 M (its last snapshot) sample passes)" in lines[0]
+
+
+def test_more_scenes_under_the_same_schedule_is_a_volume_pair(tmp_path):
+    variant(tmp_path, "one", 0.42, 250_000, 2_000, epochs=20)
+    variant(tmp_path, "three", 0.55, 750_000, 6_000, epochs=20)
+    variant(tmp_path, "ten_fewer_epochs", 0.60, 2_500_000, 20_000, epochs=2)
+    raw = yaml.safe_load((tmp_path / "ten_fewer_epochs" / "params.yaml").read_text())
+    raw["train"]["max_epochs"] = 2  # the same schedule, stopped earlier: the budget it reached is stated
+    (tmp_path / "ten_fewer_epochs" / "params.yaml").write_text(yaml.safe_dump(raw))
+    variant(tmp_path, "three_kept", 0.50, 75_000, 6_000, keep=10)  # other kept states: no pair
+    variant(tmp_path, "three_other", 0.50, 750_000, 6_000)
+    raw = yaml.safe_load((tmp_path / "three_other" / "params.yaml").read_text())
+    raw["train"]["lr_patience"] = 10  # another schedule: no volume pair
+    (tmp_path / "three_other" / "params.yaml").write_text(yaml.safe_dump(raw))
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    lines = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "the scenes from" in ln]
+    assert len(lines) == 3, lines
+    one_three = next(ln for ln in lines if "`three`" in ln and "`one`" in ln)
+    assert one_three.startswith("Under the same schedule, 3x the scenes")
+    assert "0.550 (3+ rows 0.450) against 0.420 (0.320)" in one_three and "a change of +0.130" in one_three
+    ten = [ln for ln in lines if "`ten_fewer_epochs`" in ln]
+    assert len(ten) == 2 and all("`max_epochs` (None → 2)" in ln for ln in ten)
+    assert any("10x the scenes" in ln and "4.00 M sample passes in 2 epochs" in ln for ln in ten)
+    assert not any("three_kept" in ln or "three_other" in ln for ln in lines)

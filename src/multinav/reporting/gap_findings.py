@@ -1,0 +1,180 @@
+"""What the training-gap study's points show: each comparison a pair of points allows, in words,
+with its numbers computed from them. A difference below :data:`SEED_SD` separates nothing."""
+
+from __future__ import annotations
+
+from multinav.reporting.gap_points import (
+    BASELINES,
+    RELEASED_SAMPLE_PASSES,
+    CommittedRun,
+    Point,
+    count,
+    released_targets,
+    teacher_driven,
+)
+
+SEED_SD = 0.017
+"""Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
+a difference below it separates nothing."""
+
+def _verdict(delta: float, same: str) -> str:
+    """``same`` for a difference below :data:`SEED_SD` (no separation), else the change itself."""
+    return same if abs(delta) < SEED_SD else f"a change of {delta:+.3f}"
+
+
+def _against(b, a) -> str:
+    """``b``'s mean success (and on the 3+ rows) against ``a``'s: points or summaries alike."""
+    get = (lambda x, k: x[k]) if isinstance(a, dict) else getattr
+    return (f"{b.success:.3f} (3+ rows {b.success_3plus:.3f}) against {get(a, 'success'):.3f} "
+            f"({get(a, 'success_3plus'):.3f})")  # fmt: skip
+
+
+def _passes_at_least(point: Point) -> int:
+    """A point's sample passes: its training record's, else its last snapshot's (a lower bound), else 0."""
+    return point.sample_passes or (point.curve[-1].sample_passes if point.curve else 0)
+
+
+def _passes(point: Point) -> str:
+    """A point's sample passes in words, "at least" those of its last snapshot where it kept no record."""
+    if point.sample_passes or not point.curve:
+        return count(point.sample_passes)
+    return f"at least {count(point.curve[-1].sample_passes)} (its last snapshot)"
+
+
+def schedule_findings(points: list[Point]) -> list[str]:
+    """Pairs on the same labels, scenes and kept states from the same start that differ only in
+    the training schedule: what the other schedule gives, with the keys that differ. A point
+    without a training record (its sample count unknown) pairs on its scenes and kept states."""
+    found = []
+    for i, a in enumerate(points):
+        for b in points[i + 1:]:
+            same_samples = None in (a.samples, b.samples) or a.samples == b.samples  # unknown: its scenes tell
+            if (a.labels, a.scenes, a.keep_every, a.start) != (b.labels, b.scenes, b.keep_every, b.start) \
+                    or not same_samples or a.schedule == b.schedule:
+                continue  # fmt: skip
+            if _passes_at_least(b) < _passes_at_least(a):
+                a, b = b, a
+            ours, theirs = dict(a.schedule), dict(b.schedule)
+            keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in sorted(set(ours) | set(theirs))
+                             if ours.get(k) != theirs.get(k))  # fmt: skip
+            delta = b.success - a.success
+            verdict = _verdict(delta, "within seed noise: the schedule does not separate here")
+            found.append(f"On the same {count(a.scenes)} scenes and labels ({a.labels}), the schedule of `{b.name}` "
+                         f"({keys}; {b.epochs or '–'} epochs, {_passes(b)} sample passes) gives mean "
+                         f"success {_against(b, a)} for `{a.name}` ({a.epochs or '–'} epochs, "
+                         f"{_passes(a)}): {verdict}.")  # fmt: skip
+    return found
+
+
+def volume_findings(points: list[Point]) -> list[str]:
+    """Pairs on the same labels, kept states and start whose schedules agree but for ``max_epochs``,
+    the second with at least twice the scenes (and so the samples): what the volume gives, at the
+    same schedule or, where ``max_epochs`` differs, at the budget each reached."""
+    found = []
+    for a in points:
+        for b in points:
+            if (a.labels, a.keep_every, a.start) != (b.labels, b.keep_every, b.start) or not a.scenes \
+                    or not b.scenes or b.scenes < 2 * a.scenes:
+                continue  # fmt: skip
+            ours, theirs = dict(a.schedule), dict(b.schedule)
+            if {k: v for k, v in ours.items() if k != "max_epochs"} != \
+                    {k: v for k, v in theirs.items() if k != "max_epochs"}:
+                continue  # fmt: skip
+            under = ("the same schedule" if ours == theirs else
+                     f"the same schedule but `max_epochs` ({ours.get('max_epochs')} → {theirs.get('max_epochs')})")
+            delta = b.success - a.success
+            verdict = _verdict(delta, "within seed noise: volume does not separate over this range")
+            found.append(f"Under {under}, {b.scenes / a.scenes:.0f}x the scenes from {a.labels} (`{b.name}`: "
+                         f"{count(b.scenes)} scenes, {count(b.samples)} samples, {_passes(b)} sample passes in "
+                         f"{b.epochs or '–'} epochs) gives mean success {_against(b, a)} for `{a.name}` "
+                         f"({count(a.scenes)} scenes, {count(a.samples)} samples, {_passes(a)} sample passes in "
+                         f"{a.epochs or '–'} epochs): {verdict}.")  # fmt: skip
+    return found
+
+
+def curve_findings(points: list[Point]) -> list[str]:
+    """For every point with two or more snapshots: how its success moved along the training, and
+    how far the training got toward the released checkpoint's budget."""
+    found = []
+    for p in points:
+        if len(p.curve) < 2:
+            continue
+        first, last = p.curve[0], p.curve[-1]
+        peak = max(p.curve, key=lambda s: s.success)
+        moved = peak.success - first.success
+        verdict = ("within seed noise: success does not move with budget over this range" if moved < SEED_SD
+                   else f"a rise of {moved:+.3f} to its peak (two seeds differ by {SEED_SD})")
+        found.append(f"Along `{p.name}`'s training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
+                     f"{count(first.sample_passes)} to {count(last.sample_passes)} sample passes, "
+                     f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget of "
+                     f"at most {count(RELEASED_SAMPLE_PASSES)}), mean success goes from {first.success:.3f} to "
+                     f"{last.success:.3f}, with its peak {peak.success:.3f} at epoch {peak.epoch}: {verdict}.")
+    return found
+
+
+def comparisons(points: list[Point], refs: dict[str, dict], committed: CommittedRun | None = None) -> list[str]:
+    """Sentences that the points support, each with its numbers: pairs at (about) equal samples
+    that differ in distinct scenes, pairs that differ in volume (:func:`volume_findings`) or
+    schedule (:func:`schedule_findings`), pairs on the same scenes that differ in who drove the states,
+    a teacher point trained like the ``committed`` run's A-GNN against that model, and where the
+    best point stands between the baselines and the released checkpoint. A difference below
+    :data:`SEED_SD` is called what it is: no separation."""
+    found = []
+    for a in points:
+        for b in points:
+            if (a.labels == b.labels and a.start == b.start and a.samples and b.samples and a.scenes and b.scenes
+                    and abs(a.samples - b.samples) <= 0.1 * a.samples and b.scenes >= 3 * a.scenes):  # fmt: skip
+                delta = b.success - a.success
+                verdict = _verdict(delta, "within seed noise: distinct scenes do not separate at this budget")
+                found.append(f"At about {count(a.samples)} samples from {a.labels}, {b.scenes / a.scenes:.0f}x the "
+                             f"distinct scenes (`{b.name}` against `{a.name}`) gives mean success {b.success:.3f} "
+                             f"against {a.success:.3f} (3+ rows {b.success_3plus:.3f} against {a.success_3plus:.3f}): "
+                             f"{verdict}.")  # fmt: skip
+    for a in points:
+        for b in points:
+            if (a is not b and released_targets(a) and released_targets(b) and a.labels != b.labels
+                    and a.scenes and b.scenes and b.scenes >= 3 * a.scenes and a.start == b.start):  # fmt: skip
+                delta = b.success - a.success
+                verdict = _verdict(delta, "within seed noise")
+                found.append(f"With the released checkpoint's controls as targets in both, `{b.name}` ({b.labels}, "
+                             f"{count(b.scenes)} scenes, {count(b.samples)} samples) reaches "
+                             f"{_against(b, a)} for `{a.name}` ({a.labels}, {count(a.scenes)} scenes): {verdict}. "
+                             "The two also differ in who drove the states (the teacher, or the expert), so this "
+                             "pair alone does not tell scenes from state distribution apart.")  # fmt: skip
+    for a in points:
+        for b in points:
+            if (released_targets(a) and released_targets(b) and teacher_driven(b) and not teacher_driven(a)
+                    and a.scenes == b.scenes and a.keep_every == b.keep_every and a.start == b.start):  # fmt: skip
+                delta = b.success - a.success
+                verdict = _verdict(delta, "within seed noise: who drove the states does not matter here")
+                found.append(f"On the same {count(a.scenes)} scenes with the released checkpoint's controls as "
+                             f"targets in both, the states the teacher drove itself (`{b.name}`) give mean success "
+                             f"{_against(b, a)} for the states the expert drove (`{a.name}`): {verdict}. "
+                             "The pair differs in the state distribution alone.")  # fmt: skip
+    if committed is not None and "agnn" in refs:
+        ours = refs["agnn"]
+        for b in points:
+            if (released_targets(b) and teacher_driven(b) and b.start == "scratch" and b.scenes == committed.scenes
+                    and b.keep_every == committed.keep_every and b.schedule == committed.schedule):  # fmt: skip
+                delta = b.success - ours["success"]
+                verdict = _verdict(delta, "within seed noise: at this volume and budget the training reaches the "
+                                   "same level whichever labels it imitates, the released function's own among "
+                                   "them: the gap is not in the labels but in the training, its volume, budget "
+                                   "or recipe")
+                found.append(f"On the committed run's {count(committed.scenes)} scenes with its schedule, the "
+                             f"released checkpoint's own rollouts as labels (`{b.name}`) give mean success "
+                             f"{_against(b, ours)} for the committed A-GNN on the expert's labels: "
+                             f"{verdict}.")  # fmt: skip
+    found.extend(schedule_findings(points))
+    found.extend(volume_findings(points))
+    found.extend(curve_findings(points))
+    if points and "original" in refs:
+        best = max(points, key=lambda p: p.success)
+        baselines = [refs[b]["success"] for b in BASELINES if b in refs]
+        released = refs["original"]["success"]
+        where = ("on the baselines' level" if baselines and best.success <= max(baselines) + SEED_SD
+                 else "above every baseline")
+        found.append(f"The best point, `{best.name}`, reaches {best.success:.3f}, {where}"
+                     + (f" (the best baseline {max(baselines):.3f})" if baselines else "")
+                     + f"; the released checkpoint drives at {released:.3f}.")  # fmt: skip
+    return found

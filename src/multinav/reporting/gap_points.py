@@ -1,0 +1,151 @@
+"""The training-gap study's points: every committed variant of the paper's A-GNN as published, with
+what its training consumed (``training.json``), its closed-loop summary and, where its training
+kept snapshots, its budget curve; and the committed run's summaries it is read against."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from multinav.params import combination_grid
+
+BASELINES = ("gain", "transformer", "edgeconv", "mlp")
+RELEASED_SAMPLE_PASSES = 66_056 * 4_096
+"""The released checkpoint's training budget, at most: its BatchNorm counter (66,056 batches)
+times the original's batch of 4,096 (ORIGINAL_IMPLEMENTATION.md section 5.3)."""
+
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One evaluated snapshot of a point's training (the ``curve`` stage's entry)."""
+
+    epoch: int
+    sample_passes: int
+    val_loss: float | None
+    success: float
+    success_3plus: float | None
+
+
+@dataclass(frozen=True)
+class Point:
+    name: str
+    labels: str
+    samples: int | None
+    scenes: int | None
+    keep_every: int
+    sample_passes: int | None
+    epochs: int | None
+    seconds: float | None
+    success: float
+    success_3plus: float
+    collisions_per_m: float
+    start: str
+    per_row: int
+    """Test scenarios per combination evaluated."""
+    schedule: tuple
+    """The ``train`` block but for the targets and the starting weights, as sorted items."""
+    curve: tuple[Snapshot, ...] = ()
+    """Its evaluated snapshots in epoch order; empty when the training kept none."""
+
+
+@dataclass(frozen=True)
+class CommittedRun:
+    """What the committed run's A-GNN was trained on and how: its scenes, kept states and schedule."""
+
+    scenes: int
+    keep_every: int
+    schedule: tuple
+
+
+def schedule_of(train: dict) -> tuple:
+    """The training schedule a point shares with another: the ``train`` block without the targets
+    (``teacher``), the starting weights (``init``) and what keeps snapshots."""
+    return tuple(sorted((k, v) for k, v in train.items() if k not in ("teacher", "init", "snapshot_every")))
+
+
+def label_source(params: dict) -> str:
+    """The labels in words: who drove the runs and whose controls are the targets."""
+    expert = params["expert"]
+    if expert["solver"] == "policy":
+        who = "released checkpoint" if expert.get("policy", "original") == "original" else f"`{expert['policy']}`"
+        source = f"teacher ({who}) rollouts"
+    else:
+        source = f"`{expert['solver']}` expert"
+    if params["train"].get("teacher", "expert") != "expert":
+        source += ", released checkpoint's controls as targets"
+    return source
+
+
+def is_published_agnn(params: dict) -> bool:
+    """The paper's A-GNN as published: no per-architecture option and no mined samples."""
+    return not (params.get("architectures") or {}).get("agnn") and not (params.get("mine") or {}).get("enabled")
+
+
+def budget_curve(folder: Path) -> tuple[Snapshot, ...]:
+    """The A-GNN's evaluated snapshots in a variant's ``metrics/curve/agnn.json``, by epoch."""
+    path = Path(folder) / "metrics" / "curve" / "agnn.json"
+    if not path.is_file():
+        return ()
+    entries = json.loads(path.read_text()).values()
+    return tuple(sorted((Snapshot(epoch=e["epoch"], sample_passes=e["sample_passes"], val_loss=e.get("val_loss"),
+                                  success=e["success"], success_3plus=e.get("success_3plus"))
+                         for e in entries), key=lambda s: s.epoch))  # fmt: skip
+
+
+def study_points(variants_dir: Path) -> list[Point]:
+    """Every committed variant of the paper's A-GNN as published, by sample passes. A variant with
+    a training record (``training.json``, ``multinav variant --models --labels``) gives its samples,
+    scenes and budget; one without gives the scenes its params draw, the rest unknown."""
+    points = []
+    for summary_file in sorted(Path(variants_dir).glob("*/summary/agnn.json")):
+        folder = summary_file.parent.parent
+        params = yaml.safe_load((folder / "params.yaml").read_text())
+        if not is_published_agnn(params):
+            continue
+        record = folder / "training.json"
+        budget = json.loads(record.read_text()) if record.is_file() else {}
+        run, labels = budget.get("architectures", {}).get("agnn", {}), budget.get("labels", {})
+        summary = json.loads(summary_file.read_text())
+        scenes = labels.get("trajectories") or sum(c["scenarios"] for c in combination_grid(params["sample"]["train"]))
+        points.append(Point(
+            name=folder.name, labels=label_source(params), samples=labels.get("samples"), scenes=scenes,
+            keep_every=params["label"].get("keep_every", 1),
+            sample_passes=run.get("sample_passes"), epochs=run.get("epochs"), seconds=run.get("seconds"),
+            success=summary["success"], success_3plus=summary["success_3plus"],
+            collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
+            per_row=(params["evaluate"].get("scenarios_per_combination")
+                     or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
+            schedule=schedule_of(params["train"]), curve=budget_curve(folder),
+        ))  # fmt: skip
+    return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
+
+
+def released_targets(point: Point) -> bool:
+    """Whether the point's targets are the released checkpoint's controls (its rollouts or its
+    controls at the expert's states)."""
+    return "released checkpoint" in point.labels
+
+
+def teacher_driven(point: Point) -> bool:
+    """Whether a controller drove the point's states (``expert.solver: policy``), not the MPC expert."""
+    return "rollouts" in point.labels
+
+
+def references(summary_dir: Path) -> dict[str, dict]:
+    """The committed run's summaries of the released checkpoint, its A-GNN and the baselines."""
+    found = {}
+    for name in ("original", "agnn", *BASELINES):
+        path = Path(summary_dir) / f"{name}.json"
+        if path.is_file():
+            found[name] = json.loads(path.read_text())
+    return found
+
+
+def count(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return f"{value / 1e6:.2f} M" if value >= 1e6 else f"{value:,.0f}"
