@@ -396,6 +396,36 @@ stages:
       - reports/figures/episode.gif:
           cache: false
 
+  explorer:       # reports/explorer.html: the figure scenarios' episodes of every shipped model, in one page
+    cmd: PYTHONPATH=src python pipeline/explorer.py --params params.yaml --root . --out reports/explorer.html
+    deps:
+      - data/params.valid
+      - pipeline/explorer.py
+      - src/multinav/explorer
+      - src/multinav/evaluation
+      - src/multinav/models
+      - src/multinav/world
+      - src/multinav/data
+      - src/multinav/params
+      - src/multinav/reporting/attention.py
+      - src/multinav/reporting/paper.py
+      - data/scenarios/test.parquet
+      - reports/models
+    params:
+      - report.figure_combination
+      - report.figure_index
+      - report.attention_combination
+      - report.attention_index
+      - evaluate.max_steps
+      - evaluate.stop_window
+      - evaluate.stop_tolerance
+      - evaluate.position_tolerance
+      - evaluate.angle_tolerance
+      - world
+    outs:
+      - reports/explorer.html:
+          cache: false
+
   study:          # why the A-GNN as published falls short at this scale: the committed variants' points
     cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:

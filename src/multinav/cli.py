@@ -11,6 +11,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from multinav.scene_commands import add_scene_parsers, controller_spec, explore_command, label_command, render_command
+
 
 def params_command(args: argparse.Namespace) -> int:
     """Print the trainable parameter count of every architecture."""
@@ -97,7 +99,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
             update["scenarios_per_combination"] = args.per_combination
         chosen = {**params.evaluate.model_dump(mode="json"), **update}
         evaluate = params.evaluate.model_validate_json(json.dumps(chosen))
-        name, checkpoint = _controller(args.controller)
+        name, checkpoint = controller_spec(args.controller)
         rows = read_scenarios(args.scenarios)
         safety = params.scale.safety_filter if args.safety_filter else None
         total = sum(map(len, select_scenarios(rows, evaluate.combinations, evaluate.scenarios_per_combination)
@@ -184,103 +186,6 @@ def variant_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def label_command(args: argparse.Namespace) -> int:
-    """Run the MPC expert on one scenario as the label stage does; print each step's solver status,
-    iterations, cost and time. Writes nothing."""
-    from multinav.expert.labeling import label_one
-    from multinav.params import ConfigError, load_params, parse_params
-
-    try:
-        params = load_params(args.params)
-        update = {k: v for k, v in (("steps", args.steps),) if v is not None}
-        expert = {"solver": args.solver} if args.solver else {}
-        params = parse_params({**params.model_dump(mode="json"),
-                               "label": {**params.label.model_dump(mode="json"), **update},
-                               "expert": {**params.expert.model_dump(mode="json"), **expert}}, "options")  # fmt: skip
-        sid, seed, scenario = _scenario(args.scenarios, args.scenario)
-    except (ConfigError, ValueError, OSError) as err:
-        print(f"multinav label: {err}", file=sys.stderr)
-        return 2
-    traj = label_one(params, sid, seed, scenario)
-    print(f"{sid}: {scenario.n_vehicles} vehicles, {scenario.n_obstacles} obstacles, solver {params.expert.solver}")
-    print(" step  status           iterations        cost        ms")
-    for t in range(traj.n_samples):
-        ms = 1e3 * traj.seconds[t]
-        print(f"{t:5d}  {traj.status[t]:<15}  {traj.iterations[t]:10d}  {traj.cost[t]:10.3f}  {ms:8.1f}")
-    print(f"reached every goal: {traj.success}; stopped early: {traj.stopped_early}; "
-          f"{traj.n_samples} samples in {traj.seconds.sum():.1f} s")  # fmt: skip
-    return 0
-
-
-def _scenario(path: Path, scenario_id: str):
-    """The ``(id, seed, Scenario)`` row of ``scenario_id`` in a scenario table; ValueError if absent."""
-    from multinav.data.scenario_sets import read_scenarios
-
-    found = next((row for row in read_scenarios(path) if row[0] == scenario_id), None)
-    if found is None:
-        raise ValueError(f"{path}: no scenario {scenario_id!r}")
-    return found
-
-
-def _controller(spec: str) -> tuple[str, object]:
-    """(controller name, checkpoint) of ``original``, ``pursuit`` or a checkpoint file or folder."""
-    from multinav.evaluation.controllers import PURSUIT
-    from multinav.models.checkpoint import checkpoint_file, load_checkpoint
-
-    if spec in ("original", PURSUIT):
-        return spec, None
-    checkpoint = checkpoint_file(spec)
-    return load_checkpoint(checkpoint)[1]["architecture"], checkpoint
-
-
-def render_command(args: argparse.Namespace) -> int:
-    """Draw one scenario driven by a checkpoint, original, pursuit or the expert: the paths (.png)
-    or an animation (.gif), with red marks at collisions."""
-    import numpy as np
-
-    from multinav.models.checkpoint import CheckpointError
-    from multinav.params import ConfigError, load_params
-    from multinav.reporting import figures
-    from multinav.world.geometry import Footprint
-
-    try:
-        if args.out.suffix not in (".png", ".gif"):
-            raise ValueError(f"{args.out}: write a .png (paths) or a .gif (animation)")
-        params = load_params(args.params)
-        sid, seed, scenario = _scenario(args.scenarios, args.scenario)
-        controller = None if args.controller == "expert" else _controller(args.controller)
-    except (ConfigError, CheckpointError, ValueError, OSError) as err:
-        print(f"multinav render: {err}", file=sys.stderr)
-        return 2
-    if controller is None:  # the expert's own closed loop, without the label stage's state noise
-        from multinav.expert.labeling import label_one
-        from multinav.mining import mined_label_params
-
-        traj = label_one(mined_label_params(params, params.evaluate.max_steps), sid, seed, scenario)
-        states = np.concatenate([traj.states, traj.final_state[None]])
-    else:
-        from multinav.evaluation.closed_loop import rollout
-        from multinav.evaluation.controllers import load_controller
-        from multinav.world.batch import SceneBatch
-        from multinav.world.dynamics import BicycleModel
-        from multinav.world.stopping import StopRule
-
-        policy, _ = load_controller(*controller, params.world)
-        run = rollout(policy, SceneBatch.from_scenarios([scenario]), BicycleModel.from_params(params.world),
-                      params.evaluate.max_steps, StopRule.from_params(params.evaluate))  # fmt: skip
-        states = run.states[0, : run.steps[0] + 1, : scenario.n_vehicles]
-    footprint, title = Footprint.from_params(params.world), f"{args.controller}: {sid}"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    if args.out.suffix == ".gif":
-        figures.episode_gif(states, scenario.targets, scenario.obstacles, footprint, args.out, title=title,
-                            every=params.report.gif_every)  # fmt: skip
-    else:
-        figures.trajectory_comparison({args.controller: (states, scenario.targets, scenario.obstacles)}, footprint,
-                                      args.out, sid)  # fmt: skip
-    print(f"{title}: {len(states) - 1} steps -> {args.out}")
-    return 0
-
-
 def checkout_command(args: argparse.Namespace) -> int:
     """Create or update runs/PROFILE, a checkout of this commit at that profile: the committed run stays put."""
     from multinav.params import ConfigError
@@ -311,6 +216,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "repro": repro_command,
     "render": render_command,
     "label": label_command,
+    "explore": explore_command,
     "compare": compare_command,
     "sweep": sweep_command,
     "variant": variant_command,
@@ -373,18 +279,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--safety-filter", action="store_true", help="behind the filter of scale.safety_filter")
     p.add_argument("--metrics", type=Path, help="write the per-combination metrics JSON here")
     p.add_argument("--summary", type=Path, help="write the summary JSON here")
-    p = sub.add_parser("label", help=label_command.__doc__)
-    p.add_argument("scenario", help="a scenario id, e.g. train-v2_o1-000003")
-    p.add_argument("--scenarios", type=Path, default=Path("data/scenarios/train.parquet"))
-    p.add_argument("--params", default="params.yaml")
-    p.add_argument("--steps", type=int, help="default: label.steps")
-    p.add_argument("--solver", help="default: expert.solver")
-    p = sub.add_parser("render", help=render_command.__doc__)
-    p.add_argument("scenario", help="a scenario id, e.g. test-v6_o2-000000")
-    p.add_argument("controller", help="a checkpoint file or folder, original, pursuit or expert")
-    p.add_argument("--out", type=Path, required=True, help="a .png (paths) or .gif (animation)")
-    p.add_argument("--scenarios", type=Path, default=Path("data/scenarios/test.parquet"))
-    p.add_argument("--params", default="params.yaml", help="its world, evaluate and report blocks are used")
+    add_scene_parsers(sub)
     p = sub.add_parser("validate", help=validate_command.__doc__)
     p.add_argument("--params", default="params.yaml")
     p.add_argument("--stamp", type=Path, help="write this file when valid (the `validate` stage's output)")

@@ -48,6 +48,8 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "scale_reference": ("scale", *EVALUATION[1:], "world"),
     "report": ("report", "train", "model", "architectures", "world", "sample.train", "label.steps",
                "expert.horizon", "expert.solver", "evaluate.max_steps"),
+    "explorer": ("report.figure_combination", "report.figure_index", "report.attention_combination",
+                 "report.attention_index", *EVALUATION, "world"),
 }  # fmt: skip
 """The dotted params keys each stage reads: what dvc.yaml declares for it (a test compares the
 two), and all :func:`load_stage_params` lets it read."""

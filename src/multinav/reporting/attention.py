@@ -7,12 +7,11 @@ import numpy as np
 from multinav.world.batch import SceneBatch
 
 
-def attention_over_episode(
-    policy, states: np.ndarray, targets: np.ndarray, obstacles: np.ndarray
-) -> np.ndarray:
-    """(T + 1, N, N + M): per state, the mean over graph layers of the pre-softmax logit that
-    vehicle i (row) gives to node j (column: vehicles, then obstacles); 0 where there is no edge.
+def attention_layers(policy, states: np.ndarray, targets: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+    """(T + 1, L, N, N + M): per state and graph layer, the pre-softmax logit that vehicle i (row)
+    gives to node j (column: vehicles, then obstacles); 0 where there is no edge.
 
+    ``states`` (T + 1, N, 4) of one scene with ``targets`` (N, 3) and ``obstacles`` (M, 3);
     ``policy`` is a :class:`multinav.models.policy.Policy` of an attention model."""
     t, n = states.shape[:2]
     m = len(obstacles)
@@ -25,10 +24,19 @@ def attention_over_episode(
     )
     graph, layers = policy.attention(batch)
     nodes_per_scene = n + m
-    out = np.zeros((t, n, nodes_per_scene))
-    for layer in layers:
+    out = np.zeros((t, len(layers), n, nodes_per_scene))
+    for k, layer in enumerate(layers):
         src, dst = layer.edge_index.numpy()
         scene = graph.batch.numpy()[dst]
         i, j = dst - scene * nodes_per_scene, src - scene * nodes_per_scene
-        np.add.at(out, (scene, i, j), layer.logits.numpy())
-    return out / max(len(layers), 1)
+        np.add.at(out[:, k], (scene, i, j), layer.logits.numpy())
+    return out
+
+
+def attention_over_episode(
+    policy, states: np.ndarray, targets: np.ndarray, obstacles: np.ndarray
+) -> np.ndarray:
+    """(T + 1, N, N + M): the mean over graph layers of :func:`attention_layers` (the paper's
+    figure)."""
+    layers = attention_layers(policy, states, targets, obstacles)
+    return layers.mean(1) if layers.shape[1] else layers.sum(1)
