@@ -184,3 +184,30 @@ def test_the_export_holds_every_controllers_episode_and_the_page_reads_it(run):
     assert page(data) == html  # the same bytes again
     with pytest.raises(ValueError, match="no controller shipped/mlp in this run"):
         static_data(catalog, "test", ids, ["shipped/mlp"])
+
+
+def test_a_scale_scene_takes_its_arenas_layout_and_step_budget(run, tmp_path):
+    from multinav.data.scenario_sets import draw_scale, scenarios_to_table, write_scenarios
+    from multinav.explorer.server import Explorer
+
+    _, params, _ = run
+    scale = params.scale.model_copy(update={
+        "scenarios_per_combination": 1,
+        "fixed": params.scale.fixed.model_copy(update={"combinations": ["v8_o0"]}),
+        "growing": params.scale.growing.model_copy(update={"combinations": ["v50_o25"]}),
+    })  # fmt: skip
+    params = params.model_copy(update={"scale": scale})
+    (tmp_path / "data" / "scenarios").mkdir(parents=True)
+    rows = list(draw_scale(scale, params.sample.seed, params.sample.layout))
+    write_scenarios(scenarios_to_table(None, rows), tmp_path / "data" / "scenarios" / "scale.parquet")
+    explorer = Explorer(Catalog(tmp_path, params))
+    groups = {"fixed v8_o0": ["scale-fixed-v8_o0-000000"], "growing v50_o25": ["scale-growing-v50_o25-000000"]}
+    assert explorer.catalog_json()["sets"] == {"scale": groups}
+    crowd = explorer.scenario_json("scale", "scale-growing-v50_o25-000000")
+    assert crowd["max_steps"] == scale.growing.max_steps(50) > params.evaluate.max_steps
+    body = {"set": "scale", "id": "scale-growing-v50_o25-000000", "controller": "pursuit", "scene": crowd["scene"]}
+    assert len(explorer.inspect(body)["controls"]) == 50  # the growing arena holds the edited crowd
+    with pytest.raises(SceneError, match="50 vehicles: this layout holds at most|outside the arena"):
+        explorer.inspect({**body, "id": None})  # the test layout does not
+    episode = explorer.episode(body)
+    assert 0 < episode["steps"] <= crowd["max_steps"] and len(episode["success"]) == 50
