@@ -471,3 +471,4 @@ metrics:   # committed variants (multinav variant), beside the main run in `dvc 
   - reports/variants/teacher_scenes10x_keep10/summary
   - reports/variants/teacher_scenes1x/summary
   - reports/variants/teacher_scenes1x_paper_schedule/summary
+  - reports/variants/teacher_scenes3x/summary

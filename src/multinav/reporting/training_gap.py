@@ -92,7 +92,7 @@ def study_figure(points: list[Point], refs: dict[str, dict], path: Path) -> Path
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("closed-loop mean success (filled: all rows, hollow: 3+)")
     axes[0].set_ylim(0, 1)
-    axes[-1].legend(fontsize=7, loc="lower right")
+    axes[-1].legend(fontsize=6.5, ncol=2, loc="upper left", bbox_to_anchor=(0.0, 0.88))  # below the released line
     fig.suptitle("Why the A-GNN as published falls short at this scale")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
