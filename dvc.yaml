@@ -427,7 +427,7 @@ stages:
           cache: false
 
   study:          # why the A-GNN as published falls short at this scale: the committed variants' points
-    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --out reports/study/README.md --figure reports/figures/training_gap.png
+    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:
       - pipeline/study.py
       - src/multinav/reporting/training_gap.py
@@ -435,6 +435,7 @@ stages:
       - src/multinav/reporting/gap_findings.py
       - reports/variants
       - reports/summary
+      - reports/metrics
       - src/multinav/params
       - src/multinav/world/arena.py
       - src/multinav/world/combinations.py

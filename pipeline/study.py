@@ -1,7 +1,8 @@
 """Stage `study`: why the A-GNN as published falls short at this scale, from the committed variants.
 
 Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json}, the committed run's
-reports/summary/ and its training grid and schedule (params.yaml); writes the study's markdown
+reports/summary/ (its per-row reports/metrics/ for points evaluated on part of the rows) and its
+training grid and schedule (params.yaml); writes the study's markdown
 and figure (src/multinav/reporting/training_gap.py, its points gap_points.py, its findings
 gap_findings.py).
 """
@@ -21,17 +22,19 @@ def main() -> None:
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--variants", type=Path, default=Path("reports/variants"))
     parser.add_argument("--summary", type=Path, default=Path("reports/summary"))
+    parser.add_argument("--metrics", type=Path, default=Path("reports/metrics"),
+                        help="the committed run's per-row metrics, for points evaluated on part of the rows")
     parser.add_argument("--out", type=Path, default=Path("reports/study/README.md"))
     parser.add_argument("--figure", type=Path, default=Path("reports/figures/training_gap.png"))
     args = parser.parse_args()
-    for folder in (args.variants, args.summary):
+    for folder in (args.variants, args.summary, args.metrics):
         if not folder.is_dir():
             parser.error(f"{folder}: no such folder")
     params = load_stage_params(args.params, "study")
     committed = CommittedRun(scenes=sum(c.scenarios for c in params.sample.train),
                              keep_every=params.label.keep_every,
                              schedule=schedule_of(params.train.model_dump(mode="json")))  # fmt: skip
-    print(write_study(args.variants, args.summary, args.out, args.figure, committed), end="")
+    print(write_study(args.variants, args.summary, args.out, args.figure, committed, args.metrics), end="")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import yaml
 
-from multinav.reporting.gap_findings import comparisons
+from multinav.reporting.gap_findings import comparisons, partial_findings
 from multinav.reporting.gap_points import references, study_points
 from multinav.reporting.training_gap import write_study
 
@@ -203,3 +203,39 @@ def test_more_scenes_under_the_same_schedule_is_a_volume_pair(tmp_path):
     assert len(ten) == 2 and all("`max_epochs` (None → 2)" in ln for ln in ten)
     assert any("10x the scenes" in ln and "4.00 M sample passes in 2 epochs" in ln for ln in ten)
     assert not any("three_kept" in ln or "three_other" in ln for ln in lines)
+
+
+def test_a_point_on_part_of_the_rows_is_read_against_the_same_rows_only(tmp_path):
+    variant(tmp_path / "v", "full", 0.42, 250_000, 2_096)
+    variant(tmp_path / "v", "alone", 0.80, 300_000, 2_500, epochs=100)
+    raw = yaml.safe_load((tmp_path / "v" / "alone" / "params.yaml").read_text())
+    raw["sample"]["test"] = {"v1_o0": 500, "v1_o1": 500, "v3_o0": 500}
+    raw["sample"]["train"] = {"v1_o0": 1000, "v1_o1": 1500}
+    raw["evaluate"]["combinations"] = ["v1_o1", "v1_o0"]
+    (tmp_path / "v" / "alone" / "params.yaml").write_text(yaml.safe_dump(raw))
+    curve = {f"epoch_{e:03d}": {"epoch": e, "sample_passes": e * 240_000, "success": s, "success_3plus": None}
+             for e, s in [(10, 0.70), (50, 0.78), (100, 0.80)]}  # fmt: skip
+    (tmp_path / "v" / "alone" / "metrics" / "curve").mkdir(parents=True)
+    (tmp_path / "v" / "alone" / "metrics" / "curve" / "agnn.json").write_text(json.dumps(curve))
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    (tmp_path / "m").mkdir()
+    for name, rows in {"original": (1.0, 0.96, 0.99), "agnn": (0.97, 0.71, 0.47)}.items():
+        per_row = {k: {"success_to_goal": s} for k, s in zip(["v1_o0", "v1_o1", "v3_o0"], rows)}
+        (tmp_path / "m" / f"{name}.json").write_text(json.dumps(per_row))
+
+    points = {p.name: p for p in study_points(tmp_path / "v")}
+    assert points["alone"].partial and points["alone"].rows == ("v1_o0", "v1_o1") and not points["full"].partial
+    lines = comparisons(list(points.values()), references(tmp_path / "s"))
+    assert not any("alone" in ln for ln in lines)  # its means are over other rows: no pair, not the best point
+    assert any("The best point, `full`" in ln for ln in lines)
+    (line,) = partial_findings(list(points.values()), tmp_path / "m")
+    assert "On the rows `v1_o0`, `v1_o1` alone, `alone`" in line and "trained on `v1_o0`, `v1_o1` only" in line
+    assert "the released checkpoint 0.980; the committed A-GNN 0.840" in line  # the means over those two rows
+    assert "from 0.700 to 0.800, its peak 0.800 at epoch 100: a rise of +0.100" in line
+    assert "stays 0.180 below the released checkpoint on these rows, -0.040 from the committed A-GNN" in line
+    text = write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md", tmp_path / "r" / "gap.png",
+                       metrics_dir=tmp_path / "m")  # fmt: skip
+    assert "## On part of the test rows" in text and "| `alone` | teacher" in text
+    assert "| 0.800 | 0.980 | 0.840 |" in text
+    assert "| `alone` | 100 | 24.00 M |" in text  # its curve, with the other curves

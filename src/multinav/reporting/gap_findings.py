@@ -10,6 +10,7 @@ from multinav.reporting.gap_points import (
     Point,
     count,
     released_targets,
+    row_references,
     teacher_driven,
 )
 
@@ -118,7 +119,9 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
     schedule (:func:`schedule_findings`), pairs on the same scenes that differ in who drove the states,
     a teacher point trained like the ``committed`` run's A-GNN against that model, and where the
     best point stands between the baselines and the released checkpoint. A difference below
-    :data:`SEED_SD` is called what it is: no separation."""
+    :data:`SEED_SD` is called what it is: no separation. Points evaluated on part of the rows are
+    left to :func:`partial_findings`."""
+    points = [p for p in points if not p.partial]
     found = []
     for a in points:
         for b in points:
@@ -177,4 +180,42 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
         found.append(f"The best point, `{best.name}`, reaches {best.success:.3f}, {where}"
                      + (f" (the best baseline {max(baselines):.3f})" if baselines else "")
                      + f"; the released checkpoint drives at {released:.3f}.")  # fmt: skip
+    return found
+
+
+def _rows(rows: tuple[str, ...]) -> str:
+    return ", ".join(f"`{r}`" for r in rows)
+
+
+def partial_findings(points: list[Point], metrics_dir) -> list[str]:
+    """For every point evaluated on part of the test rows: its mean success there against the
+    committed run's controllers on the same rows (``metrics_dir``'s per-row metrics), and how it
+    moved along its training toward the released checkpoint's level and budget."""
+    found = []
+    for p in (q for q in points if q.partial):
+        refs = row_references(metrics_dir, p.rows)
+        against = "; ".join(f"{label} {refs[name]:.3f}" for name, label in
+                            (("original", "the released checkpoint"), ("agnn", "the committed A-GNN")) if name in refs)
+        line = (f"On the rows {_rows(p.rows)} alone, `{p.name}` ({p.labels}, trained on {_rows(p.trained_on)} only: "
+                f"{count(p.samples)} samples from {count(p.scenes)} scenes, {_passes(p)} sample passes in "
+                f"{p.epochs or '–'} epochs) reaches mean success {p.success:.3f}"
+                + (f" (on the same rows: {against})" if against else "") + ".")  # fmt: skip
+        if len(p.curve) >= 2:
+            first, last = p.curve[0], p.curve[-1]
+            peak = max(p.curve, key=lambda s: s.success)
+            line += (f" Along its training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
+                     f"{count(first.sample_passes)} to {count(last.sample_passes)} sample passes, up to "
+                     f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget) "
+                     f"success goes from {first.success:.3f} to {last.success:.3f}, its peak {peak.success:.3f} "
+                     f"at epoch {peak.epoch}: "
+                     + ("within seed noise, it does not move with budget over this range"
+                        if peak.success - first.success < SEED_SD else
+                        f"a rise of {peak.success - first.success:+.3f}") + ".")  # fmt: skip
+        if "original" in refs:
+            best = max([p.success, *(s.success for s in p.curve)])
+            gap = refs["original"] - best
+            line += (" Its best stays within seed noise of the released checkpoint on these rows." if gap < SEED_SD
+                     else f" Its best stays {gap:.3f} below the released checkpoint on these rows"
+                     + (f", {best - refs['agnn']:+.3f} from the committed A-GNN." if "agnn" in refs else "."))
+        found.append(line)
     return found

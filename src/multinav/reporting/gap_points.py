@@ -41,7 +41,7 @@ class Point:
     epochs: int | None
     seconds: float | None
     success: float
-    success_3plus: float
+    success_3plus: float | None
     collisions_per_m: float
     start: str
     per_row: int
@@ -50,6 +50,16 @@ class Point:
     """The ``train`` block but for the targets and the starting weights, as sorted items."""
     curve: tuple[Snapshot, ...] = ()
     """Its evaluated snapshots in epoch order; empty when the training kept none."""
+    rows: tuple[str, ...] = ()
+    """The test combinations evaluated (``evaluate.combinations``; empty: every one of the test set)."""
+    trained_on: tuple[str, ...] = ()
+    """The training combinations (``sample.train``)."""
+
+    @property
+    def partial(self) -> bool:
+        """Whether it was evaluated on part of the test rows only: its means compare with others' on
+        those rows (:func:`row_references`), not with the all-row means."""
+        return bool(self.rows)
 
 
 @dataclass(frozen=True)
@@ -96,6 +106,13 @@ def budget_curve(folder: Path) -> tuple[Snapshot, ...]:
                          for e in entries), key=lambda s: s.epoch))  # fmt: skip
 
 
+def evaluated_rows(params: dict) -> tuple[str, ...]:
+    """The test combinations a variant's ``evaluate.combinations`` keeps, where they are part of its
+    test set; empty where it evaluated every one."""
+    chosen, test = params["evaluate"].get("combinations"), list(params["sample"]["test"])
+    return () if not chosen or set(chosen) >= set(test) else tuple(k for k in test if k in chosen)
+
+
 def study_points(variants_dir: Path) -> list[Point]:
     """Every committed variant of the paper's A-GNN as published, by sample passes. A variant with
     a training record (``training.json``, ``multinav variant --models --labels``) gives its samples,
@@ -120,6 +137,7 @@ def study_points(variants_dir: Path) -> list[Point]:
             per_row=(params["evaluate"].get("scenarios_per_combination")
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),
+            rows=evaluated_rows(params), trained_on=tuple(params["sample"]["train"]),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 
@@ -142,6 +160,19 @@ def references(summary_dir: Path) -> dict[str, dict]:
         path = Path(summary_dir) / f"{name}.json"
         if path.is_file():
             found[name] = json.loads(path.read_text())
+    return found
+
+
+def row_references(metrics_dir: Path, rows: tuple[str, ...]) -> dict[str, float]:
+    """The committed run's mean success over ``rows`` alone, per controller of :func:`references`,
+    from its per-row metrics (``reports/metrics/{name}.json``)."""
+    found = {}
+    for name in ("original", "agnn", *BASELINES):
+        path = Path(metrics_dir) / f"{name}.json"
+        if path.is_file():
+            per_row = json.loads(path.read_text())
+            if all(r in per_row for r in rows):
+                found[name] = sum(per_row[r]["success_to_goal"] for r in rows) / len(rows)
     return found
 
 
