@@ -427,15 +427,18 @@ stages:
           cache: false
 
   study:          # why the A-GNN as published falls short at this scale: the committed variants' points
-    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --out reports/study/README.md --figure reports/figures/training_gap.png
+    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --released src/multinav/models/weights/original_IterGNN_UAttentionConv.pth --model reports/models/agnn.pt --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:
       - pipeline/study.py
       - src/multinav/reporting/training_gap.py
       - src/multinav/reporting/gap_points.py
       - src/multinav/reporting/gap_findings.py
+      - src/multinav/reporting/gap_weights.py
       - reports/variants
       - reports/summary
       - reports/metrics
+      - src/multinav/models/weights/original_IterGNN_UAttentionConv.pth
+      - reports/models/agnn.pt
       - src/multinav/params
       - src/multinav/world/arena.py
       - src/multinav/world/combinations.py

@@ -2,7 +2,8 @@
 
 Reads reports/variants/*/{params.yaml,training.json,summary/agnn.json}, the committed run's
 reports/summary/ (its per-row reports/metrics/ for points evaluated on part of the rows) and its
-training grid and schedule (params.yaml); writes the study's markdown
+training grid and schedule (params.yaml), and the weights of the released checkpoint and the
+shipped A-GNNs (their footprint, gap_weights.py); writes the study's markdown
 and figure (src/multinav/reporting/training_gap.py, its points gap_points.py, its findings
 gap_findings.py).
 """
@@ -24,17 +25,24 @@ def main() -> None:
     parser.add_argument("--summary", type=Path, default=Path("reports/summary"))
     parser.add_argument("--metrics", type=Path, default=Path("reports/metrics"),
                         help="the committed run's per-row metrics, for points evaluated on part of the rows")
+    parser.add_argument("--released", type=Path, default=None,
+                        help="the released checkpoint's weights file, for the footprint of its training")
+    parser.add_argument("--model", type=Path, default=None, help="the committed run's shipped A-GNN")
     parser.add_argument("--out", type=Path, default=Path("reports/study/README.md"))
     parser.add_argument("--figure", type=Path, default=Path("reports/figures/training_gap.png"))
     args = parser.parse_args()
     for folder in (args.variants, args.summary, args.metrics):
         if not folder.is_dir():
             parser.error(f"{folder}: no such folder")
+    for file in (args.released, args.model):
+        if file is not None and not file.is_file():
+            parser.error(f"{file}: no such file")
     params = load_stage_params(args.params, "study")
     committed = CommittedRun(scenes=sum(c.scenarios for c in params.sample.train),
                              keep_every=params.label.keep_every,
                              schedule=schedule_of(params.train.model_dump(mode="json")))  # fmt: skip
-    print(write_study(args.variants, args.summary, args.out, args.figure, committed, args.metrics), end="")
+    print(write_study(args.variants, args.summary, args.out, args.figure, committed, args.metrics,
+                      args.released, args.model), end="")
 
 
 if __name__ == "__main__":

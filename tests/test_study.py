@@ -239,3 +239,41 @@ def test_a_point_on_part_of_the_rows_is_read_against_the_same_rows_only(tmp_path
     assert "## On part of the test rows" in text and "| `alone` | teacher" in text
     assert "| 0.800 | 0.980 | 0.840 |" in text
     assert "| `alone` | 100 | 24.00 M |" in text  # its curve, with the other curves
+
+
+def test_the_weights_footprint_counts_zeroed_units_subnormal_values_and_steps():
+    import torch
+
+    from multinav.models.checkpoint import original_path
+    from multinav.reporting.gap_weights import footprint, footprint_finding, state_dict_of
+
+    w = torch.ones(4, 3)
+    w[1] = 0.0
+    w[2] = 1e-7  # below 1e-6 throughout: zeroed
+    w[3, 0] = 1e-40  # subnormal, in a live row
+    state = {"lin.weight": w, "lin.bias": torch.tensor([0.0, 1e-39, 1.0, 1.0]),
+             "bn.running_var": torch.tensor([1e-40]), "bn.num_batches_tracked": torch.tensor(17)}  # fmt: skip
+    f = footprint(state)
+    assert (f.batches, f.units, f.zeroed_units, f.parameters, f.subnormal) == (17, 4, 2, 16, 2)
+
+    released = footprint(state_dict_of(original_path()))  # the counter section 5.3 reads, and the pruned units
+    assert released.batches == 66_056 and released.parameters == 473_846
+    assert 0.3 < released.zeroed_share < 0.5 and released.subnormal_share > 0.4
+    line = footprint_finding(released, {"`short`": f})
+    assert "66,056 training steps" in line
+    assert "the most zeroed is `short`, with 50.0% of its units after 17 steps" in line
+    assert "near the released training's share" in line
+
+
+def test_the_study_reads_the_weights_of_the_released_checkpoint_and_the_points(tmp_path):
+    from multinav.models.checkpoint import original_path
+
+    variant(tmp_path / "v", "few_scenes", 0.40, 250_000, 2_000)
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    text = write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md", tmp_path / "r" / "gap.png",
+                       released=original_path())  # fmt: skip
+    assert "## What the weights record of their training" in text
+    assert "| the released checkpoint | 66,056 |" in text and "`few_scenes`" not in text.split("## What the weights")[1]
+    assert "## What the weights" not in write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md",
+                                                    tmp_path / "r" / "gap.png")  # fmt: skip

@@ -31,6 +31,7 @@ from multinav.reporting.gap_points import (
     row_references,
     study_points,
 )
+from multinav.reporting.gap_weights import footprint, footprint_finding, footprint_table, state_dict_of
 
 
 def study_table(points: list[Point], refs: dict[str, dict]) -> str:
@@ -128,11 +129,32 @@ def study_figure(points: list[Point], refs: dict[str, dict], path: Path) -> Path
     return path
 
 
+def weights_section(points: list[Point], variants_dir: Path, released: Path | None,
+                    committed_model: Path | None) -> list[str]:  # fmt: skip
+    """The footprint table and its finding (:mod:`multinav.reporting.gap_weights`): the released
+    checkpoint, the committed A-GNN and every point's shipped A-GNN; nothing without the released file."""
+    if released is None or not Path(released).is_file():
+        return []
+    ours = {}
+    if committed_model is not None and Path(committed_model).is_file():
+        ours["the committed A-GNN"] = footprint(state_dict_of(committed_model))
+    for p in points:
+        path = Path(variants_dir) / p.name / "models" / "agnn.pt"
+        if path.is_file():
+            ours[f"`{p.name}`"] = footprint(state_dict_of(path))
+    theirs = footprint(state_dict_of(released))
+    return ["## What the weights record of their training",
+            footprint_table({"the released checkpoint": theirs, **ours}),
+            f"- {footprint_finding(theirs, ours)}"]  # fmt: skip
+
+
 def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
-                committed: CommittedRun | None = None, metrics_dir: Path | None = None) -> str:  # fmt: skip
+                committed: CommittedRun | None = None, metrics_dir: Path | None = None,
+                released: Path | None = None, committed_model: Path | None = None) -> str:  # fmt: skip
     """The study's markdown at ``out`` and its figure at ``figure``; returns the markdown. Points
     evaluated on part of the rows get a section of their own, read against the committed run's
-    per-row metrics in ``metrics_dir`` (default: ``summary_dir``'s sibling ``metrics``)."""
+    per-row metrics in ``metrics_dir`` (default: ``summary_dir``'s sibling ``metrics``). With the
+    ``released`` weights file, a section reads what the weights record of their training."""
     everything, refs = study_points(variants_dir), references(summary_dir)
     points, partial = [p for p in everything if not p.partial], [p for p in everything if p.partial]
     metrics_dir = Path(metrics_dir) if metrics_dir is not None else Path(summary_dir).parent / "metrics"
@@ -151,6 +173,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
            f"curve above is over those rows), beside the committed run's controllers on the same rows.\n\n{table}"]
           if (table := partial_table(partial, metrics_dir)) else []),
         *[f"- {line}" for line in partial_findings(partial, metrics_dir)],
+        *weights_section(everything, variants_dir, released, committed_model),
     ]) + "\n"  # fmt: skip
     study_figure(points, refs, figure)
     out.parent.mkdir(parents=True, exist_ok=True)
