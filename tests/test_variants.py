@@ -164,3 +164,27 @@ def test_a_variants_readme_lists_the_keys_that_change_results_and_no_worker_coun
     assert "| `train.seed` | `3` | `0` |" in readme
     assert "Rerun as a DVC experiment: `dvc exp run -S 'train.seed=3'`." in readme  # n_jobs changes no result
     assert "n_jobs" not in readme and "max_steps" not in readme
+
+
+def test_a_combination_the_variant_dropped_is_removed_by_its_rerun_command(run):
+    import re
+    import shlex
+
+    from dvc.utils.hydra import apply_overrides
+
+    base = {"sample": {"train": {"v1_o0": 100, "v2_o0": 200, "v3_o0": 300}}, "train": {"seed": 0}}
+    mine = {"sample": {"train": {"v1_o0": 300}}, "train": {"seed": 0}}
+    (run / "base.yaml").write_text(yaml.safe_dump(base))
+    (run / "run" / "params.yaml").write_text(yaml.safe_dump(mine))
+    out = save_variant("alone", run / "run" / "params.yaml", run / "run" / "metrics", root=run,
+                       baseline=run / "base.yaml")  # fmt: skip
+    readme = (out / "README.md").read_text()
+    assert "| `sample.train.v2_o0` | removed | `200` |" in readme
+    assert "| `sample.train.v1_o0` | `300` | `100` |" in readme
+    command = re.search(r"Rerun as a DVC experiment: `dvc exp run (.*)`\.", readme).group(1)
+    overrides = shlex.split(command)[1::2]
+    assert overrides == ["sample.train.v1_o0=300", "~sample.train.v2_o0", "~sample.train.v3_o0"]
+    replay = run / "replay.yaml"
+    shutil.copy(run / "base.yaml", replay)
+    apply_overrides(str(replay), overrides)  # dvc's own parser of `dvc exp run -S`
+    assert yaml.safe_load(replay.read_text()) == mine

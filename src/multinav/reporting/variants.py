@@ -149,15 +149,28 @@ def _leaves(tree: dict, path: str = "") -> dict[str, object]:
     return found
 
 
+GRIDS = ("sample.train.", "sample.test.")
+"""The combination grids: a combination only the baseline's grid holds is one the variant left out."""
+REMOVED = "removed"
+
+
 def params_changes(params: dict, baseline: dict) -> dict[str, tuple[object, object]]:
     """``{dotted key: (this value, the baseline's)}`` for the keys these params state with another
     value than the baseline, or that only they state (``profile``, a note, and the
     :data:`~multinav.params.stages.EXECUTION_KEYS`, which change no result, left out). A key only
-    the baseline states is left out: a variant saved before the key existed ran without it."""
+    the baseline states is left out (a variant saved before the key existed ran without it), but
+    for a combination of a grid (:data:`GRIDS`), which the variant dropped: its value is
+    :data:`REMOVED`."""
     mine, theirs = _leaves(params), _leaves(baseline)
     ignored = {"profile", *EXECUTION_KEYS}
-    return {k: (mine[k], theirs.get(k)) for k in sorted(mine)
-            if k not in ignored and mine[k] != theirs.get(k, object())}  # fmt: skip
+    dropped = {k for k in theirs if k not in mine and k.startswith(GRIDS)}
+    return {k: (mine.get(k, REMOVED), theirs.get(k)) for k in sorted({*mine, *dropped})
+            if k not in ignored and (k in dropped or mine[k] != theirs.get(k, object()))}  # fmt: skip
+
+
+def _override(key: str, value: object) -> str:
+    """The ``dvc exp run -S`` override that sets ``key`` to ``value`` (Hydra's ``~key`` removes it)."""
+    return f"-S '~{key}'" if value == REMOVED else f"-S '{key}={json.dumps(value)}'"
 
 
 def variant_readme(folder: Path, baseline: dict | None = None) -> str:
@@ -173,11 +186,11 @@ def variant_readme(folder: Path, baseline: dict | None = None) -> str:
     if baseline is not None:
         changes = params_changes(params, baseline)
         if changes:
-            sets = " ".join(f"-S '{k}={json.dumps(v)}'" for k, (v, _) in changes.items() if v is not None)
+            sets = " ".join(_override(k, v) for k, (v, _) in changes.items() if v is not None)
             lines += ["Its params against the committed run's (`params.yaml` at the root):", "",
                       "| key | here | committed run |", "|---|---|---|",
-                      *[f"| `{k}` | `{json.dumps(v)}` | {'–' if b is None else f'`{json.dumps(b)}`'} |"
-                        for k, (v, b) in changes.items()], "",
+                      *[f"| `{k}` | {v if v == REMOVED else f'`{json.dumps(v)}`'} | "
+                        f"{'–' if b is None else f'`{json.dumps(b)}`'} |" for k, (v, b) in changes.items()], "",
                       f"Rerun as a DVC experiment: `dvc exp run {sets}`.", ""]  # fmt: skip
     summaries = {p.stem: json.loads(p.read_text()) for p in sorted((folder / "summary").glob("*.json"))}
     if summaries:
