@@ -1,6 +1,7 @@
 """The training-gap study: points from committed variants, the comparisons they allow, the figure."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -234,6 +235,14 @@ def test_a_point_on_part_of_the_rows_is_read_against_the_same_rows_only(tmp_path
     assert "the released checkpoint 0.980; the committed A-GNN 0.840" in line  # the means over those two rows
     assert "from 0.700 to 0.800, its peak 0.800 at epoch 100: a rise of +0.100" in line
     assert "stays 0.180 below the released checkpoint on these rows, -0.040 from the committed A-GNN" in line
+    x = [math.log2(e * 240_000) for e in (10, 50, 100)]  # the least-squares line, by its normal equations
+    y, mx = [0.70, 0.78, 0.80], sum(x) / 3
+    slope = sum((a - mx) * (b - sum(y) / 3) for a, b in zip(x, y)) / sum((a - mx) ** 2 for a in x)
+    passes = 2 ** (mx + (0.98 - sum(y) / 3) / slope)
+    hours = passes * 600.0 / 24_000_000 / 3600  # at the point's own 600 s for 24 M passes
+    assert f"rises {slope:+.3f} per doubling of the sample passes" in line
+    assert f"reaches 0.980 at about {passes / 1e6:.2f} M" in line
+    assert f", {hours:.0f} h at this training's own rate: an extrapolation" in line
     text = write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md", tmp_path / "r" / "gap.png",
                        metrics_dir=tmp_path / "m")  # fmt: skip
     assert "## On part of the test rows" in text and "| `alone` | teacher" in text
@@ -277,3 +286,15 @@ def test_the_study_reads_the_weights_of_the_released_checkpoint_and_the_points(t
     assert "| the released checkpoint | 66,056 |" in text and "`few_scenes`" not in text.split("## What the weights")[1]
     assert "## What the weights" not in write_study(tmp_path / "v", tmp_path / "s", tmp_path / "r" / "README.md",
                                                     tmp_path / "r" / "gap.png")  # fmt: skip
+
+
+def test_the_budget_projection_is_the_least_squares_line_in_log_passes():
+    from multinav.reporting.gap_findings import budget_projection
+    from multinav.reporting.gap_points import Snapshot
+
+    on_line = tuple(Snapshot(epoch=e, sample_passes=2**k, val_loss=None, success=0.05 * k - 0.5, success_3plus=None)
+                    for e, k in [(1, 20), (2, 21), (3, 23)])  # fmt: skip
+    slope, passes = budget_projection(on_line, target=0.9)
+    assert abs(slope - 0.05) < 1e-12 and abs(passes / 2**28 - 1) < 1e-9  # 0.05 k - 0.5 = 0.9 at k = 28
+    falling = tuple(Snapshot(e, 2**k, None, 0.9 - 0.01 * k, None) for e, k in [(1, 20), (2, 21), (3, 22)])
+    assert budget_projection(falling, 0.95) is None and budget_projection(on_line[:2], 0.9) is None

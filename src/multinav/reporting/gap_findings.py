@@ -3,11 +3,14 @@ with its numbers computed from them. A difference below :data:`SEED_SD` separate
 
 from __future__ import annotations
 
+import numpy as np
+
 from multinav.reporting.gap_points import (
     BASELINES,
     RELEASED_SAMPLE_PASSES,
     CommittedRun,
     Point,
+    Snapshot,
     count,
     released_targets,
     row_references,
@@ -187,10 +190,48 @@ def _rows(rows: tuple[str, ...]) -> str:
     return ", ".join(f"`{r}`" for r in rows)
 
 
+def budget_projection(curve: tuple[Snapshot, ...], target: float) -> tuple[float, float] | None:
+    """``(rise per doubling, sample passes)``: the slope of a least-squares line of success against
+    log2 of the sample passes through the snapshots, and the passes at which that line reaches
+    ``target``; None for fewer than three snapshots or a line that does not rise."""
+    if len(curve) < 3:
+        return None
+    slope, intercept = np.polyfit(np.log2([s.sample_passes for s in curve]), [s.success for s in curve], 1)
+    return (float(slope), float(2 ** ((target - intercept) / slope))) if slope > 0 else None
+
+
+def _along(p: Point) -> str:
+    """How a point's success moved along its snapshots, in a sentence."""
+    first, last = p.curve[0], p.curve[-1]
+    peak = max(p.curve, key=lambda s: s.success)
+    moved = ("within seed noise, it does not move with budget over this range" if peak.success - first.success < SEED_SD
+             else f"a rise of {peak.success - first.success:+.3f}")
+    return (f" Along its training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
+            f"{count(first.sample_passes)} to {count(last.sample_passes)} sample passes, up to "
+            f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget) success goes "
+            f"from {first.success:.3f} to {last.success:.3f}, its peak {peak.success:.3f} at epoch {peak.epoch}: "
+            f"{moved}.")  # fmt: skip
+
+
+def _projected(p: Point, target: float) -> str:
+    """Where the line of :func:`budget_projection` reaches ``target``, and at this training's own rate
+    how long that takes; empty where it does not rise."""
+    projection = budget_projection(p.curve, target)
+    if projection is None:
+        return ""
+    slope, passes = projection
+    line = (f" A least-squares line through the snapshots rises {slope:+.3f} per doubling of the sample passes and "
+            f"reaches {target:.3f} at about {count(passes)} ({passes / RELEASED_SAMPLE_PASSES:.0%} of the released "
+            "budget)")  # fmt: skip
+    if p.seconds and p.sample_passes:
+        line += f", {passes * p.seconds / p.sample_passes / 3600:.0f} h at this training's own rate"
+    return line + ": an extrapolation, not a measurement."
+
+
 def partial_findings(points: list[Point], metrics_dir) -> list[str]:
     """For every point evaluated on part of the test rows: its mean success there against the
-    committed run's controllers on the same rows (``metrics_dir``'s per-row metrics), and how it
-    moved along its training toward the released checkpoint's level and budget."""
+    committed run's controllers on the same rows (``metrics_dir``'s per-row metrics), how it moved
+    along its training, and where the trend of its snapshots would reach the released checkpoint."""
     found = []
     for p in (q for q in points if q.partial):
         refs = row_references(metrics_dir, p.rows)
@@ -201,21 +242,15 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
                 f"{p.epochs or '–'} epochs) reaches mean success {p.success:.3f}"
                 + (f" (on the same rows: {against})" if against else "") + ".")  # fmt: skip
         if len(p.curve) >= 2:
-            first, last = p.curve[0], p.curve[-1]
-            peak = max(p.curve, key=lambda s: s.success)
-            line += (f" Along its training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
-                     f"{count(first.sample_passes)} to {count(last.sample_passes)} sample passes, up to "
-                     f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget) "
-                     f"success goes from {first.success:.3f} to {last.success:.3f}, its peak {peak.success:.3f} "
-                     f"at epoch {peak.epoch}: "
-                     + ("within seed noise, it does not move with budget over this range"
-                        if peak.success - first.success < SEED_SD else
-                        f"a rise of {peak.success - first.success:+.3f}") + ".")  # fmt: skip
+            line += _along(p)
         if "original" in refs:
             best = max([p.success, *(s.success for s in p.curve)])
             gap = refs["original"] - best
-            line += (" Its best stays within seed noise of the released checkpoint on these rows." if gap < SEED_SD
-                     else f" Its best stays {gap:.3f} below the released checkpoint on these rows"
-                     + (f", {best - refs['agnn']:+.3f} from the committed A-GNN." if "agnn" in refs else "."))
+            if gap < SEED_SD:
+                line += " Its best stays within seed noise of the released checkpoint on these rows."
+            else:
+                line += (f" Its best stays {gap:.3f} below the released checkpoint on these rows"
+                         + (f", {best - refs['agnn']:+.3f} from the committed A-GNN." if "agnn" in refs else ".")
+                         + _projected(p, refs["original"]))  # fmt: skip
         found.append(line)
     return found
