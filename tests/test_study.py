@@ -218,6 +218,9 @@ def test_a_point_on_part_of_the_rows_is_read_against_the_same_rows_only(tmp_path
              for e, s in [(10, 0.70), (50, 0.78), (100, 0.80)]}  # fmt: skip
     (tmp_path / "v" / "alone" / "metrics" / "curve").mkdir(parents=True)
     (tmp_path / "v" / "alone" / "metrics" / "curve" / "agnn.json").write_text(json.dumps(curve))
+    (tmp_path / "v" / "full" / "metrics").mkdir()
+    (tmp_path / "v" / "full" / "metrics" / "agnn.json").write_text(json.dumps(
+        {k: {"success_to_goal": s} for k, s in [("v1_o0", 0.99), ("v1_o1", 0.65), ("v3_o0", 0.4)]}))
     (tmp_path / "s").mkdir()
     summaries(tmp_path / "s")
     (tmp_path / "m").mkdir()
@@ -233,6 +236,7 @@ def test_a_point_on_part_of_the_rows_is_read_against_the_same_rows_only(tmp_path
     (line,) = partial_findings(list(points.values()), tmp_path / "m")
     assert "On the rows `v1_o0`, `v1_o1` alone, `alone`" in line and "trained on `v1_o0`, `v1_o1` only" in line
     assert "the released checkpoint 0.980; the committed A-GNN 0.840" in line  # the means over those two rows
+    assert "The point trained on every combination, `full`, reaches 0.820 there." in line
     assert "from 0.700 to 0.800, its peak 0.800 at epoch 100: a rise of +0.100" in line
     assert "stays 0.180 below the released checkpoint on these rows, -0.040 from the committed A-GNN" in line
     x = [math.log2(e * 240_000) for e in (10, 50, 100)]  # the least-squares line, by its normal equations

@@ -241,6 +241,14 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
                 f"{count(p.samples)} samples from {count(p.scenes)} scenes, {_passes(p)} sample passes in "
                 f"{p.epochs or '–'} epochs) reaches mean success {p.success:.3f}"
                 + (f" (on the same rows: {against})" if against else "") + ".")  # fmt: skip
+        others = {q.name: q.success_on(p.rows) for q in points if not q.partial and q.success_on(p.rows) is not None}
+        if len(others) == 1:
+            (name, success), = others.items()
+            line += f" The point trained on every combination, `{name}`, reaches {success:.3f} there."
+        elif others:
+            low, high = min(others, key=others.get), max(others, key=others.get)
+            line += (f" The points trained on every combination reach {others[low]:.3f} (`{low}`) to "
+                     f"{others[high]:.3f} (`{high}`) there.")  # fmt: skip
         if len(p.curve) >= 2:
             line += _along(p)
         if "original" in refs:

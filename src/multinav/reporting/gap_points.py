@@ -54,6 +54,13 @@ class Point:
     """The test combinations evaluated (``evaluate.combinations``; empty: every one of the test set)."""
     trained_on: tuple[str, ...] = ()
     """The training combinations (``sample.train``)."""
+    row_success: tuple[tuple[str, float], ...] = ()
+    """``success_to_goal`` per evaluated combination (its ``metrics/agnn.json``, where kept)."""
+
+    def success_on(self, rows: tuple[str, ...]) -> float | None:
+        """Its mean success over ``rows``; None unless it was evaluated on every one of them."""
+        success = dict(self.row_success)
+        return sum(success[r] for r in rows) / len(rows) if rows and all(r in success for r in rows) else None
 
     @property
     def partial(self) -> bool:
@@ -113,6 +120,13 @@ def evaluated_rows(params: dict) -> tuple[str, ...]:
     return () if not chosen or set(chosen) >= set(test) else tuple(k for k in test if k in chosen)
 
 
+def row_success(path: Path) -> tuple[tuple[str, float], ...]:
+    """``(combination, success_to_goal)`` of a per-row metrics file; empty without one."""
+    if not path.is_file():
+        return ()
+    return tuple((k, row["success_to_goal"]) for k, row in json.loads(path.read_text()).items())
+
+
 def study_points(variants_dir: Path) -> list[Point]:
     """Every committed variant of the paper's A-GNN as published, by sample passes. A variant with
     a training record (``training.json``, ``multinav variant --models --labels``) gives its samples,
@@ -138,6 +152,7 @@ def study_points(variants_dir: Path) -> list[Point]:
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),
             rows=evaluated_rows(params), trained_on=tuple(params["sample"]["train"]),
+            row_success=row_success(folder / "metrics" / "agnn.json"),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 
