@@ -427,7 +427,7 @@ stages:
           cache: false
 
   study:          # why the A-GNN as published falls short at this scale: the committed variants' points
-    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --released src/multinav/models/weights/original_IterGNN_UAttentionConv.pth --model reports/models/agnn.pt --out reports/study/README.md --figure reports/figures/training_gap.png
+    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --released src/multinav/models/weights/original_IterGNN_UAttentionConv.pth --models reports/models --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:
       - pipeline/study.py
       - src/multinav/reporting/training_gap.py
@@ -438,7 +438,7 @@ stages:
       - reports/summary
       - reports/metrics
       - src/multinav/models/weights/original_IterGNN_UAttentionConv.pth
-      - reports/models/agnn.pt
+      - reports/models    # the shipped A-GNN's weights (their footprint)
       - src/multinav/params
       - src/multinav/world/arena.py
       - src/multinav/world/combinations.py

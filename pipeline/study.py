@@ -27,22 +27,24 @@ def main() -> None:
                         help="the committed run's per-row metrics, for points evaluated on part of the rows")
     parser.add_argument("--released", type=Path, default=None,
                         help="the released checkpoint's weights file, for the footprint of its training")
-    parser.add_argument("--model", type=Path, default=None, help="the committed run's shipped A-GNN")
+    parser.add_argument("--models", type=Path, default=None,
+                        help="the committed run's shipped models (reports/models), for its A-GNN's footprint")
     parser.add_argument("--out", type=Path, default=Path("reports/study/README.md"))
     parser.add_argument("--figure", type=Path, default=Path("reports/figures/training_gap.png"))
     args = parser.parse_args()
     for folder in (args.variants, args.summary, args.metrics):
         if not folder.is_dir():
             parser.error(f"{folder}: no such folder")
-    for file in (args.released, args.model):
-        if file is not None and not file.is_file():
-            parser.error(f"{file}: no such file")
+    if args.released is not None and not args.released.is_file():
+        parser.error(f"{args.released}: no such file")
+    if args.models is not None and not args.models.is_dir():
+        parser.error(f"{args.models}: no such folder")
     params = load_stage_params(args.params, "study")
     committed = CommittedRun(scenes=sum(c.scenarios for c in params.sample.train),
                              keep_every=params.label.keep_every,
                              schedule=schedule_of(params.train.model_dump(mode="json")))  # fmt: skip
     print(write_study(args.variants, args.summary, args.out, args.figure, committed, args.metrics,
-                      args.released, args.model), end="")
+                      args.released, args.models and args.models / "agnn.pt"), end="")
 
 
 if __name__ == "__main__":
