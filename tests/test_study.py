@@ -302,3 +302,16 @@ def test_the_budget_projection_is_the_least_squares_line_in_log_passes():
     assert abs(slope - 0.05) < 1e-12 and abs(passes / 2**28 - 1) < 1e-9  # 0.05 k - 0.5 = 0.9 at k = 28
     falling = tuple(Snapshot(e, 2**k, None, 0.9 - 0.01 * k, None) for e, k in [(1, 20), (2, 21), (3, 22)])
     assert budget_projection(falling, 0.95) is None and budget_projection(on_line[:2], 0.9) is None
+
+
+def test_a_trend_that_would_need_beyond_ten_released_budgets_is_said_to_not_close_the_gap(tmp_path):
+    from multinav.reporting.gap_findings import _projected
+    from multinav.reporting.gap_points import Snapshot, study_points
+
+    variant(tmp_path, "flat", 0.68, 360_000, 3_000, epochs=150)
+    (point,) = study_points(tmp_path)
+    curve = tuple(Snapshot(e, e * 288_000, None, 0.60 + 0.02 * math.log2(e / 10), None) for e in (10, 20, 40, 80))
+    line = _projected(point.__class__(**{**point.__dict__, "curve": curve}), 0.95)
+    doublings = (0.95 - 0.60) / 0.02 - 3  # past the last snapshot, at epoch 80 = 10 * 2**3
+    assert "rises +0.020 per doubling" in line and f"lies {doublings:.1f} doublings past its last snapshot" in line
+    assert "more of this training does not close the gap" in line

@@ -188,3 +188,40 @@ def test_a_combination_the_variant_dropped_is_removed_by_its_rerun_command(run):
     shutil.copy(run / "base.yaml", replay)
     apply_overrides(str(replay), overrides)  # dvc's own parser of `dvc exp run -S`
     assert yaml.safe_load(replay.read_text()) == mine
+
+
+def test_the_training_record_comes_from_the_store_of_the_repository_that_trained(tmp_path, monkeypatch, capsys):
+    import mlflow
+
+    from multinav.models.checkpoint import save_checkpoint
+    from multinav.models.registry import build_model
+    from multinav.params import ModelParams
+    from multinav.reporting.variants import training_budget
+    from multinav.training.resume import write_run_id
+
+    worktree = tmp_path / "worktree"  # an experiment's checkout, with its own MLflow store
+    (worktree / "data" / "models" / "mlp").mkdir(parents=True)
+    (worktree / "dvc.yaml").write_text("stages: {}\n")
+    mlflow.set_tracking_uri(f"sqlite:///{worktree / 'mlflow.db'}")
+    with mlflow.start_run() as run:
+        mlflow.log_param("data.samples_train", 1000)
+    mlflow.set_tracking_uri(None)
+    params = ModelParams(hidden=8, blocks=1, latent=None, norm="batch")
+    folder = worktree / "data" / "models" / "mlp"
+    save_checkpoint(folder / "last.pt", build_model("mlp", params), architecture="mlp", params=params,
+                    extra={"epoch": 7, "best_epoch": 5, "best_val_loss": 0.25})  # fmt: skip
+    write_run_id(folder, run.info.run_id)
+
+    here = tmp_path / "here"  # where `multinav variant` runs: its own, empty store
+    here.mkdir()
+    (here / "dvc.yaml").write_text("stages: {}\n")
+    monkeypatch.chdir(here)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    row = training_budget(worktree / "data" / "models")["architectures"]["mlp"]
+    assert (row["epochs"], row["samples_train"], row["sample_passes"]) == (7, 1000, 7000)
+    assert row["mlflow_run_id"] == run.info.run_id and row["seconds"] >= 0
+
+    write_run_id(folder, "0" * 32)  # a run no store holds: said, and the record keeps what it has
+    row = training_budget(worktree / "data" / "models")["architectures"]["mlp"]
+    assert "sample_passes" not in row and row["epochs"] == 7
+    assert f"mlp: no MLflow run {'0' * 32} in sqlite:///" in capsys.readouterr().err

@@ -3,6 +3,8 @@ with its numbers computed from them. A difference below :data:`SEED_SD` separate
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from multinav.reporting.gap_points import (
@@ -220,9 +222,13 @@ def _projected(p: Point, target: float) -> str:
     if projection is None:
         return ""
     slope, passes = projection
-    line = (f" A least-squares line through the snapshots rises {slope:+.3f} per doubling of the sample passes and "
-            f"reaches {target:.3f} at about {count(passes)} ({passes / RELEASED_SAMPLE_PASSES:.0%} of the released "
-            "budget)")  # fmt: skip
+    line = f" A least-squares line through the snapshots rises {slope:+.3f} per doubling of the sample passes"
+    if passes > 10 * RELEASED_SAMPLE_PASSES:
+        doublings = math.log2(passes / p.curve[-1].sample_passes)
+        return (line + f": at that rate {target:.3f} lies {doublings:.1f} doublings past its last snapshot, beyond ten "
+                "times the released checkpoint's budget; more of this training does not close the gap.")  # fmt: skip
+    line += (f" and reaches {target:.3f} at about {count(passes)} ({passes / RELEASED_SAMPLE_PASSES:.0%} of the "
+             "released budget)")  # fmt: skip
     if p.seconds and p.sample_passes:
         line += f", {passes * p.seconds / p.sample_passes / 3600:.0f} h at this training's own rate"
     return line + ": an extrapolation, not a measurement."

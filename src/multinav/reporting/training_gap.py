@@ -172,7 +172,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
         *([f"## On part of the test rows\n\nPoints trained and evaluated on some combinations only (their "
            f"curve above is over those rows), beside the committed run's controllers on the same rows.\n\n{table}"]
           if (table := partial_table(partial, metrics_dir)) else []),
-        *[f"- {line}" for line in partial_findings(partial, metrics_dir)],
+        *[f"- {line}" for line in partial_findings(everything, metrics_dir)],
         *weights_section(everything, variants_dir, released, committed_model),
     ]) + "\n"  # fmt: skip
     study_figure(points, refs, figure)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sys
 from pathlib import Path
 
 import yaml
@@ -228,14 +229,18 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
     """What the trainings in ``models_dir`` consumed: the label set (samples and trajectories, i.e.
     distinct scenes, from ``labels/summary.json``) and per architecture the epochs run, the
     training samples, the sample passes (epochs x training samples), the best epoch and
-    validation loss, and the wall time and run id of its MLflow run (where the store holds it)."""
+    validation loss, and the wall time and run id of its MLflow run. The run is looked up in this
+    repository's store and in the store of the repository that holds ``models_dir`` (an
+    experiment's worktree); a training whose run neither holds is said on stderr."""
     import mlflow
 
     from multinav import tracking
     from multinav.models.checkpoint import load_checkpoint
     from multinav.training.resume import read_run_id
 
-    client = mlflow.MlflowClient(tracking_uri=tracking.tracking_uri())
+    stores = dict.fromkeys([tracking.tracking_uri(),
+                            f"sqlite:///{tracking.repository_root(Path(models_dir).resolve()) / 'mlflow.db'}"])
+    clients = [mlflow.MlflowClient(tracking_uri=uri) for uri in stores]
     budget: dict = {}
     if labels is not None:
         total = json.loads((Path(labels) / "summary.json").read_text())["total"]
@@ -243,12 +248,17 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
     for last in sorted(Path(models_dir).glob("*/last.pt")):
         extra = load_checkpoint(last)[1]["extra"]
         row = {"epochs": extra["epoch"], "best_epoch": extra["best_epoch"], "best_val_loss": extra["best_val_loss"]}
-        run_id = read_run_id(last.parent, extra)
-        try:
-            run = client.get_run(run_id) if run_id else None
-        except mlflow.exceptions.MlflowException:
-            run = None
-        if run is not None:
+        run_id, run = read_run_id(last.parent, extra), None
+        for client in clients if run_id else ():
+            try:
+                run = client.get_run(run_id)
+                break
+            except mlflow.exceptions.MlflowException:
+                continue
+        if run is None:
+            print(f"{last.parent.name}: no MLflow run {run_id or '(none recorded)'} in {', '.join(stores)}: "
+                  "training.json leaves out its sample passes and wall time", file=sys.stderr)
+        else:
             samples = int(run.data.params["data.samples_train"])
             row.update(samples_train=samples, sample_passes=samples * extra["epoch"], mlflow_run_id=run_id,
                        seconds=(run.info.end_time - run.info.start_time) / 1e3 if run.info.end_time else None)
