@@ -202,10 +202,10 @@ def test_the_training_record_comes_from_the_store_of_the_repository_that_trained
     worktree = tmp_path / "worktree"  # an experiment's checkout, with its own MLflow store
     (worktree / "data" / "models" / "mlp").mkdir(parents=True)
     (worktree / "dvc.yaml").write_text("stages: {}\n")
-    mlflow.set_tracking_uri(f"sqlite:///{worktree / 'mlflow.db'}")
-    with mlflow.start_run() as run:
-        mlflow.log_param("data.samples_train", 1000)
-    mlflow.set_tracking_uri(None)
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{worktree / 'mlflow.db'}")  # no global mlflow state
+    run = client.create_run(client.create_experiment("train"))
+    client.log_param(run.info.run_id, "data.samples_train", 1000)
+    client.set_terminated(run.info.run_id)
     params = ModelParams(hidden=8, blocks=1, latent=None, norm="batch")
     folder = worktree / "data" / "models" / "mlp"
     save_checkpoint(folder / "last.pt", build_model("mlp", params), architecture="mlp", params=params,
