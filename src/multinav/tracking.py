@@ -47,8 +47,13 @@ def repository_root(start: str | Path | None = None) -> Path:
     return root
 
 
+def repository_store(start: str | Path | None = None) -> str:
+    """The MLflow store of the repository at or above ``start`` (:func:`repository_root`)."""
+    return f"sqlite:///{repository_root(start) / 'mlflow.db'}"
+
+
 def tracking_uri() -> str:
-    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{repository_root() / 'mlflow.db'}"
+    return os.environ.get("MLFLOW_TRACKING_URI") or repository_store()
 
 
 def _sqlite_file(uri: str) -> Path | None:

@@ -247,7 +247,7 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
                 f"{count(p.samples)} samples from {count(p.scenes)} scenes, {_passes(p)} sample passes in "
                 f"{p.epochs or '–'} epochs) reaches mean success {p.success:.3f}"
                 + (f" (on the same rows: {against})" if against else "") + ".")  # fmt: skip
-        others = {q.name: q.success_on(p.rows) for q in points if not q.partial and q.success_on(p.rows) is not None}
+        others = {q.name: on for q in points if not q.partial and (on := q.success_on(p.rows)) is not None}
         if len(others) == 1:
             (name, success), = others.items()
             line += f" The point trained on every combination, `{name}`, reaches {success:.3f} there."

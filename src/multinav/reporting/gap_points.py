@@ -59,8 +59,7 @@ class Point:
 
     def success_on(self, rows: tuple[str, ...]) -> float | None:
         """Its mean success over ``rows``; None unless it was evaluated on every one of them."""
-        success = dict(self.row_success)
-        return sum(success[r] for r in rows) / len(rows) if rows and all(r in success for r in rows) else None
+        return mean_over(dict(self.row_success), rows)
 
     @property
     def partial(self) -> bool:
@@ -118,6 +117,11 @@ def evaluated_rows(params: dict) -> tuple[str, ...]:
     test set; empty where it evaluated every one."""
     chosen, test = params["evaluate"].get("combinations"), list(params["sample"]["test"])
     return () if not chosen or set(chosen) >= set(test) else tuple(k for k in test if k in chosen)
+
+
+def mean_over(success: dict[str, float], rows: tuple[str, ...]) -> float | None:
+    """The mean of ``success`` over ``rows``; None unless it holds every one of them."""
+    return sum(success[r] for r in rows) / len(rows) if rows and all(r in success for r in rows) else None
 
 
 def row_success(path: Path) -> tuple[tuple[str, float], ...]:
@@ -181,14 +185,9 @@ def references(summary_dir: Path) -> dict[str, dict]:
 def row_references(metrics_dir: Path, rows: tuple[str, ...]) -> dict[str, float]:
     """The committed run's mean success over ``rows`` alone, per controller of :func:`references`,
     from its per-row metrics (``reports/metrics/{name}.json``)."""
-    found = {}
-    for name in ("original", "agnn", *BASELINES):
-        path = Path(metrics_dir) / f"{name}.json"
-        if path.is_file():
-            per_row = json.loads(path.read_text())
-            if all(r in per_row for r in rows):
-                found[name] = sum(per_row[r]["success_to_goal"] for r in rows) / len(rows)
-    return found
+    means = {name: mean_over(dict(row_success(Path(metrics_dir) / f"{name}.json")), rows)
+             for name in ("original", "agnn", *BASELINES)}
+    return {name: mean for name, mean in means.items() if mean is not None}
 
 
 def count(value: float | None) -> str:

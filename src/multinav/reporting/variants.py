@@ -152,7 +152,8 @@ def _leaves(tree: dict, path: str = "") -> dict[str, object]:
 
 GRIDS = ("sample.train.", "sample.test.")
 """The combination grids: a combination only the baseline's grid holds is one the variant left out."""
-REMOVED = "removed"
+REMOVED = object()
+"""The value :func:`params_changes` gives a combination the variant's grid dropped."""
 
 
 def params_changes(params: dict, baseline: dict) -> dict[str, tuple[object, object]]:
@@ -171,7 +172,7 @@ def params_changes(params: dict, baseline: dict) -> dict[str, tuple[object, obje
 
 def _override(key: str, value: object) -> str:
     """The ``dvc exp run -S`` override that sets ``key`` to ``value`` (Hydra's ``~key`` removes it)."""
-    return f"-S '~{key}'" if value == REMOVED else f"-S '{key}={json.dumps(value)}'"
+    return f"-S '~{key}'" if value is REMOVED else f"-S '{key}={json.dumps(value)}'"
 
 
 def variant_readme(folder: Path, baseline: dict | None = None) -> str:
@@ -190,7 +191,7 @@ def variant_readme(folder: Path, baseline: dict | None = None) -> str:
             sets = " ".join(_override(k, v) for k, (v, _) in changes.items() if v is not None)
             lines += ["Its params against the committed run's (`params.yaml` at the root):", "",
                       "| key | here | committed run |", "|---|---|---|",
-                      *[f"| `{k}` | {v if v == REMOVED else f'`{json.dumps(v)}`'} | "
+                      *[f"| `{k}` | {'removed' if v is REMOVED else f'`{json.dumps(v)}`'} | "
                         f"{'–' if b is None else f'`{json.dumps(b)}`'} |" for k, (v, b) in changes.items()], "",
                       f"Rerun as a DVC experiment: `dvc exp run {sets}`.", ""]  # fmt: skip
     summaries = {p.stem: json.loads(p.read_text()) for p in sorted((folder / "summary").glob("*.json"))}
@@ -238,8 +239,7 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
     from multinav.models.checkpoint import load_checkpoint
     from multinav.training.resume import read_run_id
 
-    stores = dict.fromkeys([tracking.tracking_uri(),
-                            f"sqlite:///{tracking.repository_root(Path(models_dir).resolve()) / 'mlflow.db'}"])
+    stores = dict.fromkeys([tracking.tracking_uri(), tracking.repository_store(Path(models_dir).resolve())])
     clients = [mlflow.MlflowClient(tracking_uri=uri) for uri in stores]
     budget: dict = {}
     if labels is not None:
