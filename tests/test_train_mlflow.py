@@ -9,6 +9,7 @@ from pathlib import Path
 
 import mlflow
 import pytest
+import yaml
 from default_params import default_params_raw
 from dvc_repo import git_dvc_repo
 from synthetic_labels import synthetic_set
@@ -280,3 +281,38 @@ def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
     assert stopped.value.code == 143 and log == ["written", "after"]
     assert in_store(frame) and not in_store(sys._getframe())
     assert signals.getitimer(signals.ITIMER_REAL) == (0.0, 0.0)  # no alarm left behind
+
+
+TAGS_STAGE = """
+import json
+from multinav import tracking
+json.dump(tracking.experiment_tags(), open("tags.json", "w"))
+"""
+
+
+def test_a_workspace_repro_that_rewrites_committed_results_tags_its_commit_clean(tmp_path):
+    """A profile's run (``runs/PROFILE``) commits its params and reruns stages whose committed outputs
+    and ``dvc.lock`` it rewrites as it goes: a later stage still runs the commit's code, so its runs
+    carry the commit without ``-dirty``; a changed tracked file that the pipeline does not write
+    marks it dirty."""
+    sh, dvc = git_dvc_repo(tmp_path)
+    (tmp_path / "params.yaml").write_text("a: 1\n")
+    (tmp_path / "tags.py").write_text(TAGS_STAGE)
+    (tmp_path / "notes.txt").write_text("a tracked file no stage writes\n")
+    stages = {"first": {"cmd": "python -c \"import yaml; open('result.txt', 'w').write(str(yaml.safe_load(open("
+                               "'params.yaml'))['a']))\"", "params": ["a"], "outs": [{"result.txt": {"cache": False}}]},
+              "probe": {"cmd": "python tags.py", "deps": ["tags.py", "result.txt"],
+                        "outs": [{"tags.json": {"cache": False}}]}}  # fmt: skip
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump({"stages": stages}))
+    sh(dvc, "repro", "-q")
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "a run with its results")
+    (tmp_path / "params.yaml").write_text("a: 2\n")
+    sh("git", "commit", "-qam", "another profile")  # as multinav checkout commits a profile
+    sh(dvc, "repro", "-q")
+    head = sh("git", "rev-parse", "HEAD").strip()
+    assert sh("git", "diff", "--name-only", "HEAD").split() == ["dvc.lock", "result.txt", "tags.json"]
+    tags = json.loads((tmp_path / "tags.json").read_text())
+    assert tags == {"dvc_experiment": "workspace", "dvc_baseline": head, "git_commit": head}
+    (tmp_path / "notes.txt").write_text("changed\n")
+    assert tracking.git_commit(tmp_path) == f"{head}-dirty"

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from multinav.params import ConfigError
 from multinav.profiles import apply_profile
-from multinav.tracking import RUNS
+from multinav.tracking import RUNS, pipeline_outputs
 
 
 def _git(root: Path, *args: str) -> str:
@@ -95,13 +95,7 @@ def _tracked_outputs(path: Path) -> dict[str, bytes]:
     """The files of the checkout at ``path`` that git tracks and its ``dvc.lock`` lists as stage
     outputs (metrics, reports, shipped weights), as they are: the run's results, which a checkout
     of another commit would replace with that commit's."""
-    import yaml
-
-    lock = path / "dvc.lock"
-    if not lock.is_file():
-        return {}
-    stages = (yaml.safe_load(lock.read_text()) or {}).get("stages", {})
-    outs = sorted({o["path"] for stage in stages.values() for o in stage.get("outs", [])})
+    outs = sorted(pipeline_outputs(path) - {"dvc.lock"})
     tracked = _git(path, "ls-files", "--", *outs).splitlines() if outs else []
     return {name: (path / name).read_bytes() for name in tracked if (path / name).is_file()}
 

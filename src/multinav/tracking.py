@@ -196,17 +196,34 @@ def log_params(mlflow, tree: Mapping[str, Any]) -> None:
 
 
 def git_commit(cwd: str | Path = ".") -> str:
-    """The checked-out commit (with ``-dirty`` if the work tree differs), or ``unknown``."""
+    """The checked-out commit, or ``unknown``; with ``-dirty`` if a tracked file differs from it
+    other than what running the pipeline writes (``dvc.lock`` and the outputs it lists): a
+    ``dvc repro`` whose earlier stages rewrote committed results still runs the commit's code."""
     try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd, capture_output=True, text=True
-        ).stdout.strip()
-        return sha + ("-dirty" if dirty else "")
+        top = Path(_git_out(cwd, "rev-parse", "--show-toplevel"))
+        sha = _git_out(cwd, "rev-parse", "HEAD")
+        changed = _git_out(cwd, "diff", "--name-only", "HEAD").splitlines()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    written = pipeline_outputs(top)
+    own = [p for p in changed if p not in written and not any(p.startswith(w + "/") for w in written)]
+    return sha + ("-dirty" if own else "")
+
+
+def _git_out(cwd: str | Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def pipeline_outputs(root: str | Path) -> set[str]:
+    """``dvc.lock`` and every output path it lists, relative to the checkout ``root``."""
+    import yaml
+
+    lock = Path(root) / "dvc.lock"
+    try:
+        stages = (yaml.safe_load(lock.read_text()) or {}).get("stages", {})
+    except (OSError, yaml.YAMLError):
+        return {"dvc.lock"}
+    return {"dvc.lock", *(o["path"].rstrip("/") for stage in stages.values() for o in stage.get("outs", []))}
 
 
 def experiment_tags(cwd: str | Path = ".") -> dict[str, str]:
