@@ -187,6 +187,10 @@ def test_the_independent_sampler_has_no_crowd_limit(raw):
     (("evaluate", "combinations"), ["v1_o0", "v9_o9"], "evaluate.combinations: v9_o9 not in sample.test"),
     (("report", "figure_combination"), "v9_o9", "report.figure_combination: v9_o9 is not evaluated"),
     (("report", "attention_index"), 10, "report.attention_index: 10, but v3_o2 has 10 evaluated scenarios"),
+    (("evaluate", "scenarios_per_combination"), 11, "evaluate.scenarios_per_combination: 11, more than sample.test "
+                                                     "holds of v1_o0 (10), v1_o1 (10)"),
+    (("runtime", "scenarios_per_combination"), 12, "runtime.scenarios_per_combination: 12, more than sample.test "
+                                                    "holds of v1_o0 (10), v1_o1 (10)"),
 ])
 def test_references_between_blocks_must_resolve(raw, key, value, message):
     raw["sample"]["test"]["v3_o2"] = 10  # not the default profile's count: a count of the test's own

@@ -69,8 +69,9 @@ class Params(Block):
     @model_validator(mode="after")
     def _blocks_agree(self) -> Params:
         """The checks across blocks, each problem of each reported at once."""
-        problems = [problem for check in (self._references_resolve, self._scale_grid_fits, self._mining_resolves,
-                                          self._edge_geometry_only_where_supported) for problem in check()]  # fmt: skip
+        checks = (self._references_resolve, self._counts_fit, self._scale_grid_fits, self._mining_resolves,
+                  self._edge_geometry_only_where_supported)  # fmt: skip
+        problems = [problem for check in checks for problem in check()]
         if problems:
             raise ValueError("\n".join(problems))
         return self
@@ -92,6 +93,20 @@ class Params(Block):
                 count = min(test[key], self.evaluate.scenarios_per_combination or test[key])
                 if index >= count:
                     problems.append(f"report.{figure}_index: {index}, but {key} has {count} evaluated scenarios")
+        return problems
+
+    def _counts_fit(self) -> list[str]:
+        """The stages that take the first K test scenarios of each combination they run find K."""
+        test = {c.key: c.scenarios for c in self.sample.test}
+        evaluated = [k for k in self.evaluate.combinations or test if k in test]
+        problems = []
+        for block, keys in ((self.evaluate, evaluated), (self.runtime, list(test))):
+            k = block.scenarios_per_combination
+            short = [f"{key} ({test[key]})" for key in keys if k is not None and test[key] < k]
+            if short:
+                name = "evaluate" if block is self.evaluate else "runtime"
+                problems.append(f"{name}.scenarios_per_combination: {k}, more than sample.test holds of "
+                                f"{', '.join(short)}")
         return problems
 
     def _scale_grid_fits(self) -> list[str]:
