@@ -50,3 +50,43 @@ def pipeline_project(root: Path) -> tuple[Callable[..., str], str]:
     raw["report"].update(figure_combination="v2_o1", attention_combination="v2_o1")
     (root / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     return sh, dvc
+
+
+MODELS = ("agnn", "gain", "transformer", "edgeconv", "mlp", "agnn_no_concat", "agnn_no_unet", "original", "pursuit")
+STAND_IN_EVALUATE = f"""
+import json, os, yaml
+p = yaml.safe_load(open("params.yaml"))
+t = p["train"]
+os.makedirs("reports/summary", exist_ok=True)
+for i, arch in enumerate({MODELS!r}):
+    trained = arch not in ("original", "pursuit")  # the released weights and the analytic baseline
+    s = round(0.1 * i + trained * (t["lr"] + p["sample"]["train"]["v1_o0"] / 1e4 + t["data_fraction"] / 1e3), 6)
+    json.dump({{"success": s, "success_3plus": s / 2, "all_success": s / 3, "collisions_per_m": 0.01,
+               "step_efficiency": 1.5, "rows": 25}}, open(f"reports/summary/{{arch}}.json", "w"))
+"""
+
+
+def experiment_project(root: Path) -> tuple[Callable[..., str], str]:
+    """A repository of the real params, metrics and ``headline`` stage, whose evaluation is a
+    stand-in that takes seconds: every controller's summary, a known function of ``train.lr``,
+    ``train.data_fraction`` and ``sample.train.v1_o0`` (the i-th of ``MODELS`` at 0.1 i, plus
+    lr + v1_o0 / 1e4 + data_fraction / 1e3 if trained). Its run is committed."""
+    root.mkdir(exist_ok=True)
+    sh, dvc = git_dvc_repo(root)
+    shutil.copytree(REPO / "src", root / "src", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    shutil.copytree(REPO / "reports" / "variants", root / "reports" / "variants")
+    (root / "pipeline").mkdir()
+    shutil.copy(REPO / "pipeline" / "headline.py", root / "pipeline")
+    shutil.copy(REPO / "params.yaml", root / "params.yaml")
+    (root / "evaluate.py").write_text(STAND_IN_EVALUATE)
+    real = yaml.safe_load((REPO / "dvc.yaml").read_text())
+    stages = {"evaluate": {"cmd": f"{sys.executable} evaluate.py", "deps": ["evaluate.py"],
+                           "params": ["sample", "train"], "outs": [{"reports/summary": {"cache": False}}]},
+              "headline": real["stages"]["headline"]}  # fmt: skip
+    (root / "dvc.yaml").write_text(yaml.safe_dump({"stages": stages, "metrics": real["metrics"]}))
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "a run")
+    sh(dvc, "repro", "-q")
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "its results")
+    return sh, dvc
