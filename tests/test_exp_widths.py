@@ -40,3 +40,20 @@ def test_an_experiment_of_two_keys_reads_in_120_columns(tmp_path):
     # success_3plus of the A-GNN (i = 0): (0.05 + 250 / 1e4 + 1 / 1e3) / 2, read from the experiment's commit
     assert re.search(r"\| 0\.05 \| .* \| other-lr \| 0\.038 \| ", table), table
     assert max(map(len, table.splitlines())) <= 200, table
+
+
+def test_longer_names_and_keys_fit_once_the_ablations_columns_are_dropped(tmp_path):
+    """The README's budget: the experiment's name and its changed keys add up to 37 characters
+    within 120 columns; 50 do not, and fit once ``|no_.*`` joins ``--drop``."""
+    sh, dvc = experiment_project(tmp_path)
+    name, keys = "two-long-keys", ("train.data_fraction", "sample.train.v1_o0")  # 13 + 19 + 18 = 50
+    sh(dvc, "exp", "run", "-q", "-n", name, "-S", f"{keys[0]}=0.5", "-S", f"{keys[1]}=250")
+    words = _readme_command("show")
+    drop = words.index("--drop") + 1
+    wide = sh(dvc, *words[1:])
+    assert max(map(len, wide.splitlines())) > 120
+    words[drop] += "|no_.*"
+    shown = sh(dvc, *words[1:])
+    head = next(ln for ln in shown.splitlines() if "Experiment" in ln).split()
+    assert max(map(len, shown.splitlines())) <= 120 and set(keys) <= set(head) and name in shown, shown
+    assert {short_name(m) for m in MODELS[:5]} <= set(head) and not any(h.startswith("no_") for h in head)
