@@ -427,25 +427,30 @@ stages:
           cache: false
 
   study:          # why the A-GNN as published falls short at this scale: the committed variants' points
-    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --released src/multinav/models/weights/original_IterGNN_UAttentionConv.pth --models reports/models --out reports/study/README.md --figure reports/figures/training_gap.png
+    cmd: PYTHONPATH=src python pipeline/study.py --params params.yaml --variants reports/variants --summary reports/summary --metrics reports/metrics --released src/multinav/models/weights/original_IterGNN_UAttentionConv.pth --models reports/models --scenarios data/scenarios/test.parquet --out reports/study/README.md --figure reports/figures/training_gap.png
     deps:
       - pipeline/study.py
       - src/multinav/reporting/training_gap.py
       - src/multinav/reporting/gap_points.py
       - src/multinav/reporting/gap_findings.py
       - src/multinav/reporting/gap_weights.py
+      - src/multinav/reporting/gap_shift.py
+      - data/scenarios/test.parquet   # where the released checkpoint's students err: their test scenes
       - reports/variants
       - reports/summary
       - reports/metrics
       - src/multinav/models/weights/original_IterGNN_UAttentionConv.pth
       - reports/models    # the shipped A-GNN's weights (their footprint)
       - src/multinav/params
-      - src/multinav/world/arena.py
-      - src/multinav/world/combinations.py
+      - src/multinav/world
+      - src/multinav/evaluation   # the students' rollouts beside the released checkpoint
+      - src/multinav/models
+      - src/multinav/data/scenario_sets.py
     params:
       - sample.train      # the committed run's training: its scenes, kept states and schedule
       - label.keep_every
       - train
+      - report.shift_scenarios
     outs:
       - reports/study/README.md:
           cache: false

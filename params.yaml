@@ -201,6 +201,7 @@ report:           # which test episodes the figures show
   figure_index: 0
   attention_combination: v3_o2
   attention_index: 0
+  shift_scenarios: 100  # scenes per combination the study rolls each student of the released checkpoint out on
   gif_every: 2
 
 scale:            # beyond the paper: 8 to 50 vehicles (sample_scale, scale@{arch}); multinav.evaluation.scale_grid

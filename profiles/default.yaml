@@ -61,3 +61,6 @@ runtime:
 
 scale:
   scenarios_per_combination: 4
+
+report:
+  shift_scenarios: 2

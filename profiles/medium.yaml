@@ -65,3 +65,6 @@ runtime:
 
 scale:
   scenarios_per_combination: 200
+
+report:
+  shift_scenarios: 100

@@ -62,3 +62,6 @@ runtime:
 
 scale:
   scenarios_per_combination: 500
+
+report:
+  shift_scenarios: 200

@@ -15,5 +15,8 @@ class ReportParams(Block):
     """... number ``figure_index`` (in test-table order)."""
     attention_combination: CombinationKey = "v3_o2"
     attention_index: NonNegInt = 0
+    shift_scenarios: NonNegInt = 100
+    """Scenes per combination on which the study rolls out each student of the released checkpoint
+    beside it, from its training split and from the test set (0: none)."""
     gif_every: PositiveInt = 2
     """Frame stride of the GIF (1 = every simulation step)."""

@@ -40,7 +40,7 @@ STAGE_PARAMS: dict[str, tuple[str, ...]] = {
     "evaluate": (*EVALUATION, *SELECTION, "world"),
     "evaluate_reference": (*EVALUATION, *SELECTION, "world"),  # the same script for the released checkpoint and pursuit
     "curve": (*EVALUATION, *SELECTION, "world"),
-    "study": ("sample.train", "label.keep_every", "train"),
+    "study": ("sample.train", "label.keep_every", "train", "report.shift_scenarios"),
     "headline": (),
     "runtime": ("runtime", "expert", "world"),
     "sample_scale": ("sample.seed", "sample.layout", "scale"),

@@ -31,6 +31,7 @@ from multinav.reporting.gap_points import (
     row_references,
     study_points,
 )
+from multinav.reporting.gap_shift import shift_section
 from multinav.reporting.gap_weights import footprint, footprint_finding, footprint_table, state_dict_of
 
 
@@ -150,11 +151,14 @@ def weights_section(points: list[Point], variants_dir: Path, released: Path | No
 
 def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
                 committed: CommittedRun | None = None, metrics_dir: Path | None = None,
-                released: Path | None = None, committed_model: Path | None = None) -> str:  # fmt: skip
+                released: Path | None = None, committed_model: Path | None = None,
+                test_scenarios: Path | None = None, shift_scenarios: int = 0) -> str:  # fmt: skip
     """The study's markdown at ``out`` and its figure at ``figure``; returns the markdown. Points
     evaluated on part of the rows get a section of their own, read against the committed run's
     per-row metrics in ``metrics_dir`` (default: ``summary_dir``'s sibling ``metrics``). With the
-    ``released`` weights file, a section reads what the weights record of their training."""
+    ``released`` weights file, a section reads what the weights record of their training; with the
+    ``test_scenarios`` and ``shift_scenarios`` > 0, one reads where the students of the released
+    checkpoint err (:mod:`multinav.reporting.gap_shift`)."""
     everything, refs = study_points(variants_dir), references(summary_dir)
     points, partial = [p for p in everything if not p.partial], [p for p in everything if p.partial]
     metrics_dir = Path(metrics_dir) if metrics_dir is not None else Path(summary_dir).parent / "metrics"
@@ -174,6 +178,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
           if (table := partial_table(partial, metrics_dir)) else []),
         *[f"- {line}" for line in partial_findings(everything, metrics_dir)],
         *weights_section(everything, variants_dir, released, committed_model),
+        *shift_section(variants_dir, test_scenarios, shift_scenarios),
     ]) + "\n"  # fmt: skip
     study_figure(points, refs, figure)
     out.parent.mkdir(parents=True, exist_ok=True)
