@@ -129,6 +129,7 @@ def _stage_layouts(repo_root, tmp_path, name, **sample):
     raw = default_params_raw(tmp_path)
     raw["sample"]["train"] = [{"vehicles": 2, "obstacles": 0, "scenarios": 60}]
     raw["sample"]["test"] = [{"vehicles": n, "obstacles": 2, "scenarios": 1} for n in (3, 6)]  # the report's rows
+    raw["runtime"]["scenarios_per_combination"] = 1  # as many as the test rows hold
     for key, value in sample.items():
         if key == "layout":
             raw["sample"]["layout"].update(value)
