@@ -315,3 +315,31 @@ def test_a_trend_that_would_need_beyond_ten_released_budgets_is_said_to_not_clos
     doublings = (0.95 - 0.60) / 0.02 - 3  # past the last snapshot, at epoch 80 = 10 * 2**3
     assert "rises +0.020 per doubling" in line and f"lies {doublings:.1f} doublings past its last snapshot" in line
     assert "more of this training does not close the gap" in line
+
+
+def test_more_scenes_on_part_of_the_rows_are_compared_at_equal_sample_passes(tmp_path):
+    from dataclasses import replace
+
+    from multinav.reporting.gap_findings import partial_volume_findings
+    from multinav.reporting.gap_points import Snapshot, study_points
+
+    variant(tmp_path, "base", 0.68, 360_000, 3_000, epochs=150)
+    (p,) = study_points(tmp_path)
+
+    def curve(per_epoch, points):
+        return tuple(Snapshot(e, e * per_epoch, None, s, None) for e, s in points)
+
+    small = replace(p, name="three", rows=("v1_o0", "v1_o1"), scenes=3_000, samples=360_000,
+                    schedule=(("lr", 0.01), ("max_epochs", 150)),
+                    curve=curve(288_000, [(40, 0.66), (80, 0.68), (150, 0.68)]))  # 11.52, 23.04, 43.20 M
+    big = replace(small, name="ten", scenes=10_000, samples=1_200_000, schedule=(("lr", 0.01), ("max_epochs", 36)),
+                  curve=curve(1_150_000, [(9, 0.66), (18, 0.73), (36, 0.75)]))  # 10.35, 20.70, 41.40 M
+    other_rows = replace(big, name="elsewhere", rows=("v1_o2",))
+    other_lr = replace(big, name="faster", schedule=(("lr", 0.02), ("max_epochs", 36)))
+    (line,) = partial_volume_findings([small, big, other_rows, other_lr])
+    assert "3.3x the scenes (`ten`: 10,000 scenes, 1.20 M samples) against `three` (3,000 scenes" in line
+    assert ("0.660 against 0.660 at 10.35 M / 11.52 M; 0.730 against 0.680 at 20.70 M / 23.04 M; "
+            "0.750 against 0.680 at 41.40 M / 43.20 M") in line
+    assert "`ten`'s best is 0.750 against 0.680, the best of `three` over all of it: a change of +0.070" in line
+    flat = replace(big, curve=curve(1_150_000, [(9, 0.65), (36, 0.69)]))
+    assert "within seed noise" in partial_volume_findings([small, flat])[0]

@@ -268,3 +268,41 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
                          + _projected(p, refs["original"]))  # fmt: skip
         found.append(line)
     return found
+
+
+def partial_volume_findings(points: list[Point]) -> list[str]:
+    """Pairs of points on the same part of the rows, labels, kept states and start whose schedules
+    agree but for ``max_epochs``, the second with at least twice the scenes: their success at equal
+    sample passes (each snapshot of the second beside the first's nearest, within a quarter), and the
+    second's best within the first's whole budget against the first's best over all of it."""
+    found = []
+    for a in (p for p in points if p.partial and p.curve and p.scenes):
+        for b in (q for q in points if q.partial and q.curve and q.scenes):
+            if (a.rows, a.labels, a.keep_every, a.start) != (b.rows, b.labels, b.keep_every, b.start) \
+                    or b.scenes < 2 * a.scenes:
+                continue  # fmt: skip
+            ours, theirs = dict(a.schedule), dict(b.schedule)
+            if {k: v for k, v in ours.items() if k != "max_epochs"} != \
+                    {k: v for k, v in theirs.items() if k != "max_epochs"}:
+                continue  # fmt: skip
+            pairs = []
+            for s in b.curve:
+                near = min(a.curve, key=lambda r: abs(math.log(r.sample_passes / s.sample_passes)))
+                if abs(math.log(near.sample_passes / s.sample_passes)) <= math.log(1.25):
+                    pairs.append(f"{s.success:.3f} against {near.success:.3f} at {count(s.sample_passes)} / "
+                                 f"{count(near.sample_passes)}")
+            budget = a.curve[-1].sample_passes
+            within = [s.success for s in b.curve if s.sample_passes <= 1.25 * budget]
+            best_a = max(s.success for s in a.curve)
+            line = (f"On the rows {_rows(a.rows)}, under the same labels and schedule, {b.scenes / a.scenes:.1f}x "
+                    f"the scenes (`{b.name}`: {count(b.scenes)} scenes, {count(b.samples)} samples) against "
+                    f"`{a.name}` ({count(a.scenes)} scenes, {count(a.samples)} samples)")  # fmt: skip
+            if pairs:
+                line += f": at equal sample passes, success {'; '.join(pairs)}"
+            if within:
+                delta = max(within) - best_a
+                line += (f". Within `{a.name}`'s budget of {count(budget)} passes, `{b.name}`'s best is "
+                         f"{max(within):.3f} against {best_a:.3f}, the best of `{a.name}` over all of it: "
+                         + _verdict(delta, "within seed noise: volume does not separate here"))  # fmt: skip
+            found.append(line + ".")
+    return found
