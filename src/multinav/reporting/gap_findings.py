@@ -72,6 +72,17 @@ def schedule_findings(points: list[Point]) -> list[str]:
     return found
 
 
+def _volume_pair(a: Point, b: Point) -> bool:
+    """Whether ``b`` differs from ``a`` in volume alone: the same labels, kept states and start, a
+    schedule that agrees but for ``max_epochs``, and at least twice the scenes."""
+    if (a.labels, a.keep_every, a.start) != (b.labels, b.keep_every, b.start) or not a.scenes or not b.scenes \
+            or b.scenes < 2 * a.scenes:
+        return False  # fmt: skip
+    ours, theirs = dict(a.schedule), dict(b.schedule)
+    ours.pop("max_epochs", None), theirs.pop("max_epochs", None)
+    return ours == theirs
+
+
 def volume_findings(points: list[Point]) -> list[str]:
     """Pairs on the same labels, kept states and start whose schedules agree but for ``max_epochs``,
     the second with at least twice the scenes (and so the samples): what the volume gives, at the
@@ -79,13 +90,9 @@ def volume_findings(points: list[Point]) -> list[str]:
     found = []
     for a in points:
         for b in points:
-            if (a.labels, a.keep_every, a.start) != (b.labels, b.keep_every, b.start) or not a.scenes \
-                    or not b.scenes or b.scenes < 2 * a.scenes:
-                continue  # fmt: skip
+            if not _volume_pair(a, b):
+                continue
             ours, theirs = dict(a.schedule), dict(b.schedule)
-            if {k: v for k, v in ours.items() if k != "max_epochs"} != \
-                    {k: v for k, v in theirs.items() if k != "max_epochs"}:
-                continue  # fmt: skip
             under = ("the same schedule" if ours == theirs else
                      f"the same schedule but `max_epochs` ({ours.get('max_epochs')} → {theirs.get('max_epochs')})")
             delta = b.success - a.success
@@ -276,15 +283,10 @@ def partial_volume_findings(points: list[Point]) -> list[str]:
     sample passes (each snapshot of the second beside the first's nearest, within a quarter), and the
     second's best within the first's whole budget against the first's best over all of it."""
     found = []
-    for a in (p for p in points if p.partial and p.curve and p.scenes):
-        for b in (q for q in points if q.partial and q.curve and q.scenes):
-            if (a.rows, a.labels, a.keep_every, a.start) != (b.rows, b.labels, b.keep_every, b.start) \
-                    or b.scenes < 2 * a.scenes:
-                continue  # fmt: skip
-            ours, theirs = dict(a.schedule), dict(b.schedule)
-            if {k: v for k, v in ours.items() if k != "max_epochs"} != \
-                    {k: v for k, v in theirs.items() if k != "max_epochs"}:
-                continue  # fmt: skip
+    for a in (p for p in points if p.partial and p.curve):
+        for b in (q for q in points if q.partial and q.curve):
+            if a.rows != b.rows or not _volume_pair(a, b):
+                continue
             pairs = []
             for s in b.curve:
                 near = min(a.curve, key=lambda r: abs(math.log(r.sample_passes / s.sample_passes)))
