@@ -255,3 +255,43 @@ def test_training_stops_after_early_stop_epochs_without_a_better_validation_loss
     assert all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
     assert len(set(state.history["val_loss"])) == 1
     assert state.finished and state.epoch == 1 + early_stop and state.best_epoch == 1
+
+
+def test_max_epochs_raised_trains_on_and_lowered_to_a_reached_epoch_ends_there(tmp_path):
+    """A run of 2 epochs taken on to 4 is the run of 4 (same losses and weights); one of 4 asked for
+    3 afterwards is a fresh run, for it cannot be untrained; one killed at epoch 3 of 5 ends at 3."""
+    data = synthetic_set(seed=6)
+    _, full = _train("agnn", tmp_path / "full", data, max_epochs=4)
+    _train("agnn", tmp_path / "ext", data, max_epochs=2)
+    logs = []
+    model = build_model("agnn", SMALL)
+    train, val = data.split(0.25, seed=0)
+    longer = train_model(model, train, val, cfg(max_epochs=4), tmp_path / "ext", arch="agnn",
+                         model_params=SMALL, data_hash="synthetic", log=logs.append)  # fmt: skip
+    assert "resuming agnn" in logs[0] and "at epoch 2" in logs[0]
+    assert longer.epoch == 4 and longer.finished
+    np.testing.assert_allclose(longer.history["val_loss"], full.history["val_loss"], rtol=1e-6)
+    a = load_training_checkpoint(tmp_path / "full" / "last.pt")[0].state_dict()
+    b = load_training_checkpoint(tmp_path / "ext" / "last.pt")[0].state_dict()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
+
+    logs.clear()
+    shorter = train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=3), tmp_path / "ext", arch="agnn",
+                          model_params=SMALL, data_hash="synthetic", log=logs.append)  # fmt: skip
+    assert "train.max_epochs (it trained 4 epochs, more than 3); starting afresh" in logs[0]
+    assert shorter.epoch == 3
+
+    def stop_after_three(state):
+        if state.epoch == 3:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=5), tmp_path / "cut", arch="agnn",
+                    model_params=SMALL, data_hash="synthetic", on_epoch=stop_after_three,
+                    log=lambda _: None)  # fmt: skip
+    logs.clear()
+    ended = train_model(build_model("agnn", SMALL), train, val, cfg(max_epochs=3), tmp_path / "cut", arch="agnn",
+                        model_params=SMALL, data_hash="synthetic", log=logs.append)  # fmt: skip
+    assert "at epoch 3" in logs[0] and ended.finished and ended.epoch == 3
+    assert not any("epoch    4" in line for line in logs)

@@ -121,21 +121,38 @@ class TrainState:
 EpochHook = Callable[[TrainState], None]
 
 
+RESUMABLE_KEYS = frozenset({"snapshot_every", "max_epochs"})
+"""``train`` keys a run resumes across: a snapshot cadence keeps every weight, and a run of N
+epochs is the first N epochs of a longer one (each epoch's order comes from the seed and the epoch
+alone, the plateau rule never reads the count), so raising ``max_epochs`` trains on, and lowering
+it to an epoch already reached ends the run there."""
+
+
+def _without_resumable(config: dict) -> dict:
+    """A checkpoint's train config as far as a resume must match it (:data:`RESUMABLE_KEYS` aside)."""
+    return {k: v for k, v in config.items() if k not in RESUMABLE_KEYS}
+
+
 def _resume(
     model: GraphController, optimizer, scheduler, out_dir: Path, arch: str, model_params: ModelParams,
-    identity: dict, log: Callable[[str], None],
+    identity: dict, cfg: TrainParams, log: Callable[[str], None],
 ) -> TrainState:
     """The state of the run in ``out_dir/last.pt`` with its weights, optimiser and schedule loaded
-    into the given ones, if it is this run (architecture, model params and ``identity``); else a
-    fresh state, with a message naming what differs. A corrupt checkpoint is an error."""
+    into the given ones, if it is this run (architecture, model params and ``identity``) and has not
+    trained past ``cfg.max_epochs``; else a fresh state, with a message naming what differs. Whether
+    it is finished is decided afresh under ``cfg``. A corrupt checkpoint is an error."""
     last, best = out_dir / "last.pt", out_dir / "best.pt"
     if not last.exists():
         return TrainState()
     saved, meta = load_training_checkpoint(last, arch=arch)
     extra = meta["extra"]
-    stale = [k for k, v in identity.items() if extra.get(k) != v]
+    stale = [k for k, v in identity.items()
+             if (_without_resumable(extra.get(k, {})) if k == "train_config" else extra.get(k))
+             != (_without_resumable(v) if k == "train_config" else v)]  # fmt: skip
     if meta["model_params"] != model_params:
         stale.insert(0, "model params")
+    if extra["epoch"] > cfg.max_epochs:
+        stale.append(f"train.max_epochs (it trained {extra['epoch']} epochs, more than {cfg.max_epochs})")
     if best.exists():
         load_training_checkpoint(best, arch=arch)  # a corrupt best.pt stops here, naming the remedy
     elif extra["epoch"] > 0 and not stale:
@@ -149,7 +166,8 @@ def _resume(
     log(f"resuming {arch} from {last} at epoch {extra['epoch']}")
     return TrainState(
         epoch=extra["epoch"], best_val_loss=extra["best_val_loss"], best_epoch=extra["best_epoch"],
-        epochs_since_best=extra["epochs_since_best"], finished=extra["finished"],
+        epochs_since_best=extra["epochs_since_best"],
+        finished=_finished(cfg, extra["epoch"], extra["epochs_since_best"]),
         history={k: list(v) for k, v in extra["history"].items()}, mlflow_run_id=read_run_id(out_dir, extra),
     )  # fmt: skip
 
@@ -178,6 +196,12 @@ def _train_epoch(model: GraphController, train_set: ImitationSet, cfg: TrainPara
     return total / max(weight, 1)
 
 
+def _finished(cfg: TrainParams, epoch: int, epochs_since_best: int) -> bool:
+    """Whether a run ends after ``epoch`` epochs: ``cfg.max_epochs`` reached, or no better
+    validation loss for ``cfg.early_stop`` epochs."""
+    return epoch >= cfg.max_epochs or epochs_since_best >= cfg.early_stop
+
+
 def _record_epoch(state: TrainState, cfg: TrainParams, train_loss: float, val_loss: float, lr: float) -> bool:
     """Count the epoch into ``state`` (history, best, early stop); returns whether it improved."""
     state.epoch += 1
@@ -189,7 +213,7 @@ def _record_epoch(state: TrainState, cfg: TrainParams, train_loss: float, val_lo
         state.best_val_loss, state.best_epoch, state.epochs_since_best = val_loss, state.epoch, 0
     else:
         state.epochs_since_best += 1
-    state.finished = state.epoch >= cfg.max_epochs or state.epochs_since_best >= cfg.early_stop
+    state.finished = _finished(cfg, state.epoch, state.epochs_since_best)
     return improved
 
 
@@ -225,11 +249,10 @@ def train_model(
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience, min_lr=cfg.min_lr
     )
-    identity = {"train_config": cfg.model_dump(mode="json", exclude={"snapshot_every"}), "data_hash": data_hash,
-                "code": code}  # fmt: skip
+    identity = {"train_config": cfg.model_dump(mode="json"), "data_hash": data_hash, "code": code}
     if init:  # the starting weights of a fine-tuning (their sha256): a resume needs the same
         identity["init_sha256"] = init
-    state = _resume(model, optimizer, scheduler, out_dir, arch, model_params, identity, log)
+    state = _resume(model, optimizer, scheduler, out_dir, arch, model_params, identity, cfg, log)
     if on_start:
         on_start(state)
 
