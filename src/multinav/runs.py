@@ -20,11 +20,13 @@ of the committed profile did not reproduce byte for byte.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from multinav.params import ConfigError
@@ -101,8 +103,12 @@ def _tracked_outputs(path: Path) -> dict[str, bytes]:
 
 
 TRAINING_COST = ("gain", "transformer", "agnn", "agnn_no_concat", "agnn_no_unet", "edgeconv", "mlp")
-"""The trainings from the longest to the shortest (seconds per epoch on the default profile), the
-order in which :func:`repro` hands them to its lanes."""
+"""The trainings from the longest to the shortest (seconds per epoch on the default profile): among
+the stages ready to run, :func:`repro` starts them first, in this order."""
+
+ALONE = frozenset({"runtime"})
+"""Stages that run with no other beside them: they time the machine (``runtime``'s per-step wall
+times), and a neighbour on the same cores would slow what they measure."""
 
 
 def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> int:
@@ -115,20 +121,83 @@ def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> int:
     return proc.returncode
 
 
+def stage_graph(dot: str) -> dict[str, set[str]]:
+    """Each stage of ``dvc dag --dot`` output with the stages it reads from."""
+    graph: dict[str, set[str]] = {}
+    for line in dot.splitlines():
+        names = [part.strip().strip(";").strip().strip('"') for part in line.split("->")]
+        if len(names) == 2:
+            graph.setdefault(names[0], set())
+            graph.setdefault(names[1], set()).add(names[0])
+        elif line.strip().startswith('"'):
+            graph.setdefault(names[0], set())
+    return graph
+
+
+def stages_to_run(graph: dict[str, set[str]], stale: set[str]) -> set[str]:
+    """The stale stages and every stage downstream of one: what ``dvc repro`` may have to run
+    (a downstream stage whose inputs come back the same bytes is skipped by DVC itself)."""
+    downstream: dict[str, set[str]] = {name: set() for name in graph}
+    for name, ups in graph.items():
+        for up in ups:
+            downstream[up].add(name)
+    todo, frontier = set(), [name for name in stale if name in graph]
+    while frontier:
+        name = frontier.pop()
+        if name not in todo:
+            todo.add(name)
+            frontier.extend(downstream[name])
+    return todo
+
+
+def _priority(stage: str, order: dict[str, int]) -> tuple[int, int]:
+    """Trainings first, the longest first (:data:`TRAINING_COST`), then the pipeline's own order."""
+    arch = stage.removeprefix("train@")
+    rank = TRAINING_COST.index(arch) if stage.startswith("train@") and arch in TRAINING_COST else len(TRAINING_COST)
+    return rank, order[stage]
+
+
+def schedule(graph: dict[str, set[str]], todo: set[str], jobs: int,
+             run: Callable[[str], int]) -> dict[str, int]:  # fmt: skip
+    """Run each stage of ``todo`` with ``run`` once every stage of ``todo`` it reads from succeeded,
+    ``jobs`` at a time, a stage of :data:`ALONE` with none beside it; returns each started stage's
+    status. A failure starts nothing new; what runs finishes."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    order = {name: i for i, name in enumerate(graph)}
+    waiting = set(todo)
+    statuses: dict[str, int] = {}
+    running: dict = {}
+    with ThreadPoolExecutor(jobs) as pool:
+        while waiting or running:
+            done = statuses.keys()
+            ready = [s for s in waiting if not (graph[s] & todo) - done] if not any(statuses.values()) else []
+            for stage in sorted(ready, key=lambda s: _priority(s, order)):
+                if len(running) >= jobs or ALONE & set(running.values()):
+                    break
+                if stage in ALONE and running:
+                    continue  # it waits for a moment with no other stage running
+                waiting.discard(stage)
+                running[pool.submit(run, stage)] = stage
+            if not running:
+                break
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                statuses[running.pop(future)] = future.result()
+    return statuses
+
+
 def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = False) -> int:
-    """``dvc repro`` in the checkout at ``path``, its trainings ``jobs`` at a time (default: one per
-    CPU); returns the exit status. With ``commit_run`` (a profile's checkout only) a run that
-    succeeded is committed there (:func:`commit`), so that experiments compare against it.
+    """``dvc repro`` in the checkout at ``path``, ``jobs`` stages at a time (default: one per CPU);
+    returns the exit status. With ``commit_run`` (a profile's checkout only) a run that succeeded is
+    committed there (:func:`commit`), so that experiments compare against it.
 
-    DVC runs one stage at a time, and a training holds one thread (:mod:`multinav.threads`), so on
-    2 cores half the machine would idle through them. Here, first everything the trainings read is
-    reproduced (``dvc repro mine``: validate, sample, label and mining), then each ``train@{arch}``
-    runs with ``dvc repro --single-item`` in one of ``jobs`` lanes (DVC releases its lock while a
-    stage's command runs, ``--wait-for-lock`` waits for the short moments it holds it), then
-    ``dvc repro`` does the rest. Every stage runs exactly as ``dvc repro`` alone would run it, on
-    one thread: the results are the same bytes."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    DVC runs one stage at a time, and a stage computes on one thread (:mod:`multinav.threads`), so
+    on 2 cores half the machine would idle. Here the stages that ``dvc status`` finds stale, and
+    everything downstream of them, each run with ``dvc repro --single-item`` as soon as the stages
+    it reads from are done, in one of ``jobs`` lanes (DVC releases its lock while a stage's command
+    runs; ``--wait-for-lock`` waits for the short moments it holds it). Every stage runs exactly as
+    ``dvc repro`` alone would run it: the results are the same bytes."""
     path = Path(path).resolve()
     if commit_run and path.parent.name != RUNS:
         print(f"{path} is not a profile's checkout (runs/PROFILE): nothing there is committed by a run",
@@ -136,43 +205,36 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
         return 2
     dvc = [sys.executable, "-m", "dvc"]
     jobs = max(1, jobs or os.cpu_count() or 1)
-    listed = subprocess.run([*dvc, "stage", "list", "--name-only"], cwd=path, capture_output=True, text=True)
-    if listed.returncode:
-        print(listed.stderr.strip() or listed.stdout.strip(), file=sys.stderr)
-        return listed.returncode
-    names = listed.stdout.split()
-    trainings = [f"train@{a}" for a in TRAINING_COST if f"train@{a}" in names]
-    trainings += sorted(n for n in names if n.startswith("train@") and n not in trainings)
-    upstream = "mine" if any(n.startswith("mine@") for n in names) else "label"
     started = time.perf_counter()
-    if subprocess.run([*dvc, "repro", upstream], cwd=path).returncode:
-        return 1
-    phases = {f"dvc repro {upstream}": time.perf_counter() - started}
-    _open_store(path)  # before two trainings at once would both create it
+    dag = subprocess.run([*dvc, "dag", "--dot"], cwd=path, capture_output=True, text=True)
+    status = dag if dag.returncode else subprocess.run(
+        [*dvc, "status", "--json"], cwd=path, capture_output=True, text=True)  # fmt: skip
+    if status.returncode:
+        print(status.stderr.strip() or status.stdout.strip(), file=sys.stderr)
+        return status.returncode
+    graph = stage_graph(dag.stdout)
+    todo = stages_to_run(graph, set(json.loads(status.stdout or "{}")))
+    if any(s.startswith("train@") for s in todo):
+        _open_store(path)  # before two trainings at once would both create it
     lock, seconds = threading.Lock(), {}
 
     def lane(stage: str) -> int:
         tic = time.perf_counter()
-        status = _stream(stage, [*dvc, "--wait-for-lock", "repro", "--quiet", "--single-item", stage], path, lock)
+        code = _stream(stage, [*dvc, "--wait-for-lock", "repro", "--quiet", "--single-item", stage], path, lock)
         seconds[stage] = time.perf_counter() - tic
-        return status
+        return code
 
-    tic = time.perf_counter()
-    with ThreadPoolExecutor(jobs) as pool:
-        statuses = dict(zip(trainings, pool.map(lane, trainings)))
-    phases[f"{len(trainings)} trainings in {jobs} lanes"] = time.perf_counter() - tic
-    failed = [stage for stage, status in statuses.items() if status]
+    statuses = schedule(graph, todo, jobs, lane)
+    slowest = sorted(seconds, key=seconds.get, reverse=True)[:8]
+    print(f"multinav repro: {len(statuses)} stages in {jobs} lanes, {_minutes(time.perf_counter() - started)}"
+          + (" (" + ", ".join(f"{s} {_minutes(seconds[s])}" for s in slowest) + ")" if slowest else ""))  # fmt: skip
+    failed = [stage for stage, code in statuses.items() if code]
     if failed:
-        print(f"failed: {', '.join(failed)} (their output above); nothing after them ran", file=sys.stderr)
+        print(f"failed: {', '.join(failed)} (their output above); nothing downstream of them ran", file=sys.stderr)
         return 1
-    tic = time.perf_counter()
-    status = subprocess.run([*dvc, "repro"], cwd=path).returncode
-    phases["dvc repro (the rest)"] = time.perf_counter() - tic
-    print("multinav repro: " + "; ".join(f"{name} {_minutes(t)}" for name, t in phases.items())
-          + " (" + ", ".join(f"{stage} {_minutes(seconds[stage])}" for stage in trainings) + ")")  # fmt: skip
-    if commit_run and status == 0 and _git(path, "status", "--porcelain", "--untracked-files=no"):
+    if commit_run and _git(path, "status", "--porcelain", "--untracked-files=no"):
         commit(path, f"multinav repro: the run of profile {path.name}")
-    return status
+    return 0
 
 
 def _minutes(seconds: float) -> str:
