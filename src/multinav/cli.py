@@ -202,7 +202,7 @@ def checkout_command(args: argparse.Namespace) -> int:
 
 
 def repro_command(args: argparse.Namespace) -> int:
-    """dvc repro here, with the trainings run side by side, one per CPU: the same results, sooner."""
+    """dvc repro here, with stages run side by side, one per CPU: the same results, sooner."""
     from multinav.runs import repro
 
     if args.jobs is not None and args.jobs < 1:
