@@ -116,3 +116,29 @@ def test_schedule_with_one_lane_runs_stages_one_by_one_in_a_valid_order():
     starts = [s for k, s in rec.events if k == "start"]
     assert starts == ["train@mlp", "evaluate@mlp", "runtime", "report"]
     assert all(not b for b in rec.running_at_starts().values())
+
+
+def test_repro_runs_independent_stages_and_shows_why_one_failed(tmp_path, capfd):
+    """The real `dvc` CLI: a failing stage's error line reaches the output, its neighbour runs,
+    and what reads from the failed stage does not."""
+    from dvc_repo import git_dvc_repo
+
+    from multinav.runs import repro
+
+    root = tmp_path / "repo"
+    root.mkdir()
+    sh, dvc = git_dvc_repo(root)
+    (root / "dvc.yaml").write_text(
+        "stages:\n"
+        "  good:\n    cmd: echo ok > good.txt\n    outs: [good.txt]\n"
+        "  bad:\n    cmd: cat no-such-input > bad.txt\n    outs: [bad.txt]\n"
+        "  after:\n    cmd: cp bad.txt after.txt\n    deps: [bad.txt]\n    outs: [after.txt]\n"
+    )
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "stages")
+    assert repro(root, jobs=2) == 1
+    out, err = capfd.readouterr()
+    assert "[bad] ERROR: failed to reproduce 'bad'" in out
+    assert "failed: bad" in err
+    assert (root / "good.txt").read_text() == "ok\n"
+    assert not (root / "after.txt").exists()

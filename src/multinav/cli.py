@@ -240,7 +240,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="a file name in profiles/ without .yaml")
     p.add_argument("--root", default=".", help="the repository (default: here)")
     p = sub.add_parser("repro", help=repro_command.__doc__)
-    p.add_argument("--jobs", type=int, default=None, help="trainings at once (default: one per CPU)")
+    p.add_argument("--jobs", type=int, default=None, help="stages at once (default: one per CPU)")
     p.add_argument("--path", default=".", help="the checkout (default: here)")
     p.add_argument("--commit", action="store_true", help="in runs/PROFILE: commit the run there (make repro)")
     p = sub.add_parser("compare", help=compare_command.__doc__)

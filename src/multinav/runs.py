@@ -111,14 +111,18 @@ ALONE = frozenset({"runtime"})
 times), and a neighbour on the same cores would slow what they measure."""
 
 
-def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> int:
-    """Run ``cmd``, printing its output line by line prefixed with ``stage``; returns its status."""
-    with subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as proc:
+def _stream(stage: str, cmd: list[str], cwd: Path, lock: threading.Lock) -> tuple[int, float]:
+    """Run ``cmd``, printing its output line by line prefixed with ``stage``; returns its status
+    and the CPU seconds it and the processes it waited for took (user and system)."""
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    with proc.stdout:
         for line in proc.stdout:
             last = line.rstrip("\n").split("\r")[-1]  # a progress bar's last state only
             with lock:
                 print(f"[{stage}] {last}", flush=True)
-    return proc.returncode
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, usage.ru_utime + usage.ru_stime
 
 
 def stage_graph(dot: str) -> dict[str, set[str]]:
@@ -216,18 +220,20 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
     todo = stages_to_run(graph, set(json.loads(status.stdout or "{}")))
     if any(s.startswith("train@") for s in todo):
         _open_store(path)  # before two trainings at once would both create it
-    lock, seconds = threading.Lock(), {}
+    lock, seconds, cpu = threading.Lock(), {}, {}
 
     def lane(stage: str) -> int:
         tic = time.perf_counter()
-        code = _stream(stage, [*dvc, "--wait-for-lock", "repro", "--quiet", "--single-item", stage], path, lock)
+        # not --quiet: it silences the error line of a stage that fails, too
+        code, cpu[stage] = _stream(stage, [*dvc, "--wait-for-lock", "repro", "--single-item", stage], path, lock)
         seconds[stage] = time.perf_counter() - tic
         return code
 
     statuses = schedule(graph, todo, jobs, lane)
-    slowest = sorted(seconds, key=seconds.get, reverse=True)[:8]
-    print(f"multinav repro: {len(statuses)} stages in {jobs} lanes, {_minutes(time.perf_counter() - started)}"
-          + (" (" + ", ".join(f"{s} {_minutes(seconds[s])}" for s in slowest) + ")" if slowest else ""))  # fmt: skip
+    print(f"multinav repro: {len(statuses)} stages in {jobs} lanes, {_minutes(time.perf_counter() - started)}, "
+          f"CPU {_minutes(sum(cpu.values()))}; the slowest, wall (CPU): "
+          + ", ".join(f"{s} {_minutes(seconds[s])} ({_minutes(cpu[s])})"
+                      for s in sorted(seconds, key=seconds.get, reverse=True)[:10]))  # fmt: skip
     failed = [stage for stage, code in statuses.items() if code]
     if failed:
         print(f"failed: {', '.join(failed)} (their output above); nothing downstream of them ran", file=sys.stderr)
