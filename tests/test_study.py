@@ -317,10 +317,10 @@ def test_a_trend_that_would_need_beyond_ten_released_budgets_is_said_to_not_clos
     assert "more of this training does not close the gap" in line
 
 
-def test_more_scenes_on_part_of_the_rows_are_compared_at_equal_sample_passes(tmp_path):
+def test_more_scenes_on_the_same_rows_are_compared_at_equal_sample_passes(tmp_path):
     from dataclasses import replace
 
-    from multinav.reporting.gap_findings import partial_volume_findings
+    from multinav.reporting.gap_findings import equal_budget_volume_findings
     from multinav.reporting.gap_points import Snapshot, study_points
 
     variant(tmp_path, "base", 0.68, 360_000, 3_000, epochs=150)
@@ -336,10 +336,13 @@ def test_more_scenes_on_part_of_the_rows_are_compared_at_equal_sample_passes(tmp
                   curve=curve(1_150_000, [(9, 0.66), (18, 0.73), (36, 0.75)]))  # 10.35, 20.70, 41.40 M
     other_rows = replace(big, name="elsewhere", rows=("v1_o2",))
     other_lr = replace(big, name="faster", schedule=(("lr", 0.02), ("max_epochs", 36)))
-    (line,) = partial_volume_findings([small, big, other_rows, other_lr])
+    (line,) = equal_budget_volume_findings([small, big, other_rows, other_lr])
     assert "3.3x the scenes (`ten`: 10,000 scenes, 1.20 M samples) against `three` (3,000 scenes" in line
     assert ("0.660 against 0.660 at 10.35 M / 11.52 M; 0.730 against 0.680 at 20.70 M / 23.04 M; "
             "0.750 against 0.680 at 41.40 M / 43.20 M") in line
     assert "`ten`'s best is 0.750 against 0.680, the best of `three` over all of it: a change of +0.070" in line
     flat = replace(big, curve=curve(1_150_000, [(9, 0.65), (36, 0.69)]))
-    assert "within seed noise" in partial_volume_findings([small, flat])[0]
+    assert "within seed noise" in equal_budget_volume_findings([small, flat])[0]
+    (everywhere,) = equal_budget_volume_findings([replace(small, rows=()), replace(big, rows=()), other_rows])
+    assert everywhere.startswith("On all rows, under the same labels and schedule, 3.3x the scenes")
+    assert "0.730 against 0.680 at 20.70 M / 23.04 M" in everywhere

@@ -126,13 +126,13 @@ def curve_findings(points: list[Point]) -> list[str]:
 
 
 def comparisons(points: list[Point], refs: dict[str, dict], committed: CommittedRun | None = None) -> list[str]:
-    """Sentences that the points support, each with its numbers: pairs at (about) equal samples
-    that differ in distinct scenes, pairs that differ in volume (:func:`volume_findings`) or
-    schedule (:func:`schedule_findings`), pairs on the same scenes that differ in who drove the states,
-    a teacher point trained like the ``committed`` run's A-GNN against that model, and where the
-    best point stands between the baselines and the released checkpoint. A difference below
-    :data:`SEED_SD` is called what it is: no separation. Points evaluated on part of the rows are
-    left to :func:`partial_findings`."""
+    """Sentences that the points support, each with its numbers: pairs at (about) equal samples that differ
+    in distinct scenes, pairs that differ in volume (:func:`volume_findings`, and at equal sample passes
+    :func:`equal_budget_volume_findings`) or schedule (:func:`schedule_findings`), pairs on the same
+    scenes that differ in who drove the states, a teacher point trained like the ``committed`` run's
+    A-GNN against that model, and where the best point stands between the baselines and the released
+    checkpoint. A difference below :data:`SEED_SD` is called what it is: no separation. Points evaluated
+    on part of the rows are left to :func:`partial_findings`."""
     points = [p for p in points if not p.partial]
     found = []
     for a in points:
@@ -182,6 +182,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                              f"{verdict}.")  # fmt: skip
     found.extend(schedule_findings(points))
     found.extend(volume_findings(points))
+    found.extend(equal_budget_volume_findings(points))
     found.extend(curve_findings(points))
     if points and "original" in refs:
         best = max(points, key=lambda p: p.success)
@@ -277,14 +278,15 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
     return found
 
 
-def partial_volume_findings(points: list[Point]) -> list[str]:
-    """Pairs of points on the same part of the rows, labels, kept states and start whose schedules
-    agree but for ``max_epochs``, the second with at least twice the scenes: their success at equal
-    sample passes (each snapshot of the second beside the first's nearest, within a quarter), and the
-    second's best within the first's whole budget against the first's best over all of it."""
+def equal_budget_volume_findings(points: list[Point]) -> list[str]:
+    """Pairs of points with snapshots on the same rows (all, or the same part), labels, kept states
+    and start whose schedules agree but for ``max_epochs``, the second with at least twice the
+    scenes: their success at equal sample passes (each snapshot of the second beside the first's
+    nearest, within a quarter), and the second's best within the first's whole budget against the
+    first's best over all of it."""
     found = []
-    for a in (p for p in points if p.partial and p.curve):
-        for b in (q for q in points if q.partial and q.curve):
+    for a in (p for p in points if p.curve):
+        for b in (q for q in points if q.curve):
             if a.rows != b.rows or not _volume_pair(a, b):
                 continue
             pairs = []
@@ -296,7 +298,8 @@ def partial_volume_findings(points: list[Point]) -> list[str]:
             budget = a.curve[-1].sample_passes
             within = [s.success for s in b.curve if s.sample_passes <= 1.25 * budget]
             best_a = max(s.success for s in a.curve)
-            line = (f"On the rows {_rows(a.rows)}, under the same labels and schedule, {b.scenes / a.scenes:.1f}x "
+            where = f"On the rows {_rows(a.rows)}" if a.rows else "On all rows"
+            line = (f"{where}, under the same labels and schedule, {b.scenes / a.scenes:.1f}x "
                     f"the scenes (`{b.name}`: {count(b.scenes)} scenes, {count(b.samples)} samples) against "
                     f"`{a.name}` ({count(a.scenes)} scenes, {count(a.samples)} samples)")  # fmt: skip
             if pairs:

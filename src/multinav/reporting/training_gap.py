@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from multinav.reporting.gap_findings import comparisons, partial_findings, partial_volume_findings
+from multinav.reporting.gap_findings import comparisons, equal_budget_volume_findings, partial_findings
 from multinav.reporting.gap_points import (
     RELEASED_SAMPLE_PASSES,
     CommittedRun,
@@ -177,7 +177,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
            f"curve above is over those rows), beside the committed run's controllers on the same rows.\n\n{table}"]
           if (table := partial_table(partial, metrics_dir)) else []),
         *[f"- {line}" for line in partial_findings(everything, metrics_dir)],
-        *[f"- {line}" for line in partial_volume_findings(everything)],
+        *[f"- {line}" for line in equal_budget_volume_findings(partial)],
         *weights_section(everything, variants_dir, released, committed_model),
         *shift_section(variants_dir, test_scenarios, shift_scenarios),
     ]) + "\n"  # fmt: skip
