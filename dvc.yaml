@@ -409,6 +409,7 @@ stages:
       - src/multinav/params
       - src/multinav/reporting/attention.py
       - src/multinav/reporting/paper.py
+      - src/multinav/reporting/paper_results.json   # the claim's baselines are ours; read by paper.py
       - data/scenarios/test.parquet
       - reports/models
     params:
@@ -435,6 +436,9 @@ stages:
       - src/multinav/reporting/gap_findings.py
       - src/multinav/reporting/gap_weights.py
       - src/multinav/reporting/gap_shift.py
+      - src/multinav/reporting/claims.py
+      - src/multinav/reporting/paper.py
+      - src/multinav/reporting/paper_results.json   # the claim's baselines are ours; read by paper.py
       - data/scenarios/test.parquet   # where the released checkpoint's students err: their test scenes
       - reports/variants
       - reports/summary

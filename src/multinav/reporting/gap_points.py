@@ -5,7 +5,7 @@ kept snapshots, its budget curve; and the committed run's summaries it is read a
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -56,6 +56,9 @@ class Point:
     """The training combinations (``sample.train``)."""
     row_success: tuple[tuple[str, float], ...] = ()
     """``success_to_goal`` per evaluated combination (its ``metrics/agnn.json``, where kept)."""
+    batchnorm: dict | None = field(default=None, hash=False, compare=False)
+    """Where its labels sit in the released checkpoint's BatchNorm layers (``training.json``'s
+    ``labels.batchnorm``, :func:`multinav.reporting.gap_batchnorm.labels_batchnorm`), where recorded."""
 
     def success_on(self, rows: tuple[str, ...]) -> float | None:
         """Its mean success over ``rows``; None unless it was evaluated on every one of them."""
@@ -156,7 +159,7 @@ def study_points(variants_dir: Path) -> list[Point]:
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),
             rows=evaluated_rows(params), trained_on=tuple(params["sample"]["train"]),
-            row_success=row_success(folder / "metrics" / "agnn.json"),
+            row_success=row_success(folder / "metrics" / "agnn.json"), batchnorm=labels.get("batchnorm"),
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 

@@ -174,6 +174,51 @@ def weights_section(points: list[Point], variants_dir: Path, released: Path | No
             f"- {footprint_finding(theirs, ours)}"]  # fmt: skip
 
 
+DEPARTS_SD, DEPARTS_RATIO = 0.5, (0.5, 2.0)
+"""A layer departs from the released checkpoint's memory where its median shift exceeds half a
+running standard deviation, or its median variance ratio leaves 0.5-2."""
+
+
+def _departs(layer: dict) -> bool:
+    low, high = DEPARTS_RATIO
+    return layer["median_shift"] > DEPARTS_SD or not low <= layer["median_ratio"] <= high
+
+
+def batchnorm_section(records: dict[str, tuple[str, dict]]) -> list[str]:
+    """Markdown: a table line per label set (``{name: (labels in words, record)}``, records of
+    :func:`labels_batchnorm`), and a finding per set: the first layer that departs, or none; empty
+    without any record."""
+    if not records:
+        return []
+    lines = ["| label set | labels | samples drawn | layers | largest median shift (layer) | median variance "
+             "ratio over layers | layers that depart |", "|---|---|---:|---:|---|---|---:|"]
+    found = []
+    for name, (labels, record) in records.items():
+        layers = record["layers"]
+        worst = max(layers, key=lambda r: r["median_shift"])
+        ratios = [r["median_ratio"] for r in layers]
+        departing = [r for r in layers if _departs(r)]
+        lines.append(f"| `{name}` | {labels} | {record['samples']:,} | {len(layers)} | {worst['median_shift']:.2f} σ "
+                     f"(`{worst['layer']}`) | {min(ratios):.2f}-{max(ratios):.2f} | {len(departing)} |")  # fmt: skip
+        if departing:
+            first = departing[0]
+            found.append(f"`{name}` ({labels}): {len(departing)} of {len(layers)} layers depart; the first is "
+                         f"`{first['layer']}`, median shift {first['median_shift']:.2f} σ, median variance ratio "
+                         f"{first['median_ratio']:.2f}: the data differs from the released checkpoint's there, "
+                         "and what comes before it does not.")  # fmt: skip
+        else:
+            found.append(f"`{name}` ({labels}): every layer's median shift stays within {worst['median_shift']:.2f} σ "
+                         f"and its median variance ratio within {min(ratios):.2f}-{max(ratios):.2f}: no layer departs "
+                         "from what the released checkpoint remembers of its training data.")  # fmt: skip
+    return ["## Where each point's data sits in the released checkpoint's BatchNorm layers",
+            "Each label set's samples passed through the released weights, against the running means and "
+            "variances its BatchNorm layers kept from the authors' training data (`reporting/gap_batchnorm.py`): "
+            f"per layer the median over channels of the mean's shift in running standard deviations and of the "
+            f"variance ratio. A layer departs beyond {DEPARTS_SD} σ or outside a ratio of "
+            f"{DEPARTS_RATIO[0]}-{DEPARTS_RATIO[1]}.",
+            "\n".join(lines), *[f"- {line}" for line in found]]  # fmt: skip
+
+
 def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
                 committed: CommittedRun | None = None, metrics_dir: Path | None = None,
                 released: Path | None = None, committed_model: Path | None = None,
@@ -206,6 +251,7 @@ def write_study(variants_dir: Path, summary_dir: Path, out: Path, figure: Path,
         *[f"- {line}" for line in partial_findings(everything, metrics_dir)],
         *[f"- {line}" for line in equal_budget_volume_findings(partial)],
         *weights_section(everything, variants_dir, released, committed_model),
+        *batchnorm_section({p.name: (p.labels, p.batchnorm) for p in everything if p.batchnorm}),
         *shift_section(variants_dir, test_scenarios, shift_scenarios),
     ]) + "\n"  # fmt: skip
     study_figure(points, refs, figure)

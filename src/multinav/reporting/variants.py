@@ -123,7 +123,8 @@ def save_variant(
         write_json(out / "metrics" / "curve" / f"{controller}.json", snapshots, METRIC_DIGITS)
     if models is not None:
         ship_models(Path(models), out / "models")
-        write_json(out / "training.json", training_budget(Path(models), labels), METRIC_DIGITS)
+        seed = yaml.safe_load(Path(params_file).read_text())["train"]["seed"]
+        write_json(out / "training.json", training_budget(Path(models), labels, seed), METRIC_DIGITS)
     for label, path in (alternates or {}).items():
         if Path(path).resolve() != (out / f"params_{label}.yaml").resolve():
             atomic_write(out / f"params_{label}.yaml", lambda tmp, path=path: shutil.copyfile(path, tmp))
@@ -226,9 +227,11 @@ def variant_readme(folder: Path, baseline: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
+def training_budget(models_dir: Path, labels: Path | None = None, seed: int = 0) -> dict:
     """What the trainings in ``models_dir`` consumed: the label set (samples and trajectories, i.e.
-    distinct scenes, from ``labels/summary.json``) and per architecture the epochs run, the
+    distinct scenes, from ``labels/summary.json``, and how its samples sit in the released
+    checkpoint's BatchNorm layers, :func:`~multinav.reporting.gap_batchnorm.labels_batchnorm` with
+    the training ``seed``) and per architecture the epochs run, the
     training samples, the sample passes (epochs x training samples), the best epoch and
     validation loss, and the wall time and run id of its MLflow run. The run is looked up in this
     repository's store and in the store of the repository that holds ``models_dir`` (an
@@ -237,6 +240,7 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
 
     from multinav import tracking
     from multinav.models.checkpoint import load_checkpoint
+    from multinav.reporting.gap_batchnorm import labels_batchnorm
     from multinav.training.resume import read_run_id
 
     stores = dict.fromkeys([tracking.tracking_uri(), tracking.repository_store(Path(models_dir).resolve())])
@@ -244,7 +248,8 @@ def training_budget(models_dir: Path, labels: Path | None = None) -> dict:
     budget: dict = {}
     if labels is not None:
         total = json.loads((Path(labels) / "summary.json").read_text())["total"]
-        budget["labels"] = {"samples": total["samples"], "trajectories": total["trajectories"]}
+        budget["labels"] = {"samples": total["samples"], "trajectories": total["trajectories"],
+                            "batchnorm": labels_batchnorm(labels, seed)}
     for last in sorted(Path(models_dir).glob("*/last.pt")):
         extra = load_checkpoint(last)[1]["extra"]
         row = {"epochs": extra["epoch"], "best_epoch": extra["best_epoch"], "best_val_loss": extra["best_val_loss"]}
