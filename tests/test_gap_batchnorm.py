@@ -46,6 +46,22 @@ def test_statistics_taken_from_the_data_itself_show_no_shift(fitted):
         assert row["min_ratio"] == pytest.approx(1.0, abs=1e-3) and row["max_ratio"] == pytest.approx(1.0, abs=1e-3)
 
 
+def test_a_channel_the_running_variance_calls_dead_is_left_out(fitted):
+    import copy
+
+    model, data = fitted
+    dead = copy.deepcopy(model)
+    first = next(m for m in dead.modules() if isinstance(m, torch.nn.BatchNorm1d))
+    first.running_var[:3] = 1e-40  # as the released key layers: a unit that saw a constant input
+    first.running_mean[:3] = 5.0  # far from what it receives: it would be a shift of ~1e20 σ
+    row, *_ = batchnorm_shift(dead, data, samples=len(data))
+    assert row["live_channels"] == row["channels"] - 3
+    assert row["max_shift"] < 1e-4
+    first.running_var[:] = 1e-40
+    assert batchnorm_shift(dead, data, samples=len(data))[0] == {"layer": row["layer"], "channels": row["channels"],
+                                                                 "live_channels": 0}  # fmt: skip
+
+
 def test_a_running_mean_moved_by_two_deviations_reads_as_a_shift_of_two(fitted):
     import copy
 
@@ -83,7 +99,8 @@ def test_a_variant_records_where_its_labels_sit_in_the_released_checkpoints_laye
     run_labeling(params, scenarios, tmp_path / "labels", progress=False)
     record = labels_batchnorm(tmp_path / "labels", seed=4)
     data, _ = load_imitation_set(tmp_path / "labels", seed=4)  # the headings training draws with seed 4
-    assert record == {"samples": len(data), "layers": batchnorm_shift(load_original(), data, seed=4)}
+    assert record == {"samples": len(data), "dead_variance": 1e-6,
+                      "layers": batchnorm_shift(load_original(), data, seed=4)}
     (tmp_path / "models").mkdir()
     assert training_budget(tmp_path / "models", tmp_path / "labels", seed=4)["labels"]["batchnorm"] == record
 
@@ -92,10 +109,11 @@ def test_the_section_names_the_first_layer_that_departs_or_says_none_does():
     from multinav.reporting.training_gap import batchnorm_section
 
     def layer(name, shift, ratio):
-        return {"layer": name, "median_shift": shift, "median_ratio": ratio}
+        return {"layer": name, "channels": 4, "live_channels": 2, "median_shift": shift, "median_ratio": ratio}
 
     near = {"samples": 20_000, "layers": [layer("encoder.norm", 0.1, 1.1), layer("blocks.0.norm", 0.2, 0.9)]}
-    far = {"samples": 500, "layers": [layer("encoder.norm", 0.1, 1.1), layer("blocks.0.norm", 0.2, 2.5),
+    dead = {"layer": "blocks.0.key.norm", "channels": 4, "live_channels": 0}  # no statistics to read
+    far = {"samples": 500, "layers": [layer("encoder.norm", 0.1, 1.1), dead, layer("blocks.0.norm", 0.2, 2.5),
                                       layer("blocks.1.norm", 0.9, 1.0)]}  # fmt: skip
     title, _, table, first, second = batchnorm_section({"near": ("expert", near), "far": ("teacher", far)})
     assert title.startswith("## ")

@@ -13,24 +13,33 @@ one a difference of what the layers before made of them.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from multinav.models.graph import graph_from_batch
-from multinav.training.dataset import ImitationSet
+
+if TYPE_CHECKING:
+    from multinav.training.dataset import ImitationSet
 
 SAMPLES = 20_000
 """Label samples drawn (uniformly, seeded) for a label set's statistics: a few million nodes per
 layer, so a channel's pooled mean is exact to far below the shifts that matter."""
 
+DEAD_VARIANCE = 1e-6
+"""A channel whose running variance is below this saw a constant input in training: a unit whose
+weights weight decay drove to zero (the released checkpoint's key layers are mostly such, their
+variances subnormal). It says nothing of the data, so it is left out."""
+
 
 @torch.no_grad()
 def batchnorm_shift(model: torch.nn.Module, data: ImitationSet, samples: int = SAMPLES, seed: int = 0,
                     batch_size: int = 2048) -> list[dict]:  # fmt: skip
-    """Per BatchNorm layer of ``model`` (module order): its name, channels, the median and largest
-    over channels of the mean's shift in running standard deviations, and the median and range of
-    the variance ratios, on ``samples`` samples of ``data`` drawn with ``seed`` (all, if fewer)."""
+    """Per BatchNorm layer of ``model`` (module order): its name, channels and live channels
+    (:data:`DEAD_VARIANCE`), and over its live channels the median and largest of the mean's shift
+    in running standard deviations and the median and range of the variance ratios (none where no
+    channel lives), on ``samples`` samples of ``data`` drawn with ``seed`` (all, if fewer)."""
     model.eval()
     layers = {name: m for name, m in model.named_modules() if isinstance(m, torch.nn.BatchNorm1d)}
     if not layers:
@@ -63,21 +72,27 @@ def batchnorm_shift(model: torch.nn.Module, data: ImitationSet, samples: int = S
         mean = total / n
         var = (squares / n - mean * mean).clamp_min(0.0)
         running_mean, running_var = m.running_mean.double(), m.running_var.double()
-        shift = ((mean - running_mean).abs() / (running_var + m.eps).sqrt()).numpy()
-        ratio = (var / (running_var + m.eps)).numpy()
-        rows.append({"layer": name, "channels": int(m.num_features), "median_shift": float(np.median(shift)),
-                     "max_shift": float(shift.max()), "median_ratio": float(np.median(ratio)),
-                     "min_ratio": float(ratio.min()), "max_ratio": float(ratio.max())})  # fmt: skip
+        live = (running_var > DEAD_VARIANCE).numpy()
+        scale = running_var + m.eps  # what the layer divides by, squared
+        shift = ((mean - running_mean).abs() / scale.sqrt()).numpy()[live]
+        ratio = (var / scale).numpy()[live]
+        row = {"layer": name, "channels": int(m.num_features), "live_channels": int(live.sum())}
+        if live.any():
+            row.update(median_shift=float(np.median(shift)), max_shift=float(shift.max()),
+                       median_ratio=float(np.median(ratio)), min_ratio=float(ratio.min()),
+                       max_ratio=float(ratio.max()))  # fmt: skip
+        rows.append(row)
     return rows
 
 
 def labels_batchnorm(labels_dir: str | Path, seed: int, samples: int = SAMPLES) -> dict:
     """:func:`batchnorm_shift` of the released checkpoint on the label set in ``labels_dir`` (its
     obstacle headings drawn with the training ``seed``, as training draws them), with the samples
-    used."""
+    used and the variance below which a channel counts as dead."""
     from multinav.models.checkpoint import load_original
     from multinav.training.imitation_set import load_imitation_set
 
     data, _ = load_imitation_set(labels_dir, seed=seed)
-    return {"samples": min(samples, len(data)), "layers": batchnorm_shift(load_original(), data, samples, seed)}
+    return {"samples": min(samples, len(data)), "dead_variance": DEAD_VARIANCE,
+            "layers": batchnorm_shift(load_original(), data, samples, seed)}
 

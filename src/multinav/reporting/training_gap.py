@@ -190,11 +190,11 @@ def batchnorm_section(records: dict[str, tuple[str, dict]]) -> list[str]:
     without any record."""
     if not records:
         return []
-    lines = ["| label set | labels | samples drawn | layers | largest median shift (layer) | median variance "
-             "ratio over layers | layers that depart |", "|---|---|---:|---:|---|---|---:|"]
+    lines = ["| label set | labels | samples drawn | layers with a live channel | largest median shift (layer) | "
+             "median variance ratio over layers | layers that depart |", "|---|---|---:|---:|---|---|---:|"]
     found = []
     for name, (labels, record) in records.items():
-        layers = record["layers"]
+        layers = [r for r in record["layers"] if r.get("live_channels", r["channels"]) and "median_shift" in r]
         worst = max(layers, key=lambda r: r["median_shift"])
         ratios = [r["median_ratio"] for r in layers]
         departing = [r for r in layers if _departs(r)]
@@ -210,11 +210,13 @@ def batchnorm_section(records: dict[str, tuple[str, dict]]) -> list[str]:
             found.append(f"`{name}` ({labels}): every layer's median shift stays within {worst['median_shift']:.2f} σ "
                          f"and its median variance ratio within {min(ratios):.2f}-{max(ratios):.2f}: no layer departs "
                          "from what the released checkpoint remembers of its training data.")  # fmt: skip
+    dead = max(record.get("dead_variance", 0.0) for _, record in records.values())
     return ["## Where each point's data sits in the released checkpoint's BatchNorm layers",
             "Each label set's samples passed through the released weights, against the running means and "
             "variances its BatchNorm layers kept from the authors' training data (`reporting/gap_batchnorm.py`): "
-            f"per layer the median over channels of the mean's shift in running standard deviations and of the "
-            f"variance ratio. A layer departs beyond {DEPARTS_SD} σ or outside a ratio of "
+            f"per layer the median over its live channels (a running variance above {dead:g}; the others "
+            "saw a constant input, their weights decayed to zero) of the mean's shift in running standard deviations "
+            f"and of the variance ratio. A layer departs beyond {DEPARTS_SD} σ or outside a ratio of "
             f"{DEPARTS_RATIO[0]}-{DEPARTS_RATIO[1]}.",
             "\n".join(lines), *[f"- {line}" for line in found]]  # fmt: skip
 
