@@ -136,8 +136,8 @@ def test_multinav_repro_runs_the_trainings_side_by_side_and_leaves_the_pipeline_
 
     out = sh(sys.executable, "-m", "multinav", "repro", "--jobs", "2")
     assert "[train@gain] done: gain" in out and "[train@agnn] done: agnn" in out  # each lane's lines, named
-    assert re.search(r"multinav repro: dvc repro label 0 min \d\d s; 3 trainings in 2 lanes 0 min \d\d s; "
-                     r"dvc repro \(the rest\) 0 min \d\d s \(train@gain 0 min 0[2-9] s, ", out), out
+    assert re.search(r"multinav repro: 5 stages in 2 lanes, 0 min \d\d s, CPU 0 min \d\d s; the slowest, wall "
+                     r"\(CPU\): \S+ 0 min 0[2-9] s \(0 min \d\d s\), ", out), out
     spans = {p.name: tuple(map(float, p.read_text().split())) for p in (tmp_path / "times").iterdir()}
     assert set(spans) == {"label", "agnn", "gain", "mlp", "report"}
     (a0, a1), (g0, g1) = spans["agnn"], spans["gain"]

@@ -79,8 +79,11 @@ def _assert_ships_the_run(shipped: list[Path], metrics_dir: Path, params, labels
     """Every trained architecture with metrics in ``metrics_dir`` is shipped, each file slim and
     carrying the run's label hash, train block and model settings."""
     from multinav.params import TRAINABLE_ARCHITECTURES, TrainParams
+    from multinav.training.loop import RESUMABLE_KEYS
 
-    wanted = params.train.model_dump(mode="json", exclude={"snapshot_every"})  # what a checkpoint records
+    # what a checkpoint records of the run's identity: the keys a run resumes across (max_epochs,
+    # snapshot_every) are at whatever value the run had when it saved these weights
+    wanted = params.train.model_dump(mode="json", exclude=set(RESUMABLE_KEYS))
     defaults = TrainParams().model_dump(mode="json")
 
     evaluated = {p.stem for p in metrics_dir.glob("*.json")} & set(TRAINABLE_ARCHITECTURES)
@@ -90,7 +93,7 @@ def _assert_ships_the_run(shipped: list[Path], metrics_dir: Path, params, labels
         assert set(meta["extra"]) == set(SHIPPED_EXTRA), path
         assert labels is None or meta["extra"]["data_hash"] == labels, path
         assert meta["model_params"] == params.model_for(path.stem), path
-        saved = meta["extra"]["train_config"]
+        saved = {k: v for k, v in meta["extra"]["train_config"].items() if k not in RESUMABLE_KEYS}
         assert saved == {k: v for k, v in wanted.items() if k in saved}, path
         # keys that came after the training (train.init) are at the value that changes nothing
         assert all(wanted[k] == defaults[k] for k in set(wanted) - set(saved)), path
