@@ -349,7 +349,7 @@ def test_more_scenes_on_the_same_rows_are_compared_at_equal_sample_passes(tmp_pa
 
 
 def test_the_claim_counts_the_three_plus_rows_where_a_point_beats_every_baseline(tmp_path):
-    from multinav.reporting.training_gap import ahead_of_baselines
+    from multinav.reporting.training_gap import ahead_of_baselines, baseline_success
 
     rows = {"v1_o0": 0.1, "v3_o0": 0.5, "v3_o1": 0.5, "v4_o0": 0.5}
     for name in ("gain", "transformer", "edgeconv", "mlp"):
@@ -357,6 +357,6 @@ def test_the_claim_counts_the_three_plus_rows_where_a_point_beats_every_baseline
         (tmp_path / f"{name}.json").write_text(json.dumps({k: {"success_to_goal": v} for k, v in own.items()}))
     point = (("v1_o0", 0.0), ("v3_o0", 0.9), ("v3_o1", 0.55), ("v4_o0", 0.5))
     # v1_o0 is not a 3+ row; v3_o0 ahead; v3_o1 behind mlp; v4_o0 a tie with gain, which fails "beats"
-    assert ahead_of_baselines(point, tmp_path) == (1, 3)
-    assert ahead_of_baselines((), tmp_path) is None
-    assert ahead_of_baselines(point, tmp_path / "none") is None
+    assert ahead_of_baselines(point, baseline_success(tmp_path)) == (1, 3)
+    assert ahead_of_baselines((), baseline_success(tmp_path)) is None
+    assert ahead_of_baselines(point, baseline_success(tmp_path / "none")) is None

@@ -38,18 +38,23 @@ from multinav.reporting.gap_shift import shift_section
 from multinav.reporting.gap_weights import footprint, footprint_finding, footprint_table, state_dict_of
 
 
-def ahead_of_baselines(success: tuple[tuple[str, float], ...], metrics_dir: Path) -> tuple[int, int] | None:
+def baseline_success(metrics_dir: Path) -> dict[str, tuple[tuple[str, float], ...]]:
+    """The committed baselines' per-row success (:func:`row_success` of ``metrics_dir/{arch}.json``),
+    those that have any."""
+    found = {name: row_success(Path(metrics_dir) / f"{name}.json") for name in BASELINES}
+    return {name: rows for name, rows in found.items() if rows}
+
+
+def ahead_of_baselines(success: tuple[tuple[str, float], ...],
+                       baselines: dict[str, tuple[tuple[str, float], ...]]) -> tuple[int, int] | None:  # fmt: skip
     """The paper's claim for a controller's per-row ``success`` (:func:`row_success`): of the rows
-    with 3+ vehicles that it and every committed baseline (``metrics_dir/{arch}.json``) were
+    with 3+ vehicles that it and every baseline of ``baselines`` (:func:`baseline_success`) were
     evaluated on, how many it beats every baseline in (:func:`~multinav.reporting.claims.best_in_rows`,
-    a tie failing), and how many there are; None without per-row success or a committed baseline."""
-    ours = {"point": {row: {"success_to_goal": s} for row, s in success}}
-    for name in BASELINES:
-        rows = row_success(Path(metrics_dir) / f"{name}.json")
-        if rows:
-            ours[name] = {row: {"success_to_goal": s} for row, s in rows}
-    if not success or len(ours) == 1:
+    a tie failing), and how many there are; None without per-row success or a baseline."""
+    if not success or not baselines:
         return None
+    controllers = {"point": success, **baselines}
+    ours = {name: {row: {"success_to_goal": s} for row, s in rows} for name, rows in controllers.items()}
     rows, failures = best_in_rows(ours, "point", BASELINES, "success_to_goal", higher_is_better=True, min_vehicles=3)
     return (len(rows) - len(failures), len(rows)) if rows else None
 
@@ -57,20 +62,21 @@ def ahead_of_baselines(success: tuple[tuple[str, float], ...], metrics_dir: Path
 def study_table(points: list[Point], refs: dict[str, dict], metrics_dir: Path | None = None) -> str:
     """Markdown: a line per point, then the committed run's lines for reference. With the committed
     run's per-row ``metrics_dir``, each point's count of the 3+ rows where it beats every baseline."""
+    baselines = baseline_success(metrics_dir) if metrics_dir is not None else {}
     lines = ["| point | labels | samples | scenes | kept | start | sample passes | epochs | training time | "
              "test scenes per row | success | success 3+ | 3+ rows ahead of every baseline | collisions per m |",
              "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for p in points:
         time = "–" if p.seconds is None else f"{p.seconds / 60:.0f} min"
         kept = "all" if p.keep_every == 1 else f"1/{p.keep_every}"
-        ahead = ahead_of_baselines(p.row_success, metrics_dir) if metrics_dir is not None else None
+        ahead = ahead_of_baselines(p.row_success, baselines)
         lines.append(f"| `{p.name}` | {p.labels} | {count(p.samples)} | {count(p.scenes)} | {kept} | {p.start} | "
                      f"{count(p.sample_passes)} | {p.epochs or '–'} | {time} | {p.per_row} | {p.success:.3f} | "
                      f"{p.success_3plus:.3f} | {'–' if ahead is None else f'{ahead[0]} of {ahead[1]}'} | "
                      f"{p.collisions_per_m:.2e} |")  # fmt: skip
     for name, s in refs.items():
         label = {"original": "released checkpoint", "agnn": "committed A-GNN (expert labels)"}.get(name, name)
-        ahead = (ahead_of_baselines(row_success(Path(metrics_dir) / f"{name}.json"), metrics_dir)
+        ahead = (ahead_of_baselines(row_success(Path(metrics_dir) / f"{name}.json"), baselines)
                  if metrics_dir is not None and name not in BASELINES else None)  # fmt: skip
         claim = "" if ahead is None else f"{ahead[0]} of {ahead[1]}"
         lines.append(f"| {label} (committed run) | | | | | | | | | | {s['success']:.3f} | {s['success_3plus']:.3f} | "
@@ -194,7 +200,7 @@ def batchnorm_section(records: dict[str, tuple[str, dict]]) -> list[str]:
              "median variance ratio over layers | layers that depart |", "|---|---|---:|---:|---|---|---:|"]
     found = []
     for name, (labels, record) in records.items():
-        layers = [r for r in record["layers"] if r.get("live_channels", r["channels"]) and "median_shift" in r]
+        layers = [r for r in record["layers"] if "median_shift" in r]  # a layer with no live channel has none
         worst = max(layers, key=lambda r: r["median_shift"])
         ratios = [r["median_ratio"] for r in layers]
         departing = [r for r in layers if _departs(r)]

@@ -146,9 +146,10 @@ def _resume(
         return TrainState()
     saved, meta = load_training_checkpoint(last, arch=arch)
     extra = meta["extra"]
-    stale = [k for k, v in identity.items()
-             if (_without_resumable(extra.get(k, {})) if k == "train_config" else extra.get(k))
-             != (_without_resumable(v) if k == "train_config" else v)]  # fmt: skip
+    theirs = {k: extra.get(k) for k in identity}
+    theirs["train_config"] = _without_resumable(theirs["train_config"] or {})
+    ours = {**identity, "train_config": _without_resumable(identity["train_config"])}
+    stale = [k for k in ours if theirs[k] != ours[k]]
     if meta["model_params"] != model_params:
         stale.insert(0, "model params")
     if extra["epoch"] > cfg.max_epochs:
