@@ -14,7 +14,7 @@ from default_params import REPO, default_params_raw
 from dvc_repo import git_dvc_repo, pipeline_project
 
 from multinav.params import ConfigError
-from multinav.runs import checkout
+from multinav.runs import _untracked_outputs, checkout
 from multinav.tracking import repository_root
 
 
@@ -90,6 +90,23 @@ def test_a_profile_runs_in_its_own_checkout_and_the_root_stays_clean(repo):
     assert (path / "reports" / "headline.json").read_text() == '{"mlp": 0.9}'  # the run's, not the root's
     assert (path / "data" / "kept").read_text() == "labels"
     assert yaml.safe_load((path / "params.yaml").read_text())["profile"] == "default"
+
+
+def test_a_runs_commit_takes_the_outputs_of_stages_its_commit_had_not_run(tmp_path):
+    sh, _ = git_dvc_repo(tmp_path)
+    (tmp_path / ".gitignore").write_text("/data\n")
+    lock = {"schema": "2.0", "stages": {"s": {"cmd": "x", "outs": [
+        {"path": p, "md5": "0", "size": 1} for p in ("reports/old.json", "reports/curve", "data/cached")]}}}
+    (tmp_path / "dvc.lock").write_text(yaml.safe_dump(lock))
+    (tmp_path / "reports" / "curve").mkdir(parents=True)
+    (tmp_path / "reports" / "old.json").write_text("{}")
+    sh("git", "add", "-A")
+    sh("git", "commit", "-qm", "a run")
+    (tmp_path / "reports" / "curve" / "agnn.json").write_text("{}")  # a stage new to this commit
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "cached").write_text("in the DVC cache")  # ignored: not git's
+    (tmp_path / "notes.txt").write_text("not an output")
+    assert _untracked_outputs(tmp_path) == ["reports/curve/agnn.json"]
 
 
 def test_a_bad_profile_or_a_foreign_folder_stops_before_anything_is_written(repo):

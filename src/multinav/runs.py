@@ -102,6 +102,13 @@ def _tracked_outputs(path: Path) -> dict[str, bytes]:
     return {name: (path / name).read_bytes() for name in tracked if (path / name).is_file()}
 
 
+def _untracked_outputs(path: Path) -> list[str]:
+    """The stage outputs in the checkout at ``path`` that git neither tracks nor ignores (the
+    uncached metrics and reports of a stage the checkout's commit had not run)."""
+    outs = sorted(o for o in pipeline_outputs(path) - {"dvc.lock"} if (path / o).exists())
+    return _git(path, "ls-files", "--others", "--exclude-standard", "--", *outs).splitlines() if outs else []
+
+
 TRAINING_COST = ("gain", "transformer", "agnn", "agnn_no_concat", "agnn_no_unet", "edgeconv", "mlp")
 """The trainings from the longest to the shortest (seconds per epoch on the default profile): among
 the stages ready to run, :func:`repro` starts them first, in this order."""
@@ -238,8 +245,12 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
     if failed:
         print(f"failed: {', '.join(failed)} (their output above); nothing downstream of them ran", file=sys.stderr)
         return 1
-    if commit_run and _git(path, "status", "--porcelain", "--untracked-files=no"):
-        commit(path, f"multinav repro: the run of profile {path.name}")
+    if commit_run:
+        new = _untracked_outputs(path)  # a stage the commit had not run yet: its metrics, reports
+        if new:
+            _git(path, "add", "--", *new)
+        if new or _git(path, "status", "--porcelain", "--untracked-files=no"):
+            commit(path, f"multinav repro: the run of profile {path.name}")
     return 0
 
 
