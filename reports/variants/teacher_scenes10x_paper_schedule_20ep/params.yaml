@@ -122,7 +122,7 @@ label:
 
 train:            # imitation training, one run per architecture (train@{arch})
   seed: 0
-  max_epochs: 10  # paper: 500
+  max_epochs: 20  # paper: 500
   batch_size: 1024 # samples per step (paper code: 4096)
   lr: 0.01
   weight_decay: 1.0e-6
