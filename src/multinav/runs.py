@@ -248,8 +248,8 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
     if commit_run:
         new = _untracked_outputs(path)  # a stage the commit had not run yet: its metrics, reports
         if new:
-            _git(path, "add", "--", *new)
-        if new or _git(path, "status", "--porcelain", "--untracked-files=no"):
+            _git(path, "add", "--", *new)  # staged: the status below lists them
+        if _git(path, "status", "--porcelain", "--untracked-files=no"):
             commit(path, f"multinav repro: the run of profile {path.name}")
     return 0
 
