@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -257,9 +258,7 @@ def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
 
 def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
     # An exit raised inside a SQLite write left the database locked and the run RUNNING.
-    import signal as signals
-
-    from multinav.tracking import in_store, tracked_run_status
+    from multinav.tracking import in_write, tracked_run_status
 
     store = {}
     exec(compile("import os, signal, sys, time\n"
@@ -279,8 +278,38 @@ def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
             log.append("after")
             time.sleep(2)  # the deferred exit lands here
     assert stopped.value.code == 143 and log == ["written", "after"]
-    assert in_store(frame) and not in_store(sys._getframe())
-    assert signals.getitimer(signals.ITIMER_REAL) == (0.0, 0.0)  # no alarm left behind
+    assert in_write(frame) and not in_write(sys._getframe())
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)  # no alarm left behind
+
+
+def test_a_sigterm_during_a_checkpoint_write_exits_after_a_whole_checkpoint():
+    # An exit raised inside torch.save made its zip writer fail on closing: the process ended with
+    # that RuntimeError (exit 1), not 143, and the run was marked FAILED.
+    import io
+
+    import torch
+
+    from multinav.tracking import tracked_run_status
+
+    class KilledWhileWriting(io.BytesIO):
+        def write(self, data):
+            if not self.tell():
+                os.kill(os.getpid(), signal.SIGTERM)
+            return super().write(data)
+
+    class NoRun:
+        @staticmethod
+        def active_run():
+            return None
+
+    weights = {"w": torch.arange(100_000, dtype=torch.float32)}
+    f = KilledWhileWriting()
+    with pytest.raises(SystemExit) as stopped:
+        with tracked_run_status(NoRun):
+            torch.save(weights, f)
+            time.sleep(2)  # the deferred exit lands here
+    assert stopped.value.code == 143
+    assert torch.equal(torch.load(io.BytesIO(f.getvalue()))["w"], weights["w"])
 
 
 TAGS_STAGE = """

@@ -94,13 +94,15 @@ def tracked_run_status(mlflow) -> Iterator[None]:
     ``SystemExit(143)`` in the main thread instead of an exit that skips all cleanup), ``FAILED``
     on any other exception. Without it a killed process leaves its run ``RUNNING`` for good.
 
-    A SIGTERM that arrives while the store is writing waits until the write is done (checked again
-    every 50 ms by SIGALRM): an exit raised inside a SQLite write leaves its transaction holding
-    the database lock, and the run could not then be ended."""
+    A SIGTERM that arrives during a write that must not be cut (:data:`WRITE_CODE`) waits until the
+    write is done (checked again every 50 ms by SIGALRM): an exit raised inside a SQLite write
+    leaves its transaction holding the database lock, and the run could not then be ended; one
+    raised inside ``torch.save`` makes its zip writer fail on closing, and that error, not the exit,
+    is what the process would end with."""
     pending: list[int] = []
 
     def terminate(signum, frame):
-        if in_store(frame):
+        if in_write(frame):
             pending[:] = [signum]
             signal.setitimer(signal.ITIMER_REAL, 0.05)
             return
@@ -127,14 +129,15 @@ def tracked_run_status(mlflow) -> Iterator[None]:
             mlflow.end_run(status=status)
 
 
-STORE_CODE = ("/sqlalchemy/", "/mlflow/store/", "/sqlite3/")
-"""Where the tracking store's writes run: a SIGTERM waits until no frame is in these packages."""
+WRITE_CODE = ("/sqlalchemy/", "/mlflow/store/", "/sqlite3/", "/torch/serialization.py")
+"""Where writes run that a SIGTERM must not cut (the tracking store's, a checkpoint's): the exit
+waits until no frame is in these files."""
 
 
-def in_store(frame) -> bool:
-    """Whether ``frame`` or one of its callers runs code of the tracking store (:data:`STORE_CODE`)."""
+def in_write(frame) -> bool:
+    """Whether ``frame`` or one of its callers runs code of :data:`WRITE_CODE`."""
     while frame is not None:
-        if any(part in frame.f_code.co_filename.replace("\\", "/") for part in STORE_CODE):
+        if any(part in frame.f_code.co_filename.replace("\\", "/") for part in WRITE_CODE):
             return True
         frame = frame.f_back
     return False
