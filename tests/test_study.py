@@ -181,6 +181,38 @@ def test_the_same_data_under_another_schedule_is_a_pair_naming_the_keys_that_dif
     assert "; – epochs, at least 8.00 M (its last snapshot) sample passes)" in lines[0]
 
 
+def test_training_on_from_a_points_own_weights_is_read_against_that_point(tmp_path):
+    def curve(name, losses):
+        (tmp_path / name / "metrics" / "curve").mkdir(parents=True)
+        (tmp_path / name / "metrics" / "curve" / "agnn.json").write_text(json.dumps({
+            f"epoch_{e:04d}": {"epoch": e, "sample_passes": e * 200_000, "val_loss": loss, "success": 0.42,
+                               "success_3plus": 0.32} for e, loss in losses.items()}))  # fmt: skip
+
+    def retrain(name, **train):
+        raw = yaml.safe_load((tmp_path / name / "params.yaml").read_text())
+        raw["train"].update(train)
+        (tmp_path / name / "params.yaml").write_text(yaml.safe_dump(raw))
+
+    variant(tmp_path, "base", 0.426, 250_000, 2_096, epochs=20)
+    record = json.loads((tmp_path / "base" / "training.json").read_text())
+    record["architectures"]["agnn"].update(samples_train=200_000, best_epoch=16)  # its weights: 3.2 M passes
+    (tmp_path / "base" / "training.json").write_text(json.dumps(record))
+    curve("base", {8: 0.25, 16: 0.1944, 20: 0.23})
+    retrain("base", lr=0.01, max_epochs=20)
+    variant(tmp_path, "lower", 0.415, 250_000, 2_096, epochs=4)
+    curve("lower", {2: 0.1644, 4: 0.1594})
+    retrain("lower", lr=0.002, max_epochs=4, init="reports/variants/base/models/agnn.pt")
+    variant(tmp_path, "elsewhere", 0.30, 250_000, 2_096, epochs=4)  # from other weights: no pair
+    retrain("elsewhere", lr=0.002, max_epochs=4, init="original")
+    (tmp_path / "s").mkdir()
+    summaries(tmp_path / "s")
+    lines = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "on from its own" in ln]
+    assert lines == ["Training `base` on from its own weights (`lr` 0.01 → 0.002, `max_epochs` 20 → 4; `lower`, "
+                     "800,000 more sample passes, 4.00 M in all) lowers the best snapshot validation loss from "
+                     "0.1944 to 0.1594 and gives mean success 0.415 (3+ rows 0.315) against 0.426 (0.326): "
+                     "within seed noise: the lower loss does not drive better."]  # fmt: skip
+
+
 def test_more_scenes_under_the_same_schedule_is_a_volume_pair(tmp_path):
     variant(tmp_path, "one", 0.42, 250_000, 2_000, epochs=20)
     variant(tmp_path, "three", 0.55, 750_000, 6_000, epochs=20)

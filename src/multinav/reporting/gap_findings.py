@@ -18,6 +18,7 @@ from multinav.reporting.gap_points import (
     row_references,
     teacher_driven,
 )
+from multinav.reporting.variants import VARIANTS
 
 SEED_SD = 0.017
 """Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
@@ -69,6 +70,34 @@ def schedule_findings(points: list[Point]) -> list[str]:
                          f"({keys}; {b.epochs or '–'} epochs, {_passes(b)} sample passes) gives mean "
                          f"success {_against(b, a)} for `{a.name}` ({a.epochs or '–'} epochs, "
                          f"{_passes(a)}): {verdict}.")  # fmt: skip
+    return found
+
+
+def continued_from(b: Point, a: Point) -> bool:
+    """Whether ``b`` started from ``a``'s shipped weights (``train.init`` names them) on the same labels."""
+    return b.start == f"{VARIANTS}/{a.name}/models/agnn.pt" and (a.labels, a.scenes) == (b.labels, b.scenes)
+
+
+def continuation_findings(points: list[Point]) -> list[str]:
+    """Points trained on from another point's weights with another schedule (a lower learning rate,
+    say): what the continuation changed in the best validation loss and in success, with the sample
+    passes of both (the first's up to the best epoch its weights are from)."""
+    found = []
+    for a in points:
+        for b in points:
+            if not continued_from(b, a):
+                continue
+            ours, theirs = dict(a.schedule), dict(b.schedule)
+            keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in ("lr", "max_epochs")
+                             if ours.get(k) != theirs.get(k))  # fmt: skip
+            losses = [min((s.val_loss for s in p.curve if s.val_loss is not None), default=None) for p in (a, b)]
+            loss = (f" lowers the best snapshot validation loss from {losses[0]:.4f} to {losses[1]:.4f} and"
+                    if None not in losses else "")
+            total = (a.passes_to_best or _passes_at_least(a)) + _passes_at_least(b)
+            verdict = _verdict(b.success - a.success, "within seed noise: the lower loss does not drive better")
+            found.append(f"Training `{a.name}` on from its own weights ({keys}; `{b.name}`, {_passes(b)} more "
+                         f"sample passes, {count(total)} in all){loss} gives mean success {_against(b, a)}: "
+                         f"{verdict}.")  # fmt: skip
     return found
 
 
@@ -126,13 +155,14 @@ def curve_findings(points: list[Point]) -> list[str]:
 
 
 def comparisons(points: list[Point], refs: dict[str, dict], committed: CommittedRun | None = None) -> list[str]:
-    """Sentences that the points support, each with its numbers: pairs at (about) equal samples that differ
-    in distinct scenes, pairs that differ in volume (:func:`volume_findings`, and at equal sample passes
-    :func:`equal_budget_volume_findings`) or schedule (:func:`schedule_findings`), pairs on the same
-    scenes that differ in who drove the states, a teacher point trained like the ``committed`` run's
-    A-GNN against that model, and where the best point stands between the baselines and the released
-    checkpoint. A difference below :data:`SEED_SD` is called what it is: no separation. Points evaluated
-    on part of the rows are left to :func:`partial_findings`."""
+    """Sentences that the points support, each with its numbers: pairs at (about) equal samples that
+    differ in distinct scenes, pairs that differ in volume (:func:`volume_findings`, and at equal sample
+    passes :func:`equal_budget_volume_findings`) or schedule (:func:`schedule_findings`), continuations
+    of a point from its own weights (:func:`continuation_findings`), pairs on the same scenes that
+    differ in who drove the states, a teacher point trained like the ``committed`` run's A-GNN against
+    that model, and where the best point stands between the baselines and the released checkpoint. A
+    difference below :data:`SEED_SD` is called what it is: no separation. Points evaluated on part of
+    the rows are left to :func:`partial_findings`."""
     points = [p for p in points if not p.partial]
     found = []
     for a in points:
@@ -181,6 +211,7 @@ def comparisons(points: list[Point], refs: dict[str, dict], committed: Committed
                              f"{_against(b, ours)} for the committed A-GNN on the expert's labels: "
                              f"{verdict}.")  # fmt: skip
     found.extend(schedule_findings(points))
+    found.extend(continuation_findings(points))
     found.extend(volume_findings(points))
     found.extend(equal_budget_volume_findings(points))
     found.extend(curve_findings(points))

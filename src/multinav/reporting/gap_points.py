@@ -56,6 +56,8 @@ class Point:
     """The training combinations (``sample.train``)."""
     row_success: tuple[tuple[str, float], ...] = ()
     """``success_to_goal`` per evaluated combination (its ``metrics/agnn.json``, where kept)."""
+    passes_to_best: int | None = None
+    """The sample passes up to its best epoch: those its shipped weights (``models/agnn.pt``) hold."""
     batchnorm: dict | None = field(default=None, hash=False, compare=False)
     """Where its labels sit in the released checkpoint's BatchNorm layers (``training.json``'s
     ``labels.batchnorm``, :func:`multinav.reporting.gap_batchnorm.labels_batchnorm`), where recorded."""
@@ -160,6 +162,7 @@ def study_points(variants_dir: Path) -> list[Point]:
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),
             rows=evaluated_rows(params), trained_on=tuple(params["sample"]["train"]),
             row_success=row_success(folder / "metrics" / "agnn.json"), batchnorm=labels.get("batchnorm"),
+            passes_to_best=run.get("samples_train", 0) * run.get("best_epoch", 0) or None,
         ))  # fmt: skip
     return sorted(points, key=lambda p: (p.sample_passes or 0, p.name))
 
