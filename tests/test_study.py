@@ -211,6 +211,8 @@ def test_training_on_from_a_points_own_weights_is_read_against_that_point(tmp_pa
                      "800,000 more sample passes, 4.00 M in all) lowers the best snapshot validation loss from "
                      "0.1944 to 0.1594 and gives mean success 0.415 (3+ rows 0.315) against 0.426 (0.326): "
                      "within seed noise: the lower loss does not drive better."]  # fmt: skip
+    (along,) = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "`lower`'s" in ln]
+    assert "400,000 to 800,000 sample passes counted from its starting weights, reports/variants/base/" in along
 
 
 def test_more_scenes_under_the_same_schedule_is_a_volume_pair(tmp_path):

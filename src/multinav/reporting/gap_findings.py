@@ -147,7 +147,8 @@ def curve_findings(points: list[Point]) -> list[str]:
         verdict = ("within seed noise: success does not move with budget over this range" if moved < SEED_SD
                    else f"a rise of {moved:+.3f} to its peak (two seeds differ by {SEED_SD})")
         found.append(f"Along `{p.name}`'s training ({len(p.curve)} snapshots, epochs {first.epoch}-{last.epoch}, "
-                     f"{count(first.sample_passes)} to {count(last.sample_passes)} sample passes, "
+                     f"{count(first.sample_passes)} to {count(last.sample_passes)} sample passes"
+                     + ("" if p.start == "scratch" else f" counted from its starting weights, {p.start}") + ", "
                      f"{last.sample_passes / RELEASED_SAMPLE_PASSES:.1%} of the released checkpoint's budget of "
                      f"at most {count(RELEASED_SAMPLE_PASSES)}), mean success goes from {first.success:.3f} to "
                      f"{last.success:.3f}, with its peak {peak.success:.3f} at epoch {peak.epoch}: {verdict}.")
