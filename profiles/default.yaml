@@ -4,7 +4,7 @@
 
 sample:
   train:         # mostly single vehicles, whose runs are cheap: every model learns to reach a goal
-    v1_o0: 40
+    v1_o0: 80    # 40 left two of the six models below 0.8 alone without obstacles at any schedule tried
     v1_o1: 24
     v1_o2: 16
     v1_o3: 8
@@ -46,10 +46,10 @@ label:
   steps: 120      # 60 left half the runs short of their goal: no model learnt to stop
   trajectories_per_shard: 16
 
-train:           # batch 64, a patient schedule: 30 epochs at patience 2 left GAIN, TransformerConv and the
-  max_epochs: 60 # ablations below 0.8 alone without obstacles, each loss still falling when it stopped
-  batch_size: 64
-  lr_patience: 5
+train:           # batch 128 steps 1.5x the samples per second of 64; patience 4 lets the learning rate drop
+  max_epochs: 50 # within 50 epochs (GAIN's first drop lifts it), where 5 left it at 1e-2 at epoch 45
+  batch_size: 128
+  lr_patience: 4
   early_stop: 12
 
 evaluate:
@@ -57,10 +57,10 @@ evaluate:
 
 runtime:
   scenarios_per_combination: 2
-  steps: 20
+  steps: 10
 
 scale:
-  scenarios_per_combination: 4
+  scenarios_per_combination: 2
 
 report:
   shift_scenarios: 2
