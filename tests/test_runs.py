@@ -182,3 +182,10 @@ def test_a_failed_training_stops_multinav_repro_before_the_stages_after_it(tmp_p
                              capture_output=True, text=True, env=env)  # fmt: skip
     assert refused.returncode == 2 and "is not a profile's checkout (runs/PROFILE)" in refused.stderr
     assert (tmp_path / "agnn.txt").is_file() and not (tmp_path / "report.txt").exists()
+
+
+def test_a_stage_time_rounds_to_the_second_before_it_splits_into_minutes():
+    from multinav.runs import _minutes
+
+    assert [_minutes(t) for t in (239.6, 59.4, 0.0, 3725.5)] == ["4 min 00 s", "0 min 59 s", "0 min 00 s",
+                                                                 "62 min 06 s"]  # fmt: skip

@@ -255,7 +255,9 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
 
 
 def _minutes(seconds: float) -> str:
-    return f"{int(seconds // 60)} min {seconds % 60:02.0f} s"
+    """``seconds`` as "M min SS s", rounded to the second first (239.6 s is 4 min 00 s, not 3 min 60 s)."""
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s"
 
 
 def _open_store(path: Path) -> None:
