@@ -204,10 +204,16 @@ def test_training_on_from_a_points_own_weights_is_read_against_that_point(tmp_pa
     retrain("lower", lr=0.002, max_epochs=4, init="reports/variants/base/models/agnn.pt")
     variant(tmp_path, "elsewhere", 0.30, 250_000, 2_096, epochs=4)  # from other weights: no pair
     retrain("elsewhere", lr=0.002, max_epochs=4, init="original")
+    variant(tmp_path, "copied", 0.40, 250_000, 2_096, epochs=4)  # it ran from a copy of base's weights, since gone
+    retrain("copied", lr=0.002, max_epochs=4, init="/tmp/gone.pt")
+    record = json.loads((tmp_path / "copied" / "training.json").read_text())
+    record["init"] = {"as_run": "/tmp/gone.pt", "same_weights_as": "reports/variants/base/models/agnn.pt"}
+    (tmp_path / "copied" / "training.json").write_text(json.dumps(record))
     (tmp_path / "s").mkdir()
     summaries(tmp_path / "s")
     lines = [ln for ln in comparisons(study_points(tmp_path), references(tmp_path / "s")) if "on from its own" in ln]
-    assert lines == ["Training `base` on from its own weights (`lr` 0.01 → 0.002, `max_epochs` 20 → 4; `lower`, "
+    assert len(lines) == 2 and "; `copied`, 800,000 more" in lines[0] and "mean success 0.400" in lines[0]
+    assert lines[1:] == ["Training `base` on from its own weights (`lr` 0.01 → 0.002, `max_epochs` 20 → 4; `lower`, "
                      "800,000 more sample passes, 4.00 M in all) lowers the best snapshot validation loss from "
                      "0.1944 to 0.1594 and gives mean success 0.415 (3+ rows 0.315) against 0.426 (0.326): "
                      "within seed noise: the lower loss does not drive better."]  # fmt: skip

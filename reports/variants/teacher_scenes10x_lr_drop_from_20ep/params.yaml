@@ -140,7 +140,7 @@ train:            # imitation training, one run per architecture (train@{arch})
   augment: false      # deviation, off: random rigid motion of every training scene
   teacher: expert     # expert (the labels) | original (the distillation test: the released checkpoint's controls)
   snapshot_every: 2   # keep every k-th epoch's weights in snapshots/ (the curve stage evaluates them); 0: none
-  init: reports/variants/teacher_scenes10x_paper_schedule_20ep/models/agnn.pt          # fine-tuning: start from these weights (original | a checkpoint of the same model); null: from scratch
+  init: /tmp/ft_start_ep16.pt          # fine-tuning: start from these weights (original | a checkpoint of the same model); null: from scratch
 
 architectures:    # per-architecture overrides of `model`, e.g. gain: {hidden: 64}; each retrains only its own
                   # {} everywhere: the paper's models as published; the edge-geometry variant (a deviation)

@@ -18,7 +18,6 @@ from multinav.reporting.gap_points import (
     row_references,
     teacher_driven,
 )
-from multinav.reporting.variants import VARIANTS
 
 SEED_SD = 0.017
 """Two seeds of the committed A-GNN differ by this much in mean success (the sweep of train.seed):
@@ -74,8 +73,8 @@ def schedule_findings(points: list[Point]) -> list[str]:
 
 
 def continued_from(b: Point, a: Point) -> bool:
-    """Whether ``b`` started from ``a``'s shipped weights (``train.init`` names them) on the same labels."""
-    return b.start == f"{VARIANTS}/{a.name}/models/agnn.pt" and (a.labels, a.scenes) == (b.labels, b.scenes)
+    """Whether ``b`` started from ``a``'s shipped weights (``models/agnn.pt`` of ``a``'s folder) on the same labels."""
+    return b.start.endswith(f"/{a.name}/models/agnn.pt") and (a.labels, a.scenes) == (b.labels, b.scenes)
 
 
 def continuation_findings(points: list[Point]) -> list[str]:

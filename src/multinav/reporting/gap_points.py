@@ -136,6 +136,13 @@ def row_success(path: Path) -> tuple[tuple[str, float], ...]:
     return tuple((k, row["success_to_goal"]) for k, row in json.loads(path.read_text()).items())
 
 
+def starting_weights(params: dict, budget: dict) -> str:
+    """Where a point's training started: "scratch", or its ``train.init``; where the training record
+    names committed weights equal to those it ran from (``init.same_weights_as``: the run read a copy
+    since gone), those."""
+    return (budget.get("init") or {}).get("same_weights_as") or params["train"].get("init") or "scratch"
+
+
 def study_points(variants_dir: Path) -> list[Point]:
     """Every committed variant of the paper's A-GNN as published, by sample passes. A variant with
     a training record (``training.json``, ``multinav variant --models --labels``) gives its samples,
@@ -156,7 +163,7 @@ def study_points(variants_dir: Path) -> list[Point]:
             keep_every=params["label"].get("keep_every", 1),
             sample_passes=run.get("sample_passes"), epochs=run.get("epochs"), seconds=run.get("seconds"),
             success=summary["success"], success_3plus=summary["success_3plus"],
-            collisions_per_m=summary["collisions_per_m"], start=params["train"].get("init") or "scratch",
+            collisions_per_m=summary["collisions_per_m"], start=starting_weights(params, budget),
             per_row=(params["evaluate"].get("scenarios_per_combination")
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),

@@ -217,6 +217,10 @@ def variant_readme(folder: Path, baseline: dict | None = None) -> str:
             lines.append(f"- `{arch}`: {run['epochs']} epochs (best {run['best_epoch']}, validation loss "
                          f"{run['best_val_loss']:.4f}){passes}{wall}.")
         lines.append("")
+        copy = budget.get("init", {})
+        if copy.get("same_weights_as"):
+            lines += [f"It started from `{copy['as_run']}`, a copy of `{copy['same_weights_as']}` (the same "
+                      "weights) since gone: to rerun it, set `train.init` to the latter.", ""]
     held = [f"`{p.relative_to(folder)}`" for p in sorted(folder.rglob("*"))
             if p.is_file() and p.name != "README.md"]  # fmt: skip
     lines += ["Files: " + ", ".join(held) + ".", ""]
