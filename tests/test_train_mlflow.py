@@ -256,6 +256,14 @@ def test_dvc_experiments_temp_and_queued_land_in_the_repository_store(tmp_path):
     assert all(r.data.tags["dvc_baseline"] == r.data.tags["git_commit"] == head for r in runs)
 
 
+class NoRun:
+    """An MLflow stand-in with no active run."""
+
+    @staticmethod
+    def active_run():
+        return None
+
+
 def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
     # An exit raised inside a SQLite write left the database locked and the run RUNNING.
     from multinav.tracking import in_write, tracked_run_status
@@ -265,11 +273,6 @@ def test_a_sigterm_during_a_store_write_waits_until_the_write_is_done():
                  "def write(log):\n    os.kill(os.getpid(), signal.SIGTERM)\n    time.sleep(0.2)\n"
                  "    log.append('written')\n    return sys._getframe()\n",
                  "/venv/site-packages/sqlalchemy/orm/fake.py", "exec"), store)  # fmt: skip
-
-    class NoRun:
-        @staticmethod
-        def active_run():
-            return None
 
     log = []
     with pytest.raises(SystemExit) as stopped:
@@ -296,11 +299,6 @@ def test_a_sigterm_during_a_checkpoint_write_exits_after_a_whole_checkpoint():
             if not self.tell():
                 os.kill(os.getpid(), signal.SIGTERM)
             return super().write(data)
-
-    class NoRun:
-        @staticmethod
-        def active_run():
-            return None
 
     weights = {"w": torch.arange(100_000, dtype=torch.float32)}
     f = KilledWhileWriting()

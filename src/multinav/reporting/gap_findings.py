@@ -47,6 +47,13 @@ def _passes(point: Point) -> str:
     return f"at least {count(point.curve[-1].sample_passes)} (its last snapshot)"
 
 
+def _schedule_change(a: Point, b: Point) -> str:
+    """The schedule keys in which ``b`` differs from ``a``, as "`key` old → new", in key order."""
+    ours, theirs = dict(a.schedule), dict(b.schedule)
+    return ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in sorted(set(ours) | set(theirs))
+                     if ours.get(k) != theirs.get(k))  # fmt: skip
+
+
 def schedule_findings(points: list[Point]) -> list[str]:
     """Pairs on the same labels, scenes and kept states from the same start that differ only in
     the training schedule: what the other schedule gives, with the keys that differ. A point
@@ -60,9 +67,7 @@ def schedule_findings(points: list[Point]) -> list[str]:
                 continue  # fmt: skip
             if _passes_at_least(b) < _passes_at_least(a):
                 a, b = b, a
-            ours, theirs = dict(a.schedule), dict(b.schedule)
-            keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in sorted(set(ours) | set(theirs))
-                             if ours.get(k) != theirs.get(k))  # fmt: skip
+            keys = _schedule_change(a, b)
             delta = b.success - a.success
             verdict = _verdict(delta, "within seed noise: the schedule does not separate here")
             found.append(f"On the same {count(a.scenes)} scenes and labels ({a.labels}), the schedule of `{b.name}` "
@@ -86,9 +91,7 @@ def continuation_findings(points: list[Point]) -> list[str]:
         for b in points:
             if not continued_from(b, a):
                 continue
-            ours, theirs = dict(a.schedule), dict(b.schedule)
-            keys = ", ".join(f"`{k}` {ours.get(k)} → {theirs.get(k)}" for k in ("lr", "max_epochs")
-                             if ours.get(k) != theirs.get(k))  # fmt: skip
+            keys = _schedule_change(a, b)
             losses = [min((s.val_loss for s in p.curve if s.val_loss is not None), default=None) for p in (a, b)]
             loss = (f" lowers the best snapshot validation loss from {losses[0]:.4f} to {losses[1]:.4f} and"
                     if None not in losses else "")
