@@ -153,8 +153,9 @@ def test_multinav_repro_runs_the_trainings_side_by_side_and_leaves_the_pipeline_
 
     out = sh(sys.executable, "-m", "multinav", "repro", "--jobs", "2")
     assert "[train@gain] done: gain" in out and "[train@agnn] done: agnn" in out  # each lane's lines, named
-    assert re.search(r"multinav repro: 5 stages in 2 lanes, 0 min \d\d s, CPU 0 min \d\d s; the slowest, wall "
-                     r"\(CPU\): \S+ 0 min 0[2-9] s \(0 min \d\d s\), ", out), out
+    t = r"\d+ min \d\d s"  # a time; how long depends on the machine's load
+    assert re.search(rf"multinav repro: 5 stages in 2 lanes, {t}, CPU {t}; the slowest, wall \(CPU\): \S+ {t} "
+                     rf"\({t}\), .*; CPU by stage: train {t}, ", out), out
     spans = {p.name: tuple(map(float, p.read_text().split())) for p in (tmp_path / "times").iterdir()}
     assert set(spans) == {"label", "agnn", "gain", "mlp", "report"}
     (a0, a1), (g0, g1) = spans["agnn"], spans["gain"]
@@ -189,3 +190,10 @@ def test_a_stage_time_rounds_to_the_second_before_it_splits_into_minutes():
 
     assert [_minutes(t) for t in (239.6, 59.4, 0.0, 3725.5)] == ["4 min 00 s", "0 min 59 s", "0 min 00 s",
                                                                  "62 min 06 s"]  # fmt: skip
+
+
+def test_the_cpu_of_a_stage_sums_its_items_and_the_costliest_stage_comes_first():
+    from multinav.runs import cpu_by_stage
+
+    cpu = {"label": 395.0, "train@gain": 268.0, "train@mlp": 44.0, "scale@agnn": 30.0, "scale_reference@original": 55.0}
+    assert cpu_by_stage(cpu) == [("label", 395.0), ("train", 312.0), ("scale_reference", 55.0), ("scale", 30.0)]

@@ -240,7 +240,8 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
     print(f"multinav repro: {len(statuses)} stages in {jobs} lanes, {_minutes(time.perf_counter() - started)}, "
           f"CPU {_minutes(sum(cpu.values()))}; the slowest, wall (CPU): "
           + ", ".join(f"{s} {_minutes(seconds[s])} ({_minutes(cpu[s])})"
-                      for s in sorted(seconds, key=seconds.get, reverse=True)[:10]))  # fmt: skip
+                      for s in sorted(seconds, key=seconds.get, reverse=True)[:10])
+          + "; CPU by stage: " + ", ".join(f"{name} {_minutes(t)}" for name, t in cpu_by_stage(cpu)))  # fmt: skip
     failed = [stage for stage, code in statuses.items() if code]
     if failed:
         print(f"failed: {', '.join(failed)} (their output above); nothing downstream of them ran", file=sys.stderr)
@@ -252,6 +253,16 @@ def repro(path: str | Path = ".", jobs: int | None = None, commit_run: bool = Fa
         if _git(path, "status", "--porcelain", "--untracked-files=no"):
             commit(path, f"multinav repro: the run of profile {path.name}")
     return 0
+
+
+def cpu_by_stage(cpu: dict[str, float]) -> list[tuple[str, float]]:
+    """CPU seconds summed over the items of each stage (``train@gain`` counts under ``train``),
+    the most first: where a profile's time goes, beyond its few slowest items."""
+    total: dict[str, float] = {}
+    for item, seconds in cpu.items():
+        name = item.split("@")[0]
+        total[name] = total.get(name, 0.0) + seconds
+    return sorted(total.items(), key=lambda pair: pair[1], reverse=True)
 
 
 def _minutes(seconds: float) -> str:
