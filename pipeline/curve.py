@@ -10,8 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from multinav.data.scenario_sets import read_scenarios
-from multinav.evaluation.snapshots import evaluate_snapshots, log_curve
+from multinav.files import METRIC_DIGITS, write_json
 from multinav.params import TRAINABLE_ARCHITECTURES, load_stage_params
 
 
@@ -27,6 +26,13 @@ def main() -> None:
     params = load_stage_params(args.params, "curve")
     if not args.scenarios.exists():
         parser.error(f"{args.scenarios} does not exist; run `dvc repro sample` first")
+    if not any((args.models / "snapshots").glob("epoch_*.pt")):  # train.snapshot_every 0: before torch loads
+        write_json(args.out, {}, METRIC_DIGITS)
+        print(f"curve@{args.arch}: no snapshots in {args.models} (train.snapshot_every) -> {args.out}")
+        return
+    from multinav.data.scenario_sets import read_scenarios
+    from multinav.evaluation.snapshots import evaluate_snapshots, log_curve
+
     points = evaluate_snapshots(args.arch, args.models, params.evaluate, params.world, read_scenarios(args.scenarios),
                                 args.out)  # fmt: skip
     print(f"curve@{args.arch}: {len(points)} snapshots -> {args.out}")

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -71,9 +72,11 @@ def test_the_curve_stage_evaluates_each_snapshot_once(trained, tmp_path):
     params = parse_params(trained)
     from multinav.data.scenario_sets import read_scenarios
 
-    direct = headline({r.key: r.summary for r in evaluate_controller(
-        "agnn", snapshot, params.evaluate, params.world, read_scenarios(tmp_path / "test.parquet"))})  # fmt: skip
-    assert entry["success"] == pytest.approx(direct["success"], abs=1e-6)
+    rows = {r.key: r.summary for r in evaluate_controller(
+        "agnn", snapshot, params.evaluate, params.world, read_scenarios(tmp_path / "test.parquet"))}  # fmt: skip
+    assert entry["success"] == pytest.approx(headline(rows)["success"], abs=1e-6)
+    assert entry["row_success"] == pytest.approx({k: row["success_to_goal"] for k, row in rows.items()}, abs=1e-6)
+    assert set(entry["row_success"]) == {"v1_o1", "v2_o0"}
     assert entry["epoch"] == 2 and entry["sample_passes"] == 2 * entry["samples_train"]
     before = (tmp_path / "curve.json").read_bytes()
     again = curve(tmp_path)
@@ -82,3 +85,17 @@ def test_the_curve_stage_evaluates_each_snapshot_once(trained, tmp_path):
     client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     runs = client.search_runs([client.get_experiment_by_name("evaluate").experiment_id], "tags.stage = 'curve'")
     assert runs and [m.step for m in client.get_metric_history(runs[0].info.run_id, "curve/success")] == [2]
+
+
+def test_a_training_without_snapshots_gets_an_empty_curve_without_loading_torch(tmp_path):
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(default_params_raw(tmp_path)))
+    (tmp_path / "test.parquet").write_bytes(b"")  # never read: there is nothing to evaluate
+    (tmp_path / "models" / "agnn").mkdir(parents=True)
+    (tmp_path / "curve.json").write_text('{"epoch_0002": {}}\n')  # a snapshot since removed
+    done = subprocess.run(
+        [sys.executable, "-X", "importtime", str(REPO / "pipeline" / "curve.py"), "--arch", "agnn", "--params",
+         "params.yaml", "--scenarios", "test.parquet", "--models", "models/agnn", "--out", "curve.json"],
+        cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO / "src")})  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "no snapshots in models/agnn" in done.stdout and (tmp_path / "curve.json").read_text() == "{}\n"
+    assert not re.search(r"\| torch$", done.stderr, re.MULTILINE)  # -X importtime: a line per module imported

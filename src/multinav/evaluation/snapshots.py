@@ -3,7 +3,7 @@
 The ``curve@{arch}`` stage runs each ``data/models/{arch}/snapshots/epoch_{e}.pt`` on the test
 scenarios that the ``evaluate`` block selects and writes, per snapshot, its epoch, training
 losses, sample passes (epochs x training samples) and the headline metrics
-(:func:`~multinav.evaluation.metrics.headline`). The file is rewritten after every snapshot and
+(:func:`~multinav.evaluation.metrics.headline`) and each row's success. The file is rewritten after every snapshot and
 kept across runs (``persist``): a snapshot whose weights (sha256) and evaluation settings match
 its entry is not evaluated again, so a training that goes on adds only its new points.
 """
@@ -45,14 +45,15 @@ def evaluate_snapshots(
     for path in snapshots:
         digest = sha256(path)
         entry = result.get(path.stem)
-        if entry and entry.get("sha256") == digest and entry.get("settings") == settings:
+        if entry and entry.get("sha256") == digest and entry.get("settings") == settings and "row_success" in entry:
             continue
         extra = load_checkpoint(path)[1]["extra"]
         summaries = {r.key: r.summary for r in evaluate_controller(arch, path, evaluate, world, rows)}
         result[path.stem] = {
             "epoch": extra["epoch"], "train_loss": extra["train_loss"], "val_loss": extra["val_loss"],
             "samples_train": extra["samples_train"], "sample_passes": extra["epoch"] * extra["samples_train"],
-            **headline(summaries), "sha256": digest, "settings": settings}  # fmt: skip
+            **headline(summaries), "row_success": {key: row["success_to_goal"] for key, row in summaries.items()},
+            "sha256": digest, "settings": settings}  # fmt: skip
         log(f"{arch} {path.stem}: success {result[path.stem]['success']:.3f}, val loss {extra['val_loss']:.4f}")
         write_json(out, dict(sorted(result.items())), METRIC_DIGITS)  # after each: a kill loses one snapshot
     write_json(out, dict(sorted(result.items())), METRIC_DIGITS)
