@@ -400,3 +400,29 @@ def test_the_claim_counts_the_three_plus_rows_where_a_point_beats_every_baseline
     assert ahead_of_baselines(point, baseline_success(tmp_path)) == (1, 3)
     assert ahead_of_baselines((), baseline_success(tmp_path)) is None
     assert ahead_of_baselines(point, baseline_success(tmp_path / "none")) is None
+
+
+def test_a_point_on_more_combinations_is_read_at_equal_passes_over_the_samples_of_the_shared_ones(tmp_path):
+    from dataclasses import replace
+
+    from multinav.reporting.gap_findings import partial_findings
+    from multinav.reporting.gap_points import Snapshot
+
+    variant(tmp_path, "base", 0.5, 300_000, 2_500)
+    (p,) = study_points(tmp_path)
+    v1 = ("v1_o0", "v1_o1")
+    alone = replace(p, name="alone", rows=v1, trained_on=v1, trajectories=(1000, 1500),
+                    curve=tuple(Snapshot(e, e * 1_000_000, None, s, None) for e, s in [(10, .6), (20, .7), (40, .9)]))
+    # a quarter of its samples from v1_o0 and v1_o1: 4 M passes in all are 1 M over theirs
+    mixed = replace(p, name="mixed", trained_on=(*v1, "v2_o0"), trajectories=(1000, 1500, 7500),
+                    curve=tuple(Snapshot(e, e * 4_000_000, None, 0.4, None, (("v1_o0", a), ("v1_o1", b), ("v2_o0", 0)))
+                                for e, a, b in [(10, 0.70, 0.50), (20, 0.80, 0.60), (80, 1.0, 0.80)]))  # fmt: skip
+    (line,) = partial_findings([alone, mixed], tmp_path / "none")
+    # 40 M and 80 M passes are 10 M and 20 M over v1's samples; 320 M is 80 M, no snapshot of `alone` within a quarter
+    assert ("(`mixed` draws 25.0% of its samples from them), `mixed` reaches 0.600 against 0.600 at 10.00 M / 10.00 M; "
+            "0.700 against 0.700 at 20.00 M / 20.00 M for `alone`: within seed noise") in line  # fmt: skip
+    worse = replace(mixed, curve=mixed.curve[:2] + (replace(mixed.curve[1], epoch=40, sample_passes=160_000_000),))
+    assert "0.700 against 0.900 at 40.00 M / 40.00 M for `alone`: a change of -0.200: at equal passes over these " \
+           "samples, training on the others as well costs success here" in partial_findings([alone, worse], tmp_path)[0]
+    unmixed = replace(mixed, curve=tuple(replace(s, row_success=()) for s in mixed.curve))
+    assert "At equal sample passes" not in partial_findings([alone, unmixed], tmp_path / "none")[0]

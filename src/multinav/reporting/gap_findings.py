@@ -297,6 +297,7 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
             low, high = min(others, key=others.get), max(others, key=others.get)
             line += (f" The points trained on every combination reach {others[low]:.3f} (`{low}`) to "
                      f"{others[high]:.3f} (`{high}`) there.")  # fmt: skip
+        line += "".join(_at_equal_passes_on(p, q) for q in points if not q.partial)
         if len(p.curve) >= 2:
             line += _along(p)
         if "original" in refs:
@@ -310,6 +311,35 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
                          + _projected(p, refs["original"]))  # fmt: skip
         found.append(line)
     return found
+
+
+def _at_equal_passes_on(p: Point, q: Point) -> str:
+    """``q``, trained on ``p``'s combinations and others, against ``p`` on ``p``'s rows at equal
+    sample passes over the samples of ``p``'s combinations (``q``'s passes times their share of its
+    samples): each of ``q``'s snapshots beside ``p``'s nearest, within a quarter, and whether the
+    other combinations cost success beyond those passes (the last pair). Empty where ``q``'s
+    snapshots kept no per-row success or it did not train on all of ``p``'s combinations."""
+    share = q.share_from(p.trained_on)
+    if share is None or share == 1 or not p.curve:
+        return ""
+    pairs = []
+    for s in q.curve:
+        on = s.success_on(p.rows)
+        passes = s.sample_passes * share
+        near = min(p.curve, key=lambda r: abs(math.log(r.sample_passes / passes)))
+        if on is not None and abs(math.log(near.sample_passes / passes)) <= math.log(1.25):
+            pairs.append((on, passes, near))
+    if not pairs:
+        return ""
+    on, _, near = pairs[-1]
+    verdict = _verdict(on - near.success, "within seed noise: the other combinations cost nothing beyond the "
+                       "passes they take from these: what it lacks on these rows is passes over their samples")
+    if on - near.success <= -SEED_SD:
+        verdict += ": at equal passes over these samples, training on the others as well costs success here"
+    return (f" At equal sample passes over the samples of these combinations (`{q.name}` draws {share:.1%} of its "
+            f"samples from them), `{q.name}` reaches "
+            + "; ".join(f"{o:.3f} against {n.success:.3f} at {count(x)} / {count(n.sample_passes)}"
+                        for o, x, n in pairs) + f" for `{p.name}`: {verdict}.")  # fmt: skip
 
 
 def equal_budget_volume_findings(points: list[Point]) -> list[str]:

@@ -28,6 +28,12 @@ class Snapshot:
     val_loss: float | None
     success: float
     success_3plus: float | None
+    row_success: tuple[tuple[str, float], ...] = ()
+    """``success_to_goal`` per evaluated combination, where the curve stage kept it."""
+
+    def success_on(self, rows: tuple[str, ...]) -> float | None:
+        """Its mean success over ``rows``; None unless it holds every one of them."""
+        return mean_over(dict(self.row_success), rows)
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,8 @@ class Point:
     """The test combinations evaluated (``evaluate.combinations``; empty: every one of the test set)."""
     trained_on: tuple[str, ...] = ()
     """The training combinations (``sample.train``)."""
+    trajectories: tuple[int, ...] = ()
+    """Expert runs per combination of ``trained_on``, in its order (``sample.train``)."""
     row_success: tuple[tuple[str, float], ...] = ()
     """``success_to_goal`` per evaluated combination (its ``metrics/agnn.json``, where kept)."""
     passes_to_best: int | None = None
@@ -65,6 +73,14 @@ class Point:
     def success_on(self, rows: tuple[str, ...]) -> float | None:
         """Its mean success over ``rows``; None unless it was evaluated on every one of them."""
         return mean_over(dict(self.row_success), rows)
+
+    def share_from(self, combinations: tuple[str, ...]) -> float | None:
+        """The share of its training samples drawn from ``combinations`` (every run has the same
+        steps); None unless it trained on every one of them."""
+        mix = dict(zip(self.trained_on, self.trajectories, strict=True))
+        if not mix or not set(combinations) <= set(mix):
+            return None
+        return sum(mix[c] for c in combinations) / sum(mix.values())
 
     @property
     def partial(self) -> bool:
@@ -113,7 +129,8 @@ def budget_curve(folder: Path) -> tuple[Snapshot, ...]:
         return ()
     entries = json.loads(path.read_text()).values()
     return tuple(sorted((Snapshot(epoch=e["epoch"], sample_passes=e["sample_passes"], val_loss=e.get("val_loss"),
-                                  success=e["success"], success_3plus=e.get("success_3plus"))
+                                  success=e["success"], success_3plus=e.get("success_3plus"),
+                                  row_success=tuple(e.get("row_success", {}).items()))
                          for e in entries), key=lambda s: s.epoch))  # fmt: skip
 
 
@@ -168,6 +185,7 @@ def study_points(variants_dir: Path) -> list[Point]:
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),
             rows=evaluated_rows(params), trained_on=tuple(params["sample"]["train"]),
+            trajectories=tuple(params["sample"]["train"].values()),
             row_success=row_success(folder / "metrics" / "agnn.json"), batchnorm=labels.get("batchnorm"),
             passes_to_best=run.get("samples_train", 0) * run.get("best_epoch", 0) or None,
         ))  # fmt: skip
