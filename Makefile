@@ -16,7 +16,8 @@ unexport PYTHONDONTWRITEBYTECODE
 $(BIN)/.installed: pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -c requirements.lock -e '.[dev]'
+	# --no-compile: a module gets its bytecode when first imported, not every module of every package
+	$(BIN)/pip install -q --no-compile -c requirements.lock -e '.[dev]'
 	touch $@
 
 env: $(BIN)/.installed

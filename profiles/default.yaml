@@ -5,16 +5,16 @@
 sample:
   train:         # mostly single vehicles, whose runs are cheap: every model learns to reach a goal
     v1_o0: 80    # 40 left two of the six models below 0.8 alone without obstacles at any schedule tried
-    v1_o1: 24
-    v1_o2: 16
-    v1_o3: 8
-    v1_o4: 8
-    v2_o0: 4
-    v2_o1: 2
-    v2_o2: 2
-    v2_o3: 2
-    v2_o4: 2
-    v3_o0: 2
+    v1_o1: 16
+    v1_o2: 10
+    v1_o3: 6
+    v1_o4: 6
+    v2_o0: 2     # a 2-vehicle run costs 5-7x a single vehicle's, a 3-vehicle run 15x
+    v2_o1: 1
+    v2_o2: 1
+    v2_o3: 1
+    v2_o4: 1
+    v3_o0: 1
   test:
     v1_o0: 10
     v1_o1: 10
@@ -56,11 +56,11 @@ evaluate:
   scenarios_per_combination: null
 
 runtime:
-  scenarios_per_combination: 2
+  scenarios_per_combination: 1
   steps: 10
 
 scale:
-  scenarios_per_combination: 2
+  scenarios_per_combination: 1
 
 report:
   shift_scenarios: 2
