@@ -11,6 +11,7 @@ from pathlib import Path
 import yaml
 
 from multinav.params import combination_grid
+from multinav.world.combinations import combination_key
 
 BASELINES = ("gain", "transformer", "edgeconv", "mlp")
 RELEASED_SAMPLE_PASSES = 66_056 * 4_096
@@ -174,7 +175,8 @@ def study_points(variants_dir: Path) -> list[Point]:
         budget = json.loads(record.read_text()) if record.is_file() else {}
         run, labels = budget.get("architectures", {}).get("agnn", {}), budget.get("labels", {})
         summary = json.loads(summary_file.read_text())
-        scenes = labels.get("trajectories") or sum(c["scenarios"] for c in combination_grid(params["sample"]["train"]))
+        grid = combination_grid(params["sample"]["train"])  # a {v1_o0: count} map, or the list older params hold
+        scenes = labels.get("trajectories") or sum(c["scenarios"] for c in grid)
         points.append(Point(
             name=folder.name, labels=label_source(params), samples=labels.get("samples"), scenes=scenes,
             keep_every=params["label"].get("keep_every", 1),
@@ -184,8 +186,8 @@ def study_points(variants_dir: Path) -> list[Point]:
             per_row=(params["evaluate"].get("scenarios_per_combination")
                      or min(c["scenarios"] for c in combination_grid(params["sample"]["test"]))),
             schedule=schedule_of(params["train"]), curve=budget_curve(folder),
-            rows=evaluated_rows(params), trained_on=tuple(params["sample"]["train"]),
-            trajectories=tuple(params["sample"]["train"].values()),
+            rows=evaluated_rows(params), trained_on=tuple(combination_key(c["vehicles"], c["obstacles"]) for c in grid),
+            trajectories=tuple(c["scenarios"] for c in grid),
             row_success=row_success(folder / "metrics" / "agnn.json"), batchnorm=labels.get("batchnorm"),
             passes_to_best=run.get("samples_train", 0) * run.get("best_epoch", 0) or None,
         ))  # fmt: skip
