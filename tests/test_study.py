@@ -426,3 +426,14 @@ def test_a_point_on_more_combinations_is_read_at_equal_passes_over_the_samples_o
            "samples, training on the others as well costs success here" in partial_findings([alone, worse], tmp_path)[0]
     unmixed = replace(mixed, curve=tuple(replace(s, row_success=()) for s in mixed.curve))
     assert "At equal sample passes" not in partial_findings([alone, unmixed], tmp_path / "none")[0]
+
+
+def test_a_points_training_mix_reads_the_older_list_form_of_the_grid_too(tmp_path):
+    variant(tmp_path, "listed", 0.4, 250_000, 2_000)
+    raw = yaml.safe_load((tmp_path / "listed" / "params.yaml").read_text())
+    raw["sample"]["train"] = [{"vehicles": 1, "obstacles": 0, "scenarios": 30}, {"vehicles": 2, "obstacles": 1,
+                                                                                  "scenarios": 10}]  # fmt: skip
+    (tmp_path / "listed" / "params.yaml").write_text(yaml.safe_dump(raw))
+    (point,) = study_points(tmp_path)
+    assert (point.trained_on, point.trajectories) == (("v1_o0", "v2_o1"), (30, 10))
+    assert point.share_from(("v1_o0",)) == 0.75 and point.share_from(("v3_o0",)) is None
