@@ -489,3 +489,4 @@ metrics:   # committed variants (multinav variant), beside the main run in `dvc 
   - reports/variants/teacher_v1_scenes10x_paper_schedule_36ep/summary
   - reports/variants/teacher_scenes10x_paper_schedule_20ep/summary
   - reports/variants/teacher_scenes10x_lr_drop_from_20ep/summary
+  - reports/variants/teacher_scenes10x_paper_schedule_28ep/summary
