@@ -424,6 +424,8 @@ def test_a_point_on_more_combinations_is_read_at_equal_passes_over_the_samples_o
     worse = replace(mixed, curve=mixed.curve[:2] + (replace(mixed.curve[1], epoch=40, sample_passes=160_000_000),))
     assert "0.700 against 0.900 at 40.00 M / 40.00 M for `alone`: a change of -0.200: at equal passes over these " \
            "samples, training on the others as well costs success here" in partial_findings([alone, worse], tmp_path)[0]
+    other_scenes = replace(mixed, trajectories=(300, 450, 2250))  # the same share, from 30 % of the scenes
+    assert "At equal sample passes" not in partial_findings([alone, other_scenes], tmp_path / "none")[0]
     unmixed = replace(mixed, curve=tuple(replace(s, row_success=()) for s in mixed.curve))
     assert "At equal sample passes" not in partial_findings([alone, unmixed], tmp_path / "none")[0]
 

@@ -318,9 +318,13 @@ def _at_equal_passes_on(p: Point, q: Point) -> str:
     sample passes over the samples of ``p``'s combinations (``q``'s passes times their share of its
     samples): each of ``q``'s snapshots beside ``p``'s nearest, within a quarter, and whether the
     other combinations cost success beyond those passes (the last pair). Empty where ``q``'s
-    snapshots kept no per-row success or it did not train on all of ``p``'s combinations."""
+    snapshots kept no per-row success or it did not train on all of ``p``'s combinations, from as
+    many scenes of them (within 1 %: otherwise scenes, not the other combinations, could tell them apart)."""
     share = q.share_from(p.trained_on)
     if share is None or share == 1 or not p.curve:
+        return ""
+    theirs = dict(zip(q.trained_on, q.trajectories, strict=True))
+    if abs(sum(theirs[c] for c in p.trained_on) - sum(p.trajectories)) > 0.01 * sum(p.trajectories):
         return ""
     pairs = []
     for s in q.curve:
