@@ -5,10 +5,10 @@
 sample:
   train:         # mostly single vehicles, whose runs are cheap: every model learns to reach a goal
     v1_o0: 80    # 40 left two of the six models below 0.8 alone without obstacles at any schedule tried
-    v1_o1: 16
-    v1_o2: 10
-    v1_o3: 6
-    v1_o4: 6
+    v1_o1: 24    # 16, 10, 6, 6 left no U-Net at 0.3 alone without obstacles, stopped early at epoch 41
+    v1_o2: 16
+    v1_o3: 8
+    v1_o4: 8
     v2_o0: 2     # a 2-vehicle run costs 5-7x a single vehicle's, a 3-vehicle run 15x
     v2_o1: 1
     v2_o2: 1
@@ -47,10 +47,10 @@ label:
   trajectories_per_shard: 16
 
 train:           # batch 128 steps 1.5x the samples per second of 64; patience 4 lets the learning rate drop
-  max_epochs: 50 # within 50 epochs (GAIN's first drop lifts it), where 5 left it at 1e-2 at epoch 45
+  max_epochs: 60 # within the budget (GAIN's first drop lifts it), where 5 left it at 1e-2 at epoch 45
   batch_size: 128
   lr_patience: 4
-  early_stop: 12
+  early_stop: 15
 
 evaluate:
   scenarios_per_combination: null
