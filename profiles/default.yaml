@@ -5,11 +5,11 @@
 sample:
   train:         # mostly single vehicles, whose runs are cheap: every model learns to reach a goal
     v1_o0: 80    # 40 left two of the six models below 0.8 alone without obstacles at any schedule tried
-    v1_o1: 24    # 16, 10, 6, 6 left no U-Net at 0.3 alone without obstacles, stopped early at epoch 41
+    v1_o1: 24    # 16, 10, 6, 6 (at 50 epochs, early stop 12) left no U-Net at 0.3 alone without obstacles
     v1_o2: 16
     v1_o3: 8
     v1_o4: 8
-    v2_o0: 2     # a 2-vehicle run costs 5-7x a single vehicle's, a 3-vehicle run 15x
+    v2_o0: 2     # a 2-vehicle step costs about 5x a single vehicle's, a 3-vehicle step 13x
     v2_o1: 1
     v2_o2: 1
     v2_o3: 1
