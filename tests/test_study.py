@@ -420,10 +420,17 @@ def test_a_point_on_more_combinations_is_read_at_equal_passes_over_the_samples_o
     (line,) = partial_findings([alone, mixed], tmp_path / "none")
     # 40 M and 80 M passes are 10 M and 20 M over v1's samples; 320 M is 80 M, no snapshot of `alone` within a quarter
     assert ("(`mixed` draws 25.0% of its samples from them), `mixed` reaches 0.600 against 0.600 at 10.00 M / 10.00 M; "
-            "0.700 against 0.700 at 20.00 M / 20.00 M for `alone`: within seed noise") in line  # fmt: skip
+            "0.700 against 0.700 at 20.00 M / 20.00 M for `alone`: at the last pair, within seed noise") in line
+    assert "lagged" not in line
     worse = replace(mixed, curve=mixed.curve[:2] + (replace(mixed.curve[1], epoch=40, sample_passes=160_000_000),))
-    assert "0.700 against 0.900 at 40.00 M / 40.00 M for `alone`: a change of -0.200: at equal passes over these " \
-           "samples, training on the others as well costs success here" in partial_findings([alone, worse], tmp_path)[0]
+    assert "0.700 against 0.900 at 40.00 M / 40.00 M for `alone`: at the last pair, a change of -0.200: at equal " \
+           "passes over these samples, training on the others as well costs success here" \
+           in partial_findings([alone, worse], tmp_path)[0]
+    late = replace(mixed, curve=(replace(mixed.curve[0], row_success=(("v1_o0", 0.5), ("v1_o1", 0.5))),
+                                 *mixed.curve[1:]))  # 0.500 against 0.600 at the first pair, then level
+    assert "at the last pair, within seed noise: by then the other combinations cost nothing beyond the passes " \
+           "they take from these; before it, `mixed` lagged by up to 0.100" \
+           in partial_findings([alone, late], tmp_path)[0]
     other_scenes = replace(mixed, trajectories=(300, 450, 2250))  # the same share, from 30 % of the scenes
     assert "At equal sample passes" not in partial_findings([alone, other_scenes], tmp_path / "none")[0]
     unmixed = replace(mixed, curve=tuple(replace(s, row_success=()) for s in mixed.curve))

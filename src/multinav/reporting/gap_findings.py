@@ -336,10 +336,13 @@ def _at_equal_passes_on(p: Point, q: Point) -> str:
     if not pairs:
         return ""
     on, _, near = pairs[-1]
-    verdict = _verdict(on - near.success, "within seed noise: the other combinations cost nothing beyond the "
-                       "passes they take from these: what it lacks on these rows is passes over their samples")
+    verdict = "at the last pair, " + _verdict(on - near.success, "within seed noise: by then the other "
+                                              "combinations cost nothing beyond the passes they take from these")
     if on - near.success <= -SEED_SD:
         verdict += ": at equal passes over these samples, training on the others as well costs success here"
+    lag = max((n.success - o for o, _, n in pairs[:-1]), default=0.0)
+    if lag >= SEED_SD:
+        verdict += f"; before it, `{q.name}` lagged by up to {lag:.3f}"
     return (f" At equal sample passes over the samples of these combinations (`{q.name}` draws {share:.1%} of its "
             f"samples from them), `{q.name}` reaches "
             + "; ".join(f"{o:.3f} against {n.success:.3f} at {count(x)} / {count(n.sample_passes)}"
