@@ -313,6 +313,12 @@ def partial_findings(points: list[Point], metrics_dir) -> list[str]:
     return found
 
 
+def _nearest(curve: tuple[Snapshot, ...], passes: float) -> Snapshot | None:
+    """The snapshot of ``curve`` nearest ``passes`` sample passes (in ratio), if within a quarter of them."""
+    near = min(curve, key=lambda r: abs(math.log(r.sample_passes / passes)))
+    return near if abs(math.log(near.sample_passes / passes)) <= math.log(1.25) else None
+
+
 def _at_equal_passes_on(p: Point, q: Point) -> str:
     """``q``, trained on ``p``'s combinations and others, against ``p`` on ``p``'s rows at equal
     sample passes over the samples of ``p``'s combinations (``q``'s passes times their share of its
@@ -323,15 +329,13 @@ def _at_equal_passes_on(p: Point, q: Point) -> str:
     share = q.share_from(p.trained_on)
     if share is None or share == 1 or not p.curve:
         return ""
-    theirs = dict(zip(q.trained_on, q.trajectories, strict=True))
-    if abs(sum(theirs[c] for c in p.trained_on) - sum(p.trajectories)) > 0.01 * sum(p.trajectories):
+    if abs(q.runs_on(p.trained_on) - sum(p.trajectories)) > 0.01 * sum(p.trajectories):
         return ""
     pairs = []
     for s in q.curve:
-        on = s.success_on(p.rows)
-        passes = s.sample_passes * share
-        near = min(p.curve, key=lambda r: abs(math.log(r.sample_passes / passes)))
-        if on is not None and abs(math.log(near.sample_passes / passes)) <= math.log(1.25):
+        on, passes = s.success_on(p.rows), s.sample_passes * share
+        near = _nearest(p.curve, passes)
+        if on is not None and near is not None:
             pairs.append((on, passes, near))
     if not pairs:
         return ""
@@ -362,8 +366,7 @@ def equal_budget_volume_findings(points: list[Point]) -> list[str]:
                 continue
             pairs = []
             for s in b.curve:
-                near = min(a.curve, key=lambda r: abs(math.log(r.sample_passes / s.sample_passes)))
-                if abs(math.log(near.sample_passes / s.sample_passes)) <= math.log(1.25):
+                if (near := _nearest(a.curve, s.sample_passes)) is not None:
                     pairs.append(f"{s.success:.3f} against {near.success:.3f} at {count(s.sample_passes)} / "
                                  f"{count(near.sample_passes)}")
             budget = a.curve[-1].sample_passes

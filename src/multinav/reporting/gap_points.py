@@ -75,13 +75,16 @@ class Point:
         """Its mean success over ``rows``; None unless it was evaluated on every one of them."""
         return mean_over(dict(self.row_success), rows)
 
+    def runs_on(self, combinations: tuple[str, ...]) -> int | None:
+        """Its expert runs (scenes) of ``combinations``; None unless it trained on every one of them."""
+        mix = dict(zip(self.trained_on, self.trajectories, strict=True))
+        return sum(mix[c] for c in combinations) if mix and set(combinations) <= set(mix) else None
+
     def share_from(self, combinations: tuple[str, ...]) -> float | None:
         """The share of its training samples drawn from ``combinations`` (every run has the same
         steps); None unless it trained on every one of them."""
-        mix = dict(zip(self.trained_on, self.trajectories, strict=True))
-        if not mix or not set(combinations) <= set(mix):
-            return None
-        return sum(mix[c] for c in combinations) / sum(mix.values())
+        runs = self.runs_on(combinations)
+        return None if runs is None else runs / sum(self.trajectories)
 
     @property
     def partial(self) -> bool:
